@@ -1,0 +1,274 @@
+"""Backstepping design, eqs. (11)-(21): z1, alpha1, exact alpha1_dot, z2, the control laws, adaptation.
+
+Laws
+----
+``sblf-ideal``  model-based law (18) with the SBLF (8)
+``sblf-nn``     adaptive NN law (20) with update law (21)
+``quad-ideal``  law (18) re-derived for V1 = 1/2 z1^T z1 (the paper's "without constraints")
+``quad-nn``     law (20)-(21) re-derived for V1 = 1/2 z1^T z1
+
+Variants
+--------
+``printed``   the equations as printed. Where the print is an evident typo we follow the evident
+              intent and make the literal reading selectable (see ``Interpretation``).
+``corrected`` the laws that make the printed Lyapunov identities true (see derivations/):
+              alpha1 (12) with the per-axis factor Lambda = diag(Nb_i^2 - z1_i^2) instead of the
+              scalar Nb^T Nb - z1^T z1, and the coupling term of (18)/(20) as J^T Lambda^-1 z1
+              instead of sum_i I_i J^T z1 / (Nb_i^2 - z1_i^2) = Lambda^-1 J^T z1.
+The quadratic designs are textbook (alpha1 = J^T(-K1 z1 + eta_d_dot), coupling J^T z1); both
+variants coincide for them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .barrier import quadratic_v1, sblf_gradient_weights, sblf_v1
+from .config import LAWS, VARIANTS, Scenario
+from .rbf import RBFLayer, build_rbf, gaussian_basis
+from .reference import Reference, paper_reference
+from .vessel import Vessel, build_vessel
+
+__all__ = [
+    "Interpretation",
+    "Design",
+    "build_design",
+    "alpha1_expr",
+    "alpha1_dot_expr",
+    "coupling_expr",
+    "pinv_row",
+    "pinv_exact",
+]
+
+
+@dataclass(frozen=True)
+class Interpretation:
+    """Decisions on the printed text that a user may want to flip.
+
+    eq20_y_denominator : "y" (default) or "psi". The second (z2^T)^dagger term of (20) prints
+        N_b1^T I_psi N_b1 - z1^T I_y z1 in its denominator; the other two terms and (24) use the
+        same axis throughout, so we read I_y. "psi" keeps the literal print.
+    """
+
+    eq20_y_denominator: str = "y"
+
+
+def pinv_exact(z2: ca.SX) -> ca.SX:
+    """(z2^T)^dagger of eq. (20): the Moore-Penrose inverse of the row z2^T, z2 / |z2|^2, 0 at z2 = 0.
+
+    CasADi's if_else discards the unselected branch's NaN (if_else_zero), so z2 = 0 gives exactly 0.
+    """
+    n2 = ca.dot(z2, z2)
+    return ca.if_else(n2 > 0, z2 / n2, ca.DM.zeros(3, 1))
+
+
+def pinv_row(z2: ca.SX, mode: str, delta: float) -> ca.SX:
+    """(z2^T)^dagger, exact (discontinuous at 0) or regularised z2 / (|z2|^2 + delta)."""
+    if mode == "exact":
+        return pinv_exact(z2)
+    if mode == "regularised":
+        return z2 / (ca.dot(z2, z2) + delta)
+    raise ValueError(f"pinv mode {mode!r}; valid: exact, regularised")
+
+
+def alpha1_expr(law: str, variant: str, J, z1, eta_d_dot, K1, Nb) -> ca.SX:
+    """Virtual control alpha1, eq. (12), per law and variant."""
+    K1 = ca.DM(K1)
+    if law.startswith("quad"):
+        return J.T @ (-K1 @ z1 + eta_d_dot)
+    if variant == "printed":
+        # eq. (12): alpha1 = J^T [-(Nb^T Nb - z1^T z1) K1 z1 + eta_d_dot]
+        factor = ca.dot(Nb, Nb) - ca.dot(z1, z1)
+        return J.T @ (-factor * (K1 @ z1) + eta_d_dot)
+    # corrected: per-axis factor Lambda = diag(Nb_i^2 - z1_i^2), so that (13) holds with
+    # V1_dot = -z1^T K1 z1 + z1^T Lambda^-1 J z2.
+    lam = Nb**2 - z1**2
+    return J.T @ (-lam * (K1 @ z1) + eta_d_dot)
+
+
+def alpha1_dot_expr(alpha1, eta, v, t, J) -> ca.SX:
+    """Exact alpha1_dot = d(alpha1)/d(eta) J(eta) v + d(alpha1)/dt (eta_d, eta_d_dot are functions of t).
+
+    Chain rule through eta_dot = J(eta) v (eq. (1)) and the reference derivatives: a function of the
+    measured eta, v and of t only, never of v_dot.
+    """
+    return ca.jacobian(alpha1, eta) @ (J @ v) + ca.jacobian(alpha1, t)
+
+
+def coupling_expr(law: str, variant: str, J, z1, Nb) -> ca.SX:
+    """The term of (18)/(20) that cancels the z1-z2 coupling of (13) (enters tau with a minus sign)."""
+    if law.startswith("quad"):
+        return J.T @ z1
+    lam = Nb**2 - z1**2
+    if variant == "printed":
+        # eq. (18): sum_i I_i J^T z1 / (Nb_i^2 - z1_i^2) = Lambda^-1 J^T z1
+        return (J.T @ z1) / lam
+    return J.T @ (z1 / lam)
+
+
+@dataclass(frozen=True)
+class Design:
+    """All expressions of one law and variant, built once, in the symbols t, eta, v, W.
+
+    ``W`` stacks the weight vectors W_hat_1, W_hat_2, W_hat_3 (0x1 for the ideal laws).
+    """
+
+    law: str
+    variant: str
+    vessel: Vessel
+    reference: Reference
+    rbf: RBFLayer | None
+    interpretation: Interpretation
+    Nb: np.ndarray
+    K1: np.ndarray
+    K2: np.ndarray
+    t: ca.SX
+    eta: ca.SX
+    v: ca.SX
+    W: ca.SX
+    z1: ca.SX
+    alpha1: ca.SX
+    alpha1_dot: ca.SX
+    z2: ca.SX
+    V1: ca.SX
+    V2: ca.SX  # V1 + 1/2 z2^T M z2 (eq. (14)); the W_tilde term of (23) needs the unknown W*
+    f_model: ca.SX  # C v + D v + g - d + M alpha1_dot: what the NN must learn, eq. (22)
+    Z: ca.SX  # NN input [eta; v; alpha1; alpha1_dot]
+    S: ca.SX  # all l Gaussian nodes S(Z), eq. (5)
+    nn_out: ca.SX  # W_hat^T S(Z) (zeros for the ideal laws)
+    pinv: ca.SX  # (z2^T)^dagger as configured
+    tau: ca.SX
+    W_dot: ca.SX  # eq. (21), stacked like W
+    extras: dict = field(default_factory=dict)
+
+    @property
+    def is_nn(self) -> bool:
+        return self.law.endswith("-nn")
+
+    @property
+    def is_barrier(self) -> bool:
+        return self.law.startswith("sblf")
+
+    def node_counts(self) -> dict[str, int]:
+        """CasADi SX node counts of the key expressions (code size grows with them)."""
+        return {
+            "alpha1": int(ca.n_nodes(self.alpha1)),
+            "alpha1_dot": int(ca.n_nodes(self.alpha1_dot)),
+            "tau": int(ca.n_nodes(self.tau)),
+            "W_dot": int(ca.n_nodes(self.W_dot)),
+        }
+
+
+def _nn_weights(rbf: RBFLayer) -> tuple[ca.SX, list[ca.SX]]:
+    W = ca.SX.sym("W", rbf.n_weights)
+    blocks, start = [], 0
+    for n in rbf.nodes:
+        blocks.append(W[start : start + n])
+        start += n
+    return W, blocks
+
+
+def build_design(
+    scenario: Scenario,
+    law: str = "sblf-nn",
+    variant: str = "printed",
+    vessel: Vessel | None = None,
+    reference: Reference | None = None,
+    interpretation: Interpretation | None = None,
+) -> Design:
+    """Build every expression of ``law``/``variant`` for ``scenario`` (eqs. (11)-(21))."""
+    if law not in LAWS:
+        raise ValueError(f"law {law!r}; valid: {', '.join(LAWS)}")
+    if variant not in VARIANTS:
+        raise ValueError(f"variant {variant!r}; valid: {', '.join(VARIANTS)}")
+    if interpretation is None:
+        interpretation = Interpretation(eq20_y_denominator=scenario.eq20_y_denominator)
+    if interpretation.eq20_y_denominator not in ("y", "psi"):
+        raise ValueError(f"eq20_y_denominator {interpretation.eq20_y_denominator!r}; valid: y, psi")
+    vessel = vessel if vessel is not None else build_vessel(scenario)
+    eta, v, t = vessel.eta, vessel.v, vessel.t
+    if reference is None:
+        reference = paper_reference(t)
+    elif not ca.is_equal(reference.t, t):
+        reference = Reference(
+            reference.name,
+            t,
+            *[ca.substitute(e, reference.t, t) for e in (reference.eta_d, reference.eta_d_dot, reference.eta_d_ddot)],
+        )
+    Nb = ca.DM(scenario.Nb)
+    K1, K2 = ca.DM(scenario.K1), ca.DM(scenario.K2)
+    J = vessel.J
+    M = ca.DM(vessel.M)
+
+    z1 = eta - reference.eta_d  # Step 1: z1 := eta - eta_d
+    alpha1 = alpha1_expr(law, variant, J, z1, reference.eta_d_dot, K1, Nb)
+    alpha1_dot = alpha1_dot_expr(alpha1, eta, v, t, J)
+    z2 = v - alpha1  # z2 := v - alpha1
+    V1 = sblf_v1(z1, Nb) if law.startswith("sblf") else quadratic_v1(z1)
+    V2 = V1 + 0.5 * ca.dot(z2, M @ z2)
+    f_model = vessel.forces() + M @ alpha1_dot
+    coupling = coupling_expr(law, variant, J, z1, Nb)
+    pinv = pinv_row(z2, scenario.pinv_mode, scenario.pinv_delta)
+    Z = ca.vertcat(eta, v, alpha1, alpha1_dot)
+
+    rbf = None
+    if law.endswith("-ideal"):
+        # eq. (18): tau = C v + D v + g - d + M alpha1_dot - K2 z2 - (coupling)
+        W = ca.SX(0, 1)
+        S = ca.SX(0, 1)
+        nn_out = ca.SX.zeros(3, 1)
+        tau = f_model - K2 @ z2 - coupling
+        W_dot = ca.SX(0, 1)
+    else:
+        rbf = build_rbf(scenario.nodes, scenario.width, scenario.centres, scenario.seed, n_inputs=Z.shape[0])
+        W, blocks = _nn_weights(rbf)
+        S = gaussian_basis(rbf, Z)
+        S_j = [S[:n] for n in rbf.nodes]
+        nn_out = ca.vertcat(*[ca.dot(blocks[j], S_j[j]) for j in range(3)])
+        tau = -K2 @ z2 - coupling + nn_out
+        if law.startswith("sblf"):
+            # eq. (20): - sum_i Nb_i^2 (z2^T)^dagger z1^T K1 z1 / (Nb_i^2 - z1_i^2)
+            z1Kz1 = ca.dot(z1, K1 @ z1)
+            den = Nb**2 - z1**2
+            if interpretation.eq20_y_denominator == "psi":
+                den = ca.vertcat(den[0], Nb[2] ** 2 - z1[1] ** 2, den[2])
+            tau = tau - pinv * z1Kz1 * ca.sum1(Nb**2 / den)
+        # eq. (21): W_hat_i_dot = -Gamma_i (S_i(Z) z2_i + varsigma_i W_hat_i), Gamma_i = gamma_i I
+        W_dot = ca.vertcat(
+            *[
+                -scenario.gamma[j] * (S_j[j] * z2[j] + scenario.sigma[j] * blocks[j])
+                for j in range(3)
+            ]
+        )
+    return Design(
+        law=law,
+        variant=variant,
+        vessel=vessel,
+        reference=reference,
+        rbf=rbf,
+        interpretation=interpretation,
+        Nb=np.asarray(scenario.Nb, dtype=float),
+        K1=np.asarray(scenario.K1, dtype=float),
+        K2=np.asarray(scenario.K2, dtype=float),
+        t=t,
+        eta=eta,
+        v=v,
+        W=W,
+        z1=z1,
+        alpha1=alpha1,
+        alpha1_dot=alpha1_dot,
+        z2=z2,
+        V1=V1,
+        V2=V2,
+        f_model=f_model,
+        Z=Z,
+        S=S,
+        nn_out=nn_out,
+        pinv=pinv,
+        tau=tau,
+        W_dot=W_dot,
+        extras={"coupling": coupling},
+    )

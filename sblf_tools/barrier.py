@@ -1,0 +1,41 @@
+"""Barrier Lyapunov functions: SBLF eqs. (2), (8)-(9), ABLF eq. (3), and the quadratic counterpart.
+
+All written with log1p so that they stay accurate near z = 0 (where log(Nb^2/(Nb^2 - z^2)) would
+cancel catastrophically) and return +inf/NaN only at and beyond the barrier.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+__all__ = ["sblf_scalar", "ablf_scalar", "sblf_v1", "quadratic_v1", "sblf_gradient_weights"]
+
+
+def sblf_scalar(x, Nb):
+    """eq. (2): log(Nb^2 / (Nb^2 - x^2)) = -log1p(-(x/Nb)^2), defined for |x| < Nb."""
+    return -ca.log1p(-(x / Nb) ** 2)
+
+
+def ablf_scalar(x, Na, Nb, p: int = 1):
+    """eq. (3): q(x)/(2p) log(Nb^2/(Nb^2-x^2)) + (1-q(x))/(2p) log(Na^2/(Na^2-x^2)), q = [x > 0].
+
+    Note eq. (3) prints exponent 2 where Tee, Ge, Tay (2009) use 2p; we follow the printed 2.
+    Both branches are evaluated (CasADi if_else), so outside (-Na, Nb) the result is NaN.
+    """
+    q = x > 0
+    return ca.if_else(q, sblf_scalar(x, Nb) / (2 * p), sblf_scalar(x, Na) / (2 * p))
+
+
+def sblf_v1(z1, Nb):
+    """eq. (8): V1 = sum_i 1/2 log(Nb_i^2 / (Nb_i^2 - z1_i^2)) (identical to eq. (9))."""
+    return 0.5 * ca.sum1(sblf_scalar(z1, Nb))
+
+
+def sblf_gradient_weights(z1, Nb):
+    """dV1/dz1_i / z1_i = 1 / (Nb_i^2 - z1_i^2): the per-axis weights of eq. (10)."""
+    return 1.0 / (Nb**2 - z1**2)
+
+
+def quadratic_v1(z1):
+    """V1 = 1/2 z1^T z1, the Lyapunov function of the design "without constraints" (Figs. 6-9)."""
+    return 0.5 * ca.dot(z1, z1)

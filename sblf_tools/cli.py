@@ -1,0 +1,146 @@
+"""The ``sblf`` command line.
+
+Subcommands live in small ``_cmd_*`` functions; each validates its input before any long work and
+turns expected errors (ConfigError, ValueError from bad input) into one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .config import LAWS, VARIANTS, ConfigError, default_config, dump_toml, load_toml
+
+__all__ = ["main", "build_parser"]
+
+
+class UsageError(Exception):
+    """Bad command-line input (exit code 2, no traceback)."""
+
+
+def _user_config(args) -> dict:
+    user = load_toml(args.config) if getattr(args, "config", None) else {}
+    sim = dict(user.get("sim", {}))
+    if getattr(args, "t_final", None) is not None:
+        sim["t_final"] = args.t_final
+    if getattr(args, "dt", None) is not None:
+        sim["dt"] = args.dt
+    if sim:
+        user = dict(user)
+        user["sim"] = sim
+    return user
+
+
+def _cmd_simulate(args) -> int:
+    from .run import prepare, run
+
+    prep = prepare(_user_config(args), args.law, args.variant)  # validates first
+    backend = _select_backend(args.backend, quiet=args.quiet)
+    if not args.quiet:
+        sc = prep.scenario
+        print(
+            f"sblf simulate: law {args.law}, variant {args.variant}, {prep.loop.n_states} states, "
+            f"{sc.n_steps} {sc.method} steps of {sc.dt:g} s, backend {backend}",
+            file=sys.stderr,
+        )
+    result, _ = run(prep, backend=backend, out_dir=args.out, quiet=args.quiet)
+    m = result.metrics
+    if not args.quiet:
+        print(
+            f"{result.status}: {result.message}\n"
+            f"  max |z1_i|/Nb_i = {[round(r, 4) for r in m['max_ratio']]}, constraint violated: "
+            f"{m['constraint_violated']} (first at t = {m['first_violation_t']}), "
+            f"rms z1 (last 10%) = {m['rms_z1_tail']}, wall {result.wall_s:.2f} s\n"
+            f"  wrote {args.out}/trajectory.npz and {args.out}/run.json",
+            file=sys.stderr,
+        )
+    return 0 if result.status == "completed" else 3
+
+
+def _select_backend(requested: str | None, quiet: bool) -> str:
+    if requested == "casadi":
+        return "casadi"
+    try:
+        from .codegen import compiler_available
+    except ImportError:
+        if requested == "c":
+            raise UsageError("the compiled backend is not available in this build (sblf_tools.codegen missing)")
+        return "casadi"
+    if compiler_available():
+        return "c"
+    if requested == "c":
+        raise UsageError("--backend c needs a C compiler (set CC or install gcc); none was found")
+    print("warning: no C compiler found; using the CasADi backend", file=sys.stderr)
+    return "casadi"
+
+
+def _cmd_config_show(args) -> int:
+    sys.stdout.write(dump_toml(default_config()))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sblf",
+        description="SBLF backstepping with adaptive NNs (Zhao, He, Ge 2014): simulate, verify, generate C.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    sim = sub.add_parser("simulate", help="fixed-step closed-loop simulation")
+    sim.add_argument("--law", choices=LAWS, default="sblf-nn")
+    sim.add_argument("--variant", choices=VARIANTS, default="printed")
+    sim.add_argument("--config", metavar="FILE.toml", help="scenario file (see `sblf config show`)")
+    sim.add_argument("--t-final", type=float, metavar="S", help="horizon in s (overrides sim.t_final)")
+    sim.add_argument("--dt", type=float, metavar="S", help="fixed step in s (overrides sim.dt)")
+    sim.add_argument("--backend", choices=("c", "casadi"), default=None,
+                     help="c (compiled, default where a compiler exists) or casadi (VM)")
+    sim.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    sim.add_argument("--out", required=True, metavar="DIR")
+    sim.set_defaults(func=_cmd_simulate)
+
+    cfg = sub.add_parser("config", help="scenario configuration")
+    cfg_sub = cfg.add_subparsers(dest="config_command", required=True)
+    show = cfg_sub.add_parser("show", help="print the full default configuration as TOML")
+    show.set_defaults(func=_cmd_config_show)
+
+    for register in _extensions():
+        register(sub)
+    return parser
+
+
+def _extensions():
+    """Subcommands defined next to the code they drive (codegen, cache, verify, reproduce, sweep)."""
+    registrars = []
+    for module, attr in (
+        ("codegen", "register_cli"),
+        ("verify", "register_cli"),
+        ("report", "register_cli"),
+        ("sweep", "register_cli"),
+    ):
+        try:
+            mod = __import__(f"sblf_tools.{module}", fromlist=[attr])
+        except ImportError as exc:
+            if getattr(exc, "name", "") == f"sblf_tools.{module}":
+                continue
+            raise
+        if hasattr(mod, attr):
+            registrars.append(getattr(mod, attr))
+    return registrars
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ConfigError, UsageError) as exc:
+        print(f"sblf: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("sblf: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,96 @@
+"""Closed-loop vector field x_dot = F(t, x), x = [eta; v; W_hat], and the named CasADi Functions.
+
+Every Function is named ``sblf_<quantity>`` with named ports; the names become C symbols.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from .backstepping import Design
+
+__all__ = ["ClosedLoop", "build_closed_loop", "OUTPUT_NAMES", "state_labels"]
+
+# Per-sample outputs stored in trajectory.npz (all 3-vectors except V1, V2).
+OUTPUT_NAMES = ("eta_d", "z1", "z2", "alpha1", "alpha1_dot", "tau", "V1", "V2", "nn_out", "f_model")
+
+
+def state_labels(n_weights_per_axis: tuple[int, ...] = ()) -> list[str]:
+    """Human-readable names of the state entries (used in stop messages)."""
+    labels = ["eta_x", "eta_y", "eta_psi", "v_u (surge)", "v_v (sway)", "v_r (yaw rate)"]
+    for j, n in enumerate(n_weights_per_axis):
+        labels += [f"W_hat_{j + 1}[{k}]" for k in range(n)]
+    return labels
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    design: Design
+    x: ca.SX
+    x_dot: ca.SX
+
+    @property
+    def n_states(self) -> int:
+        return int(self.x.shape[0])
+
+    @property
+    def labels(self) -> list[str]:
+        return state_labels(self.design.rbf.nodes if self.design.rbf is not None else ())
+
+    @cached_property
+    def rhs(self) -> ca.Function:
+        return ca.Function("sblf_closed_loop_rhs", [self.design.t, self.x], [self.x_dot], ["t", "x"], ["x_dot"])
+
+    @cached_property
+    def outputs(self) -> ca.Function:
+        d = self.design
+        exprs = [d.reference.eta_d, d.z1, d.z2, d.alpha1, d.alpha1_dot, d.tau, d.V1, d.V2, d.nn_out, d.f_model]
+        return ca.Function("sblf_outputs", [d.t, self.x], exprs, ["t", "x"], list(OUTPUT_NAMES))
+
+    @cached_property
+    def z1_ratio(self) -> ca.Function:
+        """|z1_i| / Nb_i, the barrier check done after every step."""
+        d = self.design
+        return ca.Function("sblf_z1_ratio", [d.t, self.x], [ca.fabs(d.z1) / ca.DM(d.Nb)], ["t", "x"], ["ratio"])
+
+    def named_functions(self) -> dict[str, ca.Function]:
+        """The controller and model as separate Functions (for code generation and verification)."""
+        d = self.design
+        tau_sym = ca.SX.sym("tau", 3)
+        fns = {
+            "sblf_alpha1": ca.Function("sblf_alpha1", [d.t, d.eta], [d.alpha1], ["t", "eta"], ["alpha1"]),
+            "sblf_alpha1_dot": ca.Function(
+                "sblf_alpha1_dot", [d.t, d.eta, d.v], [d.alpha1_dot], ["t", "eta", "v"], ["alpha1_dot"]
+            ),
+            "sblf_tau": ca.Function("sblf_tau", [d.t, d.eta, d.v, d.W], [d.tau], ["t", "eta", "v", "W"], ["tau"]),
+            "sblf_w_dot": ca.Function(
+                "sblf_w_dot", [d.t, d.eta, d.v, d.W], [d.W_dot], ["t", "eta", "v", "W"], ["W_dot"]
+            ),
+            "sblf_vessel_rhs": ca.Function(
+                "sblf_vessel_rhs",
+                [d.t, d.eta, d.v, tau_sym],
+                [d.vessel.eta_dot(), d.vessel.v_dot(tau_sym)],
+                ["t", "eta", "v", "tau"],
+                ["eta_dot", "v_dot"],
+            ),
+            "sblf_closed_loop_rhs": self.rhs,
+            "sblf_outputs": self.outputs,
+            "sblf_z1_ratio": self.z1_ratio,
+        }
+        return fns
+
+    def initial_state(self, eta0, v0, W0: float = 0.0) -> np.ndarray:
+        n_w = int(self.design.W.shape[0])
+        return np.concatenate([np.asarray(eta0, float), np.asarray(v0, float), np.full(n_w, float(W0))])
+
+
+def build_closed_loop(design: Design) -> ClosedLoop:
+    """x = [eta; v; W_hat], x_dot = [J v; M^-1 (tau + d - C v - D v - g); W_hat_dot] under ``design``."""
+    vessel = design.vessel
+    x = ca.vertcat(design.eta, design.v, design.W)
+    x_dot = ca.vertcat(vessel.eta_dot(), vessel.v_dot(design.tau), design.W_dot)
+    return ClosedLoop(design, x, x_dot)

@@ -1,0 +1,378 @@
+"""Scenario configuration: the paper's Section IV as defaults, TOML in and out, validation.
+
+The configuration is a nested mapping that mirrors the TOML file a user edits
+(``sblf config show`` prints it). :func:`resolve` merges a user mapping into the
+defaults and validates every value *before* any symbolic or numerical work starts;
+errors name the key, the offending value and the valid range.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+try:  # Python >= 3.11
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+    import tomli as tomllib  # type: ignore[no-redef]
+
+__all__ = [
+    "ConfigError",
+    "Scenario",
+    "default_config",
+    "resolve",
+    "load_toml",
+    "dump_toml",
+    "scenario_from_config",
+    "LAWS",
+    "VARIANTS",
+]
+
+LAWS = ("sblf-ideal", "sblf-nn", "quad-ideal", "quad-nn")
+VARIANTS = ("printed", "corrected")
+
+
+class ConfigError(ValueError):
+    """A configuration value outside its valid range (message names key, value, range)."""
+
+
+def default_config() -> dict[str, Any]:
+    """The paper's Section IV scenario (Zhao, He, Ge 2014) as a nested mapping."""
+    return {
+        "seed": 0,
+        "vessel": {
+            # "skjetne2005": M from the published Cybership II coefficients (m23 = m*xg - Y_rdot
+            # = 1.0948); "m23-1.0115": the M that many follow-up papers print. See vessel.py.
+            "parameter_set": "skjetne2005",
+        },
+        "disturbance": {
+            # The paper gives no disturbance (Sec. IV): none by default. "sinusoid" adds
+            # d_i(t) = amplitude_i * sin(frequency_i * t + phase_i) in the body frame [N, N, N m].
+            "model": "none",
+            "amplitude": [0.0, 0.0, 0.0],
+            "frequency": [0.0, 0.0, 0.0],
+            "phase": [0.0, 0.0, 0.0],
+        },
+        "reference": {
+            # eq. (35): eta_xd = 0.5 sin 0.5t, eta_yd = 10 cos 1.1t, eta_psid = pi/2 sin t
+            "kind": "paper-eq35",
+        },
+        "constraints": {
+            # Sec. IV: |eta| < Nc1 = [0.7, 11.0, 3pi/4], A0 = [0.5, 10.0, pi/2]; Nb1 = Nc1 - A0.
+            "Nc1": [0.7, 11.0, 3.0 * math.pi / 4.0],
+            "A0": [0.5, 10.0, math.pi / 2.0],
+        },
+        "initial": {
+            # Sec. IV: eta(0) = [0.0500, 9.5000, 0.0873], v(0) = [0.2, 0.0, 0.0]
+            "eta0": [0.05, 9.5, 0.0873],
+            "v0": [0.2, 0.0, 0.0],
+        },
+        "gains": {
+            # Sec. IV: K1 = diag([1, 1, 1]), K2 = diag([1100, 1600, 110])
+            "K1": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            "K2": [[1100.0, 0.0, 0.0], [0.0, 1600.0, 0.0], [0.0, 0.0, 110.0]],
+        },
+        "nn": {
+            # Sec. IV prints "12 x 512" centres with elements +-1 but weight vectors of 50, 100 and
+            # 200 entries. Default: 512 nodes per output (the centre matrix), shared centres;
+            # nodes = [50, 100, 200] selects the weight-vector reading (first l_j centres).
+            "nodes": [512, 512, 512],
+            # "random-pm1": each element +-1 drawn with the scenario seed; "corners-pm1": the
+            # first l corners of {-1, 1}^12 in binary order.
+            "centres": "random-pm1",
+            "width": 50.0,  # sigma_k, Sec. IV: "all 50"
+            "gamma": [0.01, 0.01, 0.01],  # Gamma_i = gamma_i * I, Sec. IV: Gamma_i = 0.01
+            "sigma": [0.1, 0.1, 0.1],  # sigma-modification varsigma_i, eq. (21), Sec. IV: 0.1
+            "W0": 0.0,  # W_j(0): zero vectors, Sec. IV
+        },
+        "pinv": {
+            # (z2^T)^dagger in eq. (20). "exact": z2/|z2|^2 (0 at z2 = 0), discontinuous;
+            # "regularised": z2/(|z2|^2 + delta). delta in (m/s)^2.
+            "mode": "regularised",
+            "delta": 1e-6,
+        },
+        "interpretation": {
+            # eq. (20), second (z2^T)^dagger term: its denominator prints N_b1^T I_psi N_b1 - z1^T I_y z1,
+            # an evident typo for I_y (the other terms and eq. (24) use one axis throughout).
+            # "y" = the evident intent (default); "psi" = the literal print.
+            "eq20_y_denominator": "y",
+        },
+        "sim": {
+            "t_final": 100.0,  # s
+            "dt": 1e-3,  # s, fixed step
+            "method": "rk4",  # "rk4" | "euler"
+            "store_every": 10,  # keep every k-th step in trajectory.npz
+            "divergence_limit": 1e8,  # |state| beyond this stops the run as diverged
+        },
+    }
+
+
+_CHOICES = {
+    ("vessel", "parameter_set"): ("skjetne2005", "m23-1.0115"),
+    ("disturbance", "model"): ("none", "sinusoid"),
+    ("reference", "kind"): ("paper-eq35",),
+    ("nn", "centres"): ("random-pm1", "corners-pm1"),
+    ("pinv", "mode"): ("regularised", "exact"),
+    ("sim", "method"): ("rk4", "euler"),
+    ("interpretation", "eq20_y_denominator"): ("y", "psi"),
+}
+
+
+def _merge(base: dict, user: Mapping, path: str = "") -> dict:
+    out = copy.deepcopy(base)
+    for key, value in user.items():
+        dotted = f"{path}{key}"
+        if key not in base:
+            valid = ", ".join(sorted(base))
+            raise ConfigError(f"unknown key '{dotted}'; valid keys here: {valid}")
+        if isinstance(base[key], dict):
+            if not isinstance(value, Mapping):
+                raise ConfigError(f"'{dotted}' must be a table, got {value!r}")
+            out[key] = _merge(base[key], value, dotted + ".")
+        else:
+            if isinstance(value, Mapping):
+                raise ConfigError(f"'{dotted}' must be a value, not a table")
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _vector(cfg: dict, section: str, key: str, n: int = 3) -> np.ndarray:
+    value = cfg[section][key]
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"'{section}.{key}' must be a list of {n} numbers, got {value!r}") from None
+    if arr.shape != (n,):
+        raise ConfigError(
+            f"'{section}.{key}' must have shape ({n},), got shape {arr.shape}: {value!r}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"'{section}.{key}' must be finite, got {value!r}")
+    return arr
+
+
+def _scalar(cfg: dict, section: str, key: str, lo: float | None = None, strict: bool = True) -> float:
+    value = cfg[section][key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"'{section}.{key}' must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ConfigError(f"'{section}.{key}' must be finite, got {value!r}")
+    if lo is not None and (value <= lo if strict else value < lo):
+        rel = ">" if strict else ">="
+        raise ConfigError(f"'{section}.{key}' = {value!r} is out of range; valid: {section}.{key} {rel} {lo}")
+    return value
+
+
+def _spd(cfg: dict, key: str) -> np.ndarray:
+    value = cfg["gains"][key]
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"'gains.{key}' must be a 3x3 matrix (or 3 diagonal entries), got {value!r}") from None
+    if arr.shape == (3,):
+        arr = np.diag(arr)
+    if arr.shape != (3, 3):
+        raise ConfigError(
+            f"'gains.{key}' must be a 3x3 matrix (or 3 diagonal entries), got shape {arr.shape}: {value!r}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"'gains.{key}' must be finite, got {value!r}")
+    if not np.allclose(arr, arr.T, rtol=0.0, atol=1e-12 * max(1.0, np.abs(arr).max())):
+        raise ConfigError(f"'gains.{key}' = {arr.tolist()} is not symmetric; valid: {key} = {key}^T > 0")
+    eig = np.linalg.eigvalsh(arr)
+    if eig.min() <= 0.0:
+        raise ConfigError(
+            f"'gains.{key}' = {arr.tolist()} is not positive definite (eigenvalues {eig.tolist()}); "
+            f"valid: {key} = {key}^T with all eigenvalues > 0"
+        )
+    return arr
+
+
+def _choice(cfg: dict, section: str, key: str) -> str:
+    value = cfg[section][key]
+    valid = _CHOICES[(section, key)]
+    if value not in valid:
+        raise ConfigError(f"'{section}.{key}' = {value!r} is not valid; valid: {', '.join(valid)}")
+    return value
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Validated numerical scenario (SI units: m, rad, s, N, N m)."""
+
+    seed: int
+    parameter_set: str
+    disturbance_model: str
+    disturbance_amplitude: np.ndarray
+    disturbance_frequency: np.ndarray  # rad/s
+    disturbance_phase: np.ndarray  # rad
+    reference_kind: str
+    Nc1: np.ndarray
+    A0: np.ndarray
+    Nb: np.ndarray  # Nb1 = Nc1 - A0, the bound on |z1| (eq. (8))
+    eta0: np.ndarray
+    v0: np.ndarray
+    K1: np.ndarray
+    K2: np.ndarray
+    nodes: tuple[int, int, int]
+    centres: str
+    width: float
+    gamma: np.ndarray
+    sigma: np.ndarray
+    W0: float
+    pinv_mode: str
+    pinv_delta: float
+    eq20_y_denominator: str
+    t_final: float
+    dt: float
+    method: str
+    store_every: int
+    divergence_limit: float
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.t_final / self.dt))
+
+
+def _int(cfg: dict, section: str, key: str, lo: int) -> int:
+    value = cfg[section][key]
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        raise ConfigError(f"'{section}.{key}' = {value!r} is out of range; valid: an integer >= {lo}")
+    return int(value)
+
+
+def scenario_from_config(cfg: dict) -> Scenario:
+    """Validate a fully merged configuration and turn it into a :class:`Scenario`."""
+    seed = cfg["seed"]
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"'seed' = {seed!r} is out of range; valid: an integer >= 0")
+    Nc1 = _vector(cfg, "constraints", "Nc1")
+    A0 = _vector(cfg, "constraints", "A0")
+    Nb = Nc1 - A0
+    for i, axis in enumerate(("x", "y", "psi")):
+        if Nb[i] <= 0.0:
+            raise ConfigError(
+                f"Nb1[{axis}] = constraints.Nc1[{i}] - constraints.A0[{i}] = {Nb[i]!r} is out of range; "
+                f"valid: Nb1 > 0 (Nc1 > A0)"
+            )
+    nodes = cfg["nn"]["nodes"]
+    if isinstance(nodes, int) and not isinstance(nodes, bool):
+        nodes = [nodes] * 3
+    if (
+        not isinstance(nodes, list)
+        or len(nodes) != 3
+        or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in nodes)
+    ):
+        raise ConfigError(f"'nn.nodes' = {cfg['nn']['nodes']!r} is out of range; valid: 3 integers >= 1 (or one)")
+    gamma = _vector(cfg, "nn", "gamma")
+    sigma = _vector(cfg, "nn", "sigma")
+    for name, arr in (("gamma", gamma), ("sigma", sigma)):
+        if np.any(arr <= 0.0):
+            raise ConfigError(f"'nn.{name}' = {arr.tolist()} is out of range; valid: every entry > 0")
+    dist_amp = _vector(cfg, "disturbance", "amplitude")
+    sc = Scenario(
+        seed=seed,
+        parameter_set=_choice(cfg, "vessel", "parameter_set"),
+        disturbance_model=_choice(cfg, "disturbance", "model"),
+        disturbance_amplitude=dist_amp,
+        disturbance_frequency=_vector(cfg, "disturbance", "frequency"),
+        disturbance_phase=_vector(cfg, "disturbance", "phase"),
+        reference_kind=_choice(cfg, "reference", "kind"),
+        Nc1=Nc1,
+        A0=A0,
+        Nb=Nb,
+        eta0=_vector(cfg, "initial", "eta0"),
+        v0=_vector(cfg, "initial", "v0"),
+        K1=_spd(cfg, "K1"),
+        K2=_spd(cfg, "K2"),
+        nodes=tuple(int(n) for n in nodes),
+        centres=_choice(cfg, "nn", "centres"),
+        width=_scalar(cfg, "nn", "width", 0.0),
+        gamma=gamma,
+        sigma=sigma,
+        W0=_scalar(cfg, "nn", "W0"),
+        pinv_mode=_choice(cfg, "pinv", "mode"),
+        pinv_delta=_scalar(cfg, "pinv", "delta", 0.0, strict=False),
+        eq20_y_denominator=_choice(cfg, "interpretation", "eq20_y_denominator"),
+        t_final=_scalar(cfg, "sim", "t_final", 0.0),
+        dt=_scalar(cfg, "sim", "dt", 0.0),
+        method=_choice(cfg, "sim", "method"),
+        store_every=_int(cfg, "sim", "store_every", 1),
+        divergence_limit=_scalar(cfg, "sim", "divergence_limit", 0.0),
+    )
+    if sc.pinv_mode == "regularised" and sc.pinv_delta <= 0.0:
+        raise ConfigError(
+            f"'pinv.delta' = {sc.pinv_delta!r} is out of range for pinv.mode = 'regularised'; valid: delta > 0"
+        )
+    from .reference import paper_reference_closed_form
+
+    eta_d0 = paper_reference_closed_form(np.array([0.0]))[0][:, 0]
+    z1_0 = sc.eta0 - eta_d0
+    for i, axis in enumerate(("x", "y", "psi")):
+        if abs(z1_0[i]) >= sc.Nb[i]:
+            raise ConfigError(
+                f"initial.eta0[{i}] = {sc.eta0[i]!r} puts z1_{axis}(0) = eta0 - eta_d(0) = {z1_0[i]!r} outside the "
+                f"barrier; valid: |z1_{axis}(0)| < Nb1[{axis}] = {sc.Nb[i]!r}, i.e. eta0[{i}] in "
+                f"({eta_d0[i] - sc.Nb[i]!r}, {eta_d0[i] + sc.Nb[i]!r})"
+            )
+    if sc.dt > sc.t_final:
+        raise ConfigError(f"'sim.dt' = {sc.dt!r} is out of range; valid: 0 < dt <= sim.t_final = {sc.t_final!r}")
+    return sc
+
+
+def resolve(user: Mapping | None = None, overrides: Mapping | None = None) -> tuple[dict, Scenario]:
+    """Merge ``user`` then ``overrides`` into the defaults; validate; return (config, scenario)."""
+    cfg = default_config()
+    for layer in (user, overrides):
+        if layer:
+            cfg = _merge(cfg, layer)
+    return cfg, scenario_from_config(cfg)
+
+
+def load_toml(path: str) -> dict:
+    """Read a TOML configuration file (errors name the file and the position)."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"config file not found: {path}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else ("inf" if value > 0 else "-inf") if not math.isnan(value) else "nan"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, np.ndarray):
+        return _toml_value(value.tolist())
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def dump_toml(cfg: Mapping, comments: bool = True) -> str:
+    """Write a nested configuration as TOML that :func:`load_toml` reads back unchanged."""
+    lines: list[str] = []
+    if comments:
+        lines.append("# sblf_tools scenario; defaults = Zhao, He, Ge (2014), Section IV. Edit a copy.")
+    for key, value in cfg.items():
+        if not isinstance(value, Mapping):
+            lines.append(f"{key} = {_toml_value(value)}")
+    for key, value in cfg.items():
+        if isinstance(value, Mapping):
+            lines.append("")
+            lines.append(f"[{key}]")
+            for sub, subval in value.items():
+                lines.append(f"{sub} = {_toml_value(subval)}")
+    return "\n".join(lines) + "\n"

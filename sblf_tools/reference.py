@@ -1,0 +1,55 @@
+"""Desired trajectories eta_d(t) and their exact time derivatives (eq. (35), Assumption 2)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["Reference", "reference_from_expr", "paper_reference", "paper_reference_closed_form"]
+
+
+@dataclass(frozen=True)
+class Reference:
+    """eta_d(t) with eta_d_dot and eta_d_ddot obtained by CasADi AD in ``t`` (exact)."""
+
+    name: str
+    t: ca.SX
+    eta_d: ca.SX
+    eta_d_dot: ca.SX
+    eta_d_ddot: ca.SX
+
+    def function(self) -> ca.Function:
+        return ca.Function(
+            "sblf_reference", [self.t], [self.eta_d, self.eta_d_dot, self.eta_d_ddot],
+            ["t"], ["eta_d", "eta_d_dot", "eta_d_ddot"],
+        )
+
+
+def reference_from_expr(t: ca.SX, eta_d: ca.SX, name: str = "custom") -> Reference:
+    """Any reference given as a CasADi SX expression of the scalar symbol ``t`` (3x1)."""
+    eta_d = ca.SX(eta_d)
+    if eta_d.shape != (3, 1):
+        raise ValueError(f"eta_d must be a 3x1 expression of t, got shape {eta_d.shape}")
+    free = [s for s in ca.symvar(eta_d) if not ca.is_equal(s, t)]
+    if free:
+        raise ValueError(f"eta_d may depend on t only; free symbols: {[str(s) for s in free]}")
+    eta_d_dot = ca.jacobian(eta_d, t)
+    eta_d_ddot = ca.jacobian(eta_d_dot, t)
+    return Reference(name, t, eta_d, eta_d_dot, eta_d_ddot)
+
+
+def paper_reference(t: ca.SX) -> Reference:
+    """eq. (35): eta_xd = 0.5 sin 0.5t, eta_yd = 10 cos 1.1t, eta_psid = (pi/2) sin t."""
+    eta_d = ca.vertcat(0.5 * ca.sin(0.5 * t), 10.0 * ca.cos(1.1 * t), (np.pi / 2) * ca.sin(t))
+    return reference_from_expr(t, eta_d, name="paper-eq35")
+
+
+def paper_reference_closed_form(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hand-differentiated eq. (35), for testing the AD derivatives (arrays of shape (3, n))."""
+    t = np.asarray(t, dtype=float)
+    eta_d = np.array([0.5 * np.sin(0.5 * t), 10.0 * np.cos(1.1 * t), np.pi / 2 * np.sin(t)])
+    eta_d_dot = np.array([0.25 * np.cos(0.5 * t), -11.0 * np.sin(1.1 * t), np.pi / 2 * np.cos(t)])
+    eta_d_ddot = np.array([-0.125 * np.sin(0.5 * t), -12.1 * np.cos(1.1 * t), -np.pi / 2 * np.sin(t)])
+    return eta_d, eta_d_dot, eta_d_ddot

@@ -1,0 +1,223 @@
+"""3-DOF surface vessel, eq. (1): eta_dot = J(eta) v, M v_dot + C(v) v + D(v) v + g(eta) = tau + d.
+
+Cybership II (1:70 supply-vessel model, NTNU) from the hydrodynamic coefficients published in
+R. Skjetne, T. I. Fossen, P. V. Kokotovic, "Adaptive maneuvering, with experiments, for a model
+ship in a marine control laboratory", Automatica 41(2), 2005 (the paper's ref. [40]).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+__all__ = [
+    "CybershipCoefficients",
+    "CYBERSHIP_II",
+    "PARAMETER_SETS",
+    "Vessel",
+    "rotation",
+    "cybership_mass_matrix",
+    "build_cybership",
+    "build_vessel",
+    "custom_vessel",
+]
+
+
+@dataclass(frozen=True)
+class CybershipCoefficients:
+    """Rigid-body and hydrodynamic coefficients (SNAME notation), Skjetne et al. 2005, Table/Sec. 5."""
+
+    m: float = 23.8  # kg
+    Iz: float = 1.76  # kg m^2
+    xg: float = 0.046  # m
+    X_udot: float = -2.0  # kg
+    Y_vdot: float = -10.0  # kg
+    Y_rdot: float = 0.0  # kg m
+    N_vdot: float = 0.0  # kg m
+    N_rdot: float = -1.0  # kg m^2
+    Xu: float = -0.72253  # kg/s
+    X_absu_u: float = -1.32742  # kg/m
+    Xuuu: float = -5.86643  # kg s/m^2
+    Yv: float = -0.88965  # kg/s
+    Y_absv_v: float = -36.47287  # kg/m
+    Y_absr_v: float = -0.805  # kg
+    Yr: float = -7.250  # kg m/s
+    Y_absv_r: float = -0.845  # kg
+    Y_absr_r: float = -3.450  # kg m
+    Nv: float = 0.03130  # kg m/s
+    N_absv_v: float = 3.95645  # kg
+    N_absr_v: float = 0.130  # kg m
+    Nr: float = -1.900  # kg m^2/s
+    N_absv_r: float = 0.080  # kg m
+    N_absr_r: float = -0.750  # kg m^2
+
+
+CYBERSHIP_II = CybershipCoefficients()
+
+
+def cybership_mass_matrix(c: CybershipCoefficients = CYBERSHIP_II) -> np.ndarray:
+    """M = M_RB + M_A (Skjetne et al. 2005): m11 = 25.8, m22 = 33.8, m23 = m32 = 1.0948, m33 = 2.76."""
+    return np.array(
+        [
+            [c.m - c.X_udot, 0.0, 0.0],
+            [0.0, c.m - c.Y_vdot, c.m * c.xg - c.Y_rdot],
+            [0.0, c.m * c.xg - c.N_vdot, c.Iz - c.N_rdot],
+        ]
+    )
+
+
+def _m_printed_1_0115() -> np.ndarray:
+    # The inertia matrix printed in many Cybership II papers, e.g. Tee & Ge, IEEE TCST 14(4) 2006
+    # (the paper's ref. [17]): m23 = m32 = 1.0115 instead of m*xg - Y_rdot = 1.0948.
+    return np.array([[25.8, 0.0, 0.0], [0.0, 33.8, 1.0115], [0.0, 1.0115, 2.76]])
+
+
+PARAMETER_SETS: dict[str, Callable[[], np.ndarray]] = {
+    "skjetne2005": cybership_mass_matrix,
+    "m23-1.0115": _m_printed_1_0115,
+}
+
+
+def rotation(psi: ca.SX) -> ca.SX:
+    """J(eta) of eq. (1): rotation about the z axis by the heading psi."""
+    c, s = ca.cos(psi), ca.sin(psi)
+    return ca.vertcat(
+        ca.horzcat(c, -s, 0),
+        ca.horzcat(s, c, 0),
+        ca.horzcat(0, 0, 1),
+    )
+
+
+@dataclass(frozen=True)
+class Vessel:
+    """Symbolic vessel model: expressions in the symbols ``eta``, ``v``, ``t`` (all SX)."""
+
+    name: str
+    eta: ca.SX  # 3x1 [x, y, psi] earth frame, m, m, rad
+    v: ca.SX  # 3x1 [u, v, r] body frame, m/s, m/s, rad/s
+    t: ca.SX  # scalar time, s
+    M: np.ndarray  # 3x3 constant inertia matrix, kg / kg m / kg m^2
+    J: ca.SX  # 3x3 rotation J(eta)
+    C: ca.SX  # 3x3 Coriolis-centripetal C(v)
+    D: ca.SX  # 3x3 damping D(v)
+    g: ca.SX  # 3x1 restoring g(eta)
+    d: ca.SX  # 3x1 disturbance d(eta, v, t)
+    info: dict = field(default_factory=dict)
+
+    @property
+    def M_inv(self) -> np.ndarray:
+        return np.linalg.inv(self.M)
+
+    def forces(self) -> ca.SX:
+        """C(v) v + D(v) v + g(eta) - d(eta, v, t): what tau must supply at v_dot = 0."""
+        return self.C @ self.v + self.D @ self.v + self.g - self.d
+
+    def v_dot(self, tau: ca.SX) -> ca.SX:
+        """v_dot from eq. (1): M^-1 (tau + d - C v - D v - g)."""
+        return ca.DM(self.M_inv) @ (tau - self.forces())
+
+    def eta_dot(self) -> ca.SX:
+        return self.J @ self.v
+
+
+def _symbols() -> tuple[ca.SX, ca.SX, ca.SX]:
+    return ca.SX.sym("eta", 3), ca.SX.sym("v", 3), ca.SX.sym("t")
+
+
+def _sinusoid(t: ca.SX, amplitude, frequency, phase) -> ca.SX:
+    return ca.vertcat(*[amplitude[i] * ca.sin(frequency[i] * t + phase[i]) for i in range(3)])
+
+
+def build_cybership(
+    parameter_set: str = "skjetne2005",
+    disturbance: tuple | None = None,
+    coefficients: CybershipCoefficients = CYBERSHIP_II,
+    symbols: tuple[ca.SX, ca.SX, ca.SX] | None = None,
+) -> Vessel:
+    """Cybership II, eq. (1), with M from ``parameter_set`` and D(v), C(v) from ``coefficients``.
+
+    ``disturbance`` = (amplitude, frequency, phase) selects the bounded sinusoid
+    d_i = a_i sin(w_i t + phi_i); None gives d = 0 (the paper prints no disturbance).
+    """
+    if parameter_set not in PARAMETER_SETS:
+        raise ValueError(f"parameter_set = {parameter_set!r}; valid: {', '.join(PARAMETER_SETS)}")
+    eta, v, t = symbols if symbols is not None else _symbols()
+    c = coefficients
+    M = PARAMETER_SETS[parameter_set]()
+    u, vv, r = v[0], v[1], v[2]
+    m11, m22, m23 = M[0, 0], M[1, 1], M[1, 2]
+    # C(v) = -C(v)^T, the Coriolis matrix consistent with M (Skjetne et al. 2005, eq. (38)).
+    C = ca.vertcat(
+        ca.horzcat(0, 0, -m22 * vv - m23 * r),
+        ca.horzcat(0, 0, m11 * u),
+        ca.horzcat(m22 * vv + m23 * r, -m11 * u, 0),
+    )
+    au, av, ar = ca.fabs(u), ca.fabs(vv), ca.fabs(r)
+    # D(v) (Skjetne et al. 2005, eq. (39)): positive damping from the negative SNAME coefficients.
+    d11 = -c.Xu - c.X_absu_u * au - c.Xuuu * u * u
+    d22 = -c.Yv - c.Y_absv_v * av - c.Y_absr_v * ar
+    d23 = -c.Yr - c.Y_absv_r * av - c.Y_absr_r * ar
+    d32 = -c.Nv - c.N_absv_v * av - c.N_absr_v * ar
+    d33 = -c.Nr - c.N_absv_r * av - c.N_absr_r * ar
+    D = ca.vertcat(ca.horzcat(d11, 0, 0), ca.horzcat(0, d22, d23), ca.horzcat(0, d32, d33))
+    g = ca.SX.zeros(3, 1)  # horizontal-plane model: no restoring forces
+    if disturbance is None:
+        d = ca.SX.zeros(3, 1)
+    else:
+        d = _sinusoid(t, *disturbance)
+    return Vessel(
+        name=f"cybership2/{parameter_set}",
+        eta=eta,
+        v=v,
+        t=t,
+        M=M,
+        J=rotation(eta[2]),
+        C=C,
+        D=D,
+        g=g,
+        d=d,
+        info={"parameter_set": parameter_set, "M": M.tolist()},
+    )
+
+
+def custom_vessel(
+    M: np.ndarray,
+    C: Callable[[ca.SX], ca.SX],
+    D: Callable[[ca.SX], ca.SX],
+    g: Callable[[ca.SX], ca.SX] | None = None,
+    d: Callable[[ca.SX, ca.SX, ca.SX], ca.SX] | None = None,
+    name: str = "custom",
+) -> Vessel:
+    """A user-supplied vessel: constant SPD ``M`` and callables building C(v), D(v), g(eta), d(eta, v, t)."""
+    M = np.asarray(M, dtype=float)
+    if M.shape != (3, 3) or not np.allclose(M, M.T) or np.linalg.eigvalsh(M).min() <= 0:
+        raise ValueError(f"M must be a symmetric positive definite 3x3 matrix, got {M.tolist()}")
+    eta, v, t = _symbols()
+    return Vessel(
+        name=name,
+        eta=eta,
+        v=v,
+        t=t,
+        M=M,
+        J=rotation(eta[2]),
+        C=ca.SX(C(v)),
+        D=ca.SX(D(v)),
+        g=ca.SX(g(eta)) if g is not None else ca.SX.zeros(3, 1),
+        d=ca.SX(d(eta, v, t)) if d is not None else ca.SX.zeros(3, 1),
+        info={"parameter_set": "custom", "M": M.tolist()},
+    )
+
+
+def build_vessel(scenario) -> Vessel:
+    """The vessel a :class:`~sblf_tools.config.Scenario` describes."""
+    disturbance = None
+    if scenario.disturbance_model == "sinusoid":
+        disturbance = (
+            scenario.disturbance_amplitude,
+            scenario.disturbance_frequency,
+            scenario.disturbance_phase,
+        )
+    return build_cybership(scenario.parameter_set, disturbance)
