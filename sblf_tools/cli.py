@@ -7,7 +7,6 @@ turns expected errors (ConfigError, ValueError from bad input) into one line on 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from .config import LAWS, VARIANTS, ConfigError, default_config, dump_toml, load_toml

@@ -257,7 +257,7 @@ def scenario_from_config(cfg: dict) -> Scenario:
     for i, axis in enumerate(("x", "y", "psi")):
         if Nb[i] <= 0.0:
             raise ConfigError(
-                f"Nb1[{axis}] = constraints.Nc1[{i}] - constraints.A0[{i}] = {Nb[i]!r} is out of range; "
+                f"Nb1[{axis}] = constraints.Nc1[{i}] - constraints.A0[{i}] = {Nb[i]:.6g} is out of range; "
                 f"valid: Nb1 > 0 (Nc1 > A0)"
             )
     nodes = cfg["nn"]["nodes"]
@@ -316,9 +316,9 @@ def scenario_from_config(cfg: dict) -> Scenario:
     for i, axis in enumerate(("x", "y", "psi")):
         if abs(z1_0[i]) >= sc.Nb[i]:
             raise ConfigError(
-                f"initial.eta0[{i}] = {sc.eta0[i]!r} puts z1_{axis}(0) = eta0 - eta_d(0) = {z1_0[i]!r} outside the "
-                f"barrier; valid: |z1_{axis}(0)| < Nb1[{axis}] = {sc.Nb[i]!r}, i.e. eta0[{i}] in "
-                f"({eta_d0[i] - sc.Nb[i]!r}, {eta_d0[i] + sc.Nb[i]!r})"
+                f"initial.eta0[{i}] = {sc.eta0[i]:.6g} puts z1_{axis}(0) = eta0 - eta_d(0) = {z1_0[i]:.6g} outside the "
+                f"barrier; valid: |z1_{axis}(0)| < Nb1[{axis}] = {sc.Nb[i]:.6g}, i.e. eta0[{i}] in "
+                f"({eta_d0[i] - sc.Nb[i]:.6g}, {eta_d0[i] + sc.Nb[i]:.6g})"
             )
     if sc.dt > sc.t_final:
         raise ConfigError(f"'sim.dt' = {sc.dt!r} is out of range; valid: 0 < dt <= sim.t_final = {sc.t_final!r}")
