@@ -21,7 +21,7 @@ variants coincide for them.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -41,6 +41,9 @@ __all__ = [
     "coupling_expr",
     "pinv_row",
     "pinv_exact",
+    "PARAM_LAYOUT",
+    "param_values",
+    "param_symbols",
 ]
 
 
@@ -76,7 +79,6 @@ def pinv_row(z2: ca.SX, mode: str, delta: float) -> ca.SX:
 
 def alpha1_expr(law: str, variant: str, J, z1, eta_d_dot, K1, Nb) -> ca.SX:
     """Virtual control alpha1, eq. (12), per law and variant."""
-    K1 = ca.DM(K1)
     if law.startswith("quad"):
         return J.T @ (-K1 @ z1 + eta_d_dot)
     if variant == "printed":
@@ -142,7 +144,32 @@ class Design:
     pinv: ca.SX  # (z2^T)^dagger as configured
     tau: ca.SX
     W_dot: ca.SX  # eq. (21), stacked like W
+    p: ca.SX  # runtime parameters (PARAM_LAYOUT); 0x1 once substituted
+    p_value: np.ndarray  # the scenario's numbers for p
+    Nb_expr: ca.SX  # Nb as it enters the expressions (from p, or numbers)
     extras: dict = field(default_factory=dict)
+
+    @property
+    def is_parametric(self) -> bool:
+        return int(self.p.shape[0]) > 0
+
+    def numeric(self, p_value: np.ndarray | None = None) -> "Design":
+        """This design with p replaced by numbers (default: the scenario's) in every expression."""
+        if not self.is_parametric:
+            return self
+        value = ca.DM(self.p_value if p_value is None else np.asarray(p_value, dtype=float))
+        names = [n for n in _EXPR_FIELDS]
+        exprs = [getattr(self, n) for n in names] + [self.Nb_expr, self.extras["coupling"]]
+        subs = ca.substitute(exprs, [self.p], [value])
+        fields = dict(zip(names, subs[: len(names)]))
+        return replace(
+            self,
+            **fields,
+            Nb_expr=ca.DM(ca.evalf(subs[len(names)])),
+            extras={**self.extras, "coupling": subs[-1]},
+            p=ca.SX(0, 1),
+            p_value=np.asarray(value, dtype=float).ravel(),
+        )
 
     @property
     def is_nn(self) -> bool:
@@ -162,6 +189,9 @@ class Design:
         }
 
 
+_EXPR_FIELDS = ("z1", "alpha1", "alpha1_dot", "z2", "V1", "V2", "f_model", "Z", "S", "nn_out", "pinv", "tau", "W_dot")
+
+
 def _nn_weights(rbf: RBFLayer) -> tuple[ca.SX, list[ca.SX]]:
     W = ca.SX.sym("W", rbf.n_weights)
     blocks, start = [], 0
@@ -171,6 +201,43 @@ def _nn_weights(rbf: RBFLayer) -> tuple[ca.SX, list[ca.SX]]:
     return W, blocks
 
 
+# Runtime parameter vector p (order fixed; matrices column-major as CasADi reshapes): a compiled
+# library with p as an input serves every gain/barrier/NN-rate setting without recompiling.
+PARAM_LAYOUT: tuple[tuple[str, tuple[int, int]], ...] = (
+    ("Nb", (3, 1)),
+    ("K1", (3, 3)),
+    ("K2", (3, 3)),
+    ("gamma", (3, 1)),
+    ("sigma", (3, 1)),
+    ("width", (1, 1)),
+    ("pinv_delta", (1, 1)),
+)
+
+
+def param_values(scenario: Scenario) -> np.ndarray:
+    """The numeric p of ``scenario`` in PARAM_LAYOUT order."""
+    parts = {
+        "Nb": scenario.Nb,
+        "K1": np.asarray(scenario.K1).flatten(order="F"),
+        "K2": np.asarray(scenario.K2).flatten(order="F"),
+        "gamma": scenario.gamma,
+        "sigma": scenario.sigma,
+        "width": [scenario.width],
+        "pinv_delta": [scenario.pinv_delta],
+    }
+    return np.concatenate([np.asarray(parts[name], dtype=float).ravel() for name, _ in PARAM_LAYOUT])
+
+
+def param_symbols() -> tuple[ca.SX, dict[str, ca.SX]]:
+    size = sum(r * c for _, (r, c) in PARAM_LAYOUT)
+    p = ca.SX.sym("p", size)
+    out, k = {}, 0
+    for name, (r, c) in PARAM_LAYOUT:
+        out[name] = ca.reshape(p[k : k + r * c], r, c)
+        k += r * c
+    return p, out
+
+
 def build_design(
     scenario: Scenario,
     law: str = "sblf-nn",
@@ -178,8 +245,14 @@ def build_design(
     vessel: Vessel | None = None,
     reference: Reference | None = None,
     interpretation: Interpretation | None = None,
+    parametric: bool = False,
 ) -> Design:
-    """Build every expression of ``law``/``variant`` for ``scenario`` (eqs. (11)-(21))."""
+    """Build every expression of ``law``/``variant`` for ``scenario`` (eqs. (11)-(21)).
+
+    The graph is always built with the runtime parameters p (PARAM_LAYOUT) as symbols, once.
+    ``parametric=False`` (default) substitutes the scenario's numbers, so every expression depends
+    on t, eta, v, W only; ``parametric=True`` keeps p free (``Design.p``, value ``Design.p_value``).
+    """
     if law not in LAWS:
         raise ValueError(f"law {law!r}; valid: {', '.join(LAWS)}")
     if variant not in VARIANTS:
@@ -198,8 +271,8 @@ def build_design(
             t,
             *[ca.substitute(e, reference.t, t) for e in (reference.eta_d, reference.eta_d_dot, reference.eta_d_ddot)],
         )
-    Nb = ca.DM(scenario.Nb)
-    K1, K2 = ca.DM(scenario.K1), ca.DM(scenario.K2)
+    p, prm = param_symbols()
+    Nb, K1, K2 = prm["Nb"], prm["K1"], prm["K2"]
     J = vessel.J
     M = ca.DM(vessel.M)
 
@@ -211,7 +284,7 @@ def build_design(
     V2 = V1 + 0.5 * ca.dot(z2, M @ z2)
     f_model = vessel.forces() + M @ alpha1_dot
     coupling = coupling_expr(law, variant, J, z1, Nb)
-    pinv = pinv_row(z2, scenario.pinv_mode, scenario.pinv_delta)
+    pinv = pinv_row(z2, scenario.pinv_mode, prm["pinv_delta"])
     Z = ca.vertcat(eta, v, alpha1, alpha1_dot)
 
     rbf = None
@@ -225,7 +298,7 @@ def build_design(
     else:
         rbf = build_rbf(scenario.nodes, scenario.width, scenario.centres, scenario.seed, n_inputs=Z.shape[0])
         W, blocks = _nn_weights(rbf)
-        S = gaussian_basis(rbf, Z)
+        S = gaussian_basis(rbf, Z, width=prm["width"])
         S_j = [S[:n] for n in rbf.nodes]
         nn_out = ca.vertcat(*[ca.dot(blocks[j], S_j[j]) for j in range(3)])
         tau = -K2 @ z2 - coupling + nn_out
@@ -237,13 +310,9 @@ def build_design(
                 den = ca.vertcat(den[0], Nb[2] ** 2 - z1[1] ** 2, den[2])
             tau = tau - pinv * z1Kz1 * ca.sum1(Nb**2 / den)
         # eq. (21): W_hat_i_dot = -Gamma_i (S_i(Z) z2_i + varsigma_i W_hat_i), Gamma_i = gamma_i I
-        W_dot = ca.vertcat(
-            *[
-                -scenario.gamma[j] * (S_j[j] * z2[j] + scenario.sigma[j] * blocks[j])
-                for j in range(3)
-            ]
-        )
-    return Design(
+        gamma, sigma = prm["gamma"], prm["sigma"]
+        W_dot = ca.vertcat(*[-gamma[j] * (S_j[j] * z2[j] + sigma[j] * blocks[j]) for j in range(3)])
+    design = Design(
         law=law,
         variant=variant,
         vessel=vessel,
@@ -270,5 +339,9 @@ def build_design(
         pinv=pinv,
         tau=tau,
         W_dot=W_dot,
+        p=p,
+        p_value=param_values(scenario),
+        Nb_expr=Nb,
         extras={"coupling": coupling},
     )
+    return design if parametric else design.numeric()

@@ -41,35 +41,56 @@ class ClosedLoop:
     def labels(self) -> list[str]:
         return state_labels(self.design.rbf.nodes if self.design.rbf is not None else ())
 
+    @property
+    def is_parametric(self) -> bool:
+        return self.design.is_parametric
+
+    @property
+    def p_value(self) -> np.ndarray:
+        return self.design.p_value
+
+    def function(self, name: str, inputs, outputs, in_names, out_names) -> ca.Function:
+        """A named Function; in a parametric loop the runtime parameters p are appended as last input."""
+        if self.is_parametric:
+            inputs, in_names = list(inputs) + [self.design.p], list(in_names) + ["p"]
+        return ca.Function(name, list(inputs), list(outputs), list(in_names), list(out_names))
+
     @cached_property
     def rhs(self) -> ca.Function:
-        return ca.Function("sblf_closed_loop_rhs", [self.design.t, self.x], [self.x_dot], ["t", "x"], ["x_dot"])
+        return self.function("sblf_closed_loop_rhs", [self.design.t, self.x], [self.x_dot], ["t", "x"], ["x_dot"])
 
     @cached_property
     def outputs(self) -> ca.Function:
         d = self.design
         exprs = [d.reference.eta_d, d.z1, d.z2, d.alpha1, d.alpha1_dot, d.tau, d.V1, d.V2, d.nn_out, d.f_model]
-        return ca.Function("sblf_outputs", [d.t, self.x], exprs, ["t", "x"], list(OUTPUT_NAMES))
+        return self.function("sblf_outputs", [d.t, self.x], exprs, ["t", "x"], list(OUTPUT_NAMES))
 
     @cached_property
     def z1_ratio(self) -> ca.Function:
         """|z1_i| / Nb_i, the barrier check done after every step."""
         d = self.design
-        return ca.Function("sblf_z1_ratio", [d.t, self.x], [ca.fabs(d.z1) / ca.DM(d.Nb)], ["t", "x"], ["ratio"])
+        return self.function("sblf_z1_ratio", [d.t, self.x], [ca.fabs(d.z1) / d.Nb_expr], ["t", "x"], ["ratio"])
+
+    @cached_property
+    def monitor(self) -> ca.Function:
+        """(|z1|/Nb, tau) at (t, x): what the stop conditions and metrics need after each step."""
+        d = self.design
+        return self.function(
+            "sblf_monitor", [d.t, self.x], [ca.fabs(d.z1) / d.Nb_expr, d.tau], ["t", "x"], ["ratio", "tau"]
+        )
 
     def named_functions(self) -> dict[str, ca.Function]:
         """The controller and model as separate Functions (for code generation and verification)."""
         d = self.design
         tau_sym = ca.SX.sym("tau", 3)
+        fn = self.function
         fns = {
-            "sblf_alpha1": ca.Function("sblf_alpha1", [d.t, d.eta], [d.alpha1], ["t", "eta"], ["alpha1"]),
-            "sblf_alpha1_dot": ca.Function(
+            "sblf_alpha1": fn("sblf_alpha1", [d.t, d.eta], [d.alpha1], ["t", "eta"], ["alpha1"]),
+            "sblf_alpha1_dot": fn(
                 "sblf_alpha1_dot", [d.t, d.eta, d.v], [d.alpha1_dot], ["t", "eta", "v"], ["alpha1_dot"]
             ),
-            "sblf_tau": ca.Function("sblf_tau", [d.t, d.eta, d.v, d.W], [d.tau], ["t", "eta", "v", "W"], ["tau"]),
-            "sblf_w_dot": ca.Function(
-                "sblf_w_dot", [d.t, d.eta, d.v, d.W], [d.W_dot], ["t", "eta", "v", "W"], ["W_dot"]
-            ),
+            "sblf_tau": fn("sblf_tau", [d.t, d.eta, d.v, d.W], [d.tau], ["t", "eta", "v", "W"], ["tau"]),
+            "sblf_w_dot": fn("sblf_w_dot", [d.t, d.eta, d.v, d.W], [d.W_dot], ["t", "eta", "v", "W"], ["W_dot"]),
             "sblf_vessel_rhs": ca.Function(
                 "sblf_vessel_rhs",
                 [d.t, d.eta, d.v, tau_sym],

@@ -55,10 +55,15 @@ def build_rbf(nodes, width: float, centres: str, seed: int, n_inputs: int = 12) 
     return RBFLayer(make_centres(centres, n_max, n_inputs, seed), np.full(n_max, float(width)), nodes)
 
 
-def gaussian_basis(layer: RBFLayer, Z: ca.SX) -> ca.SX:
-    """S(Z) of eq. (5) for all l nodes (l x 1), built once and sliced per output."""
+def gaussian_basis(layer: RBFLayer, Z: ca.SX, width=None) -> ca.SX:
+    """S(Z) of eq. (5) for all l nodes (l x 1), built once and sliced per output.
+
+    ``width`` (a scalar expression, e.g. a runtime parameter) overrides the layer's widths.
+    """
     if Z.shape != (layer.n_inputs, 1):
         raise ValueError(f"Z must be {layer.n_inputs}x1, got {Z.shape}")
     diff = ca.repmat(Z.T, layer.n_nodes, 1) - ca.DM(layer.centres)
     sq = ca.sum2(diff * diff)
+    if width is not None:
+        return ca.exp(-sq / width**2)
     return ca.exp(-sq / ca.DM(layer.widths**2))

@@ -28,10 +28,14 @@ class Prepared:
 
 
 def prepare(user_config: dict | None = None, law: str = "sblf-nn", variant: str = "printed",
-            overrides: dict | None = None) -> Prepared:
-    """Validate the configuration (before any heavy work) and build the closed loop."""
+            overrides: dict | None = None, parametric: bool = False) -> Prepared:
+    """Validate the configuration (before any heavy work) and build the closed loop.
+
+    ``parametric=True`` keeps gains, barrier, NN rates and widths as runtime inputs p (one compiled
+    library then serves a whole parameter sweep).
+    """
     config, scenario = resolve(user_config, overrides)
-    loop = build_closed_loop(build_design(scenario, law, variant))
+    loop = build_closed_loop(build_design(scenario, law, variant, parametric=parametric))
     return Prepared(config, scenario, law, variant, loop)
 
 

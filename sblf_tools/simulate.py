@@ -41,14 +41,19 @@ STATUS = {FLAG_OK: "completed", FLAG_BARRIER: "barrier", FLAG_NONFINITE: "nonfin
 def step_function(loop: ClosedLoop, method: str = "rk4") -> ca.Function:
     """One fixed step as an MX Function calling the SX right-hand side (small code, see CASADI-NOTES).
 
-    ``sblf_<method>_step(t, x, dt) -> (x_next, ratio, tau)`` where ratio = |z1|/Nb and tau are
-    evaluated at (t + dt, x_next): the monitors the stop conditions and metrics need.
+    ``sblf_<method>_step(t, x, dt[, p]) -> (x_next, ratio, tau)`` where ratio = |z1|/Nb and tau are
+    evaluated at (t + dt, x_next): the monitors the stop conditions and metrics need. A parametric
+    loop takes its runtime parameters p as the last input.
     """
-    rhs = loop.rhs
     n = loop.n_states
     t = ca.MX.sym("t")
     x = ca.MX.sym("x", n)
     h = ca.MX.sym("dt")
+    extra = [ca.MX.sym("p", loop.design.p.shape[0])] if loop.is_parametric else []
+
+    def rhs(tt, xx):
+        return loop.rhs(tt, xx, *extra)
+
     if method == "rk4":
         k1 = rhs(t, x)
         k2 = rhs(t + h / 2, x + h / 2 * k1)
@@ -59,12 +64,9 @@ def step_function(loop: ClosedLoop, method: str = "rk4") -> ca.Function:
         x_next = x + h * rhs(t, x)
     else:
         raise ValueError(f"method {method!r}; valid: rk4, euler")
-    d = loop.design
-    monitor = ca.Function(
-        "sblf_monitor", [d.t, loop.x], [ca.fabs(d.z1) / ca.DM(d.Nb), d.tau], ["t", "x"], ["ratio", "tau"]
-    )
-    ratio, tau = monitor(t + h, x_next)
-    return ca.Function(f"sblf_{method}_step", [t, x, h], [x_next, ratio, tau], ["t", "x", "dt"], ["x_next", "ratio", "tau"])
+    ratio, tau = loop.monitor(t + h, x_next, *extra)
+    names = ["t", "x", "dt"] + (["p"] if extra else [])
+    return ca.Function(f"sblf_{method}_step", [t, x, h, *extra], [x_next, ratio, tau], names, ["x_next", "ratio", "tau"])
 
 
 @dataclass
@@ -96,9 +98,11 @@ class CasadiBackend:
     def __init__(self, loop: ClosedLoop, method: str = "rk4"):
         self.loop = loop
         self.step = step_function(loop, method)
+        self.extra = [loop.p_value] if loop.is_parametric else []
 
     def advance(self, k0, x0, n, dt, store_every, stop_on_barrier, limit) -> Chunk:
         step = self.step
+        extra = self.extra
         x = np.asarray(x0, dtype=float)
         ks, xs = [], []
         max_ratio = np.zeros(3)
@@ -107,7 +111,7 @@ class CasadiBackend:
         flag, index = FLAG_OK, -1
         k = k0
         for k in range(k0 + 1, k0 + n + 1):
-            x_next, ratio, tau = step((k - 1) * dt, x, dt)
+            x_next, ratio, tau = step((k - 1) * dt, x, dt, *extra)
             x = np.asarray(x_next).ravel()
             ratio = np.asarray(ratio).ravel()
             tau = np.asarray(tau).ravel()
@@ -214,6 +218,7 @@ def simulate(
     if not np.isfinite(x0).all():
         raise ValueError(f"x0 must be finite; non-finite entry {loop.labels[int(np.argmin(np.isfinite(x0)))]}")
     stop_on_barrier = loop.design.is_barrier
+    extra = [loop.p_value] if loop.is_parametric else []
     outputs = loop.outputs
     n_w = int(loop.design.W.shape[0])
     nodes = loop.design.rbf.nodes if loop.design.rbf is not None else ()
@@ -223,7 +228,7 @@ def simulate(
         if len(ks) == 0:
             return
         ts = ks * dt
-        out = outputs.map(len(ks))(ts[None, :], xs.T)
+        out = outputs.map(len(ks))(ts[None, :], xs.T, *extra)
         rows["t"].append(ts)
         rows["eta"].append(xs[:, 0:3])
         rows["v"].append(xs[:, 3:6])
@@ -240,8 +245,8 @@ def simulate(
 
     t_start = time.perf_counter()
     store(np.array([0]), x0[None, :])
-    max_ratio = np.asarray(loop.z1_ratio(0.0, x0)).ravel()
-    max_tau = np.abs(np.asarray(outputs(0.0, x0)[OUTPUT_NAMES.index("tau")]).ravel())
+    max_ratio = np.asarray(loop.z1_ratio(0.0, x0, *extra)).ravel()
+    max_tau = np.abs(np.asarray(outputs(0.0, x0, *extra)[OUTPUT_NAMES.index("tau")]).ravel())
     first_violation_k = 0 if (max_ratio >= 1.0).any() else None
     k, x = 0, x0
     flag, index = FLAG_OK, -1
