@@ -95,10 +95,14 @@ class CasadiBackend:
 
     name = "casadi"
 
-    def __init__(self, loop: ClosedLoop, method: str = "rk4"):
+    def __init__(self, loop: ClosedLoop, method: str = "rk4", p_value: np.ndarray | None = None):
         self.loop = loop
         self.step = step_function(loop, method)
-        self.extra = [loop.p_value] if loop.is_parametric else []
+        self.p_value = loop.p_value if p_value is None else np.asarray(p_value, dtype=float)
+
+    @property
+    def extra(self) -> list:
+        return [self.p_value] if self.loop.is_parametric else []
 
     def advance(self, k0, x0, n, dt, store_every, stop_on_barrier, limit) -> Chunk:
         step = self.step
@@ -211,14 +215,17 @@ def simulate(
     progress: Callable[[float, float], None] | None = None,
     chunk_steps: int = 2000,
 ) -> SimulationResult:
-    """Run ``n_steps`` fixed steps from ``x0`` at t = 0 and evaluate the stored outputs."""
+    """Run ``n_steps`` fixed steps from ``x0`` at t = 0 and evaluate the stored outputs.
+
+    For a parametric loop the runtime parameters are the backend's ``p_value``.
+    """
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (loop.n_states,):
         raise ValueError(f"x0 must have shape ({loop.n_states},), got {x0.shape}")
     if not np.isfinite(x0).all():
         raise ValueError(f"x0 must be finite; non-finite entry {loop.labels[int(np.argmin(np.isfinite(x0)))]}")
     stop_on_barrier = loop.design.is_barrier
-    extra = [loop.p_value] if loop.is_parametric else []
+    extra = [getattr(backend, "p_value", loop.p_value)] if loop.is_parametric else []
     outputs = loop.outputs
     n_w = int(loop.design.W.shape[0])
     nodes = loop.design.rbf.nodes if loop.design.rbf is not None else ()

@@ -1,0 +1,350 @@
+"""Parameter sweeps: ``sblf sweep --param nn.gamma=0.01,0.1 --param nn.width=1,5,50 --out DIR``.
+
+The grid runs on a process pool. Each worker builds the *parametric* closed loop once per code
+structure (law, variant, node count, centres, ...) and reuses it, with its compiled library, for
+every point that differs only in runtime parameters (gains, barrier, NN rates and width, initial
+state, horizon). Every finished point is written atomically to ``DIR/points/<id>/run.json``; a
+rerun skips the points already there (resume), and a failing point is recorded with its reason
+without losing the others.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import hashlib
+import itertools
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any
+
+import numpy as np
+
+from .config import LAWS, VARIANTS, ConfigError, default_config, load_toml, resolve
+
+__all__ = ["parse_param", "grid_points", "apply_point", "run_sweep", "register_cli", "RUNTIME_KEYS"]
+
+# Keys that only change runtime inputs (p, x0, horizon), not the generated code.
+RUNTIME_KEYS = {
+    "constraints.Nc1", "constraints.A0", "gains.K1", "gains.K2", "nn.gamma", "nn.sigma", "nn.width",
+    "pinv.delta", "initial.eta0", "initial.v0", "nn.W0", "sim.t_final", "sim.dt", "sim.store_every",
+    "sim.divergence_limit",
+}
+# Convenience keys that scale the configured matrix instead of replacing it.
+SCALE_KEYS = {"gains.K1_scale": "gains.K1", "gains.K2_scale": "gains.K2"}
+
+
+def _parse_value(text: str) -> Any:
+    text = text.strip()
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    if text.lower() in ("true", "false"):
+        return text.lower() == "true"
+    return text
+
+
+def parse_param(spec: str) -> tuple[str, list]:
+    """``"nn.gamma=0.01,0.1"`` -> ("nn.gamma", [0.01, 0.1]); the key is checked against the config."""
+    if "=" not in spec:
+        raise ConfigError(f"--param {spec!r}: expected KEY=V1,V2,... (e.g. nn.gamma=0.01,0.1)")
+    key, values = spec.split("=", 1)
+    key = key.strip()
+    vals = [_parse_value(v) for v in values.split(",") if v.strip()]
+    if not vals:
+        raise ConfigError(f"--param {spec!r}: no values given")
+    if key in SCALE_KEYS:
+        for v in vals:
+            if not isinstance(v, (int, float)) or v <= 0:
+                raise ConfigError(f"--param {key}: scale {v!r} is out of range; valid: a number > 0")
+        return key, vals
+    section, _, name = key.partition(".")
+    defaults = default_config()
+    if section not in defaults or not isinstance(defaults[section], dict) or name not in defaults[section]:
+        raise ConfigError(f"--param {key!r}: unknown configuration key; see `sblf config show`")
+    return key, vals
+
+
+def grid_points(params: list[tuple[str, list]]) -> list[dict]:
+    """Cartesian product, in the order the parameters were given."""
+    keys = [k for k, _ in params]
+    return [dict(zip(keys, combo)) for combo in itertools.product(*[v for _, v in params])]
+
+
+def apply_point(base: dict, point: dict) -> dict:
+    """The user configuration with ``point`` applied (scalars broadcast over 3-vectors)."""
+    cfg = copy.deepcopy(base)
+    defaults = default_config()
+    resolved = resolve(base)[0]
+    for key, value in point.items():
+        if key in SCALE_KEYS:
+            target = SCALE_KEYS[key]
+            section, name = target.split(".")
+            mat = np.asarray(resolved[section][name], dtype=float)
+            if mat.shape == (3,):
+                mat = np.diag(mat)
+            cfg.setdefault(section, {})[name] = (value * mat).tolist()
+            continue
+        section, name = key.split(".", 1)
+        default = defaults[section][name]
+        if isinstance(default, list) and not isinstance(value, list):
+            if isinstance(default[0], list):
+                value = (float(value) * np.eye(3)).tolist()
+            else:
+                value = [value] * len(default)
+        cfg.setdefault(section, {})[name] = value
+    return cfg
+
+
+def point_id(point: dict) -> str:
+    text = json.dumps(point, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def _structure_key(cfg: dict) -> str:
+    flat = {}
+    for section, table in cfg.items():
+        if isinstance(table, dict):
+            for k, v in table.items():
+                if f"{section}.{k}" not in RUNTIME_KEYS:
+                    flat[f"{section}.{k}"] = v
+        else:
+            flat[section] = table
+    return json.dumps(flat, sort_keys=True)
+
+
+# --- worker side ---------------------------------------------------------------------------------
+_WORKER: dict = {}
+
+
+def _worker_init(law: str, variant: str, backend: str) -> None:
+    _WORKER.update({"law": law, "variant": variant, "backend": backend, "loops": {}})
+
+
+def _worker_run(point: dict, base: dict, out_dir: str) -> dict:
+    from .backstepping import param_values
+    from .run import make_backend, prepare, run
+
+    t0 = time.perf_counter()
+    row = {"id": point_id(point), "params": point}
+    try:
+        cfg = apply_point(base, point)
+        config, scenario = resolve(cfg)
+        key = _structure_key(config)
+        cache = _WORKER["loops"]
+        if key not in cache:
+            prep = prepare(cfg, _WORKER["law"], _WORKER["variant"], parametric=True)
+            cache[key] = (prep, make_backend(prep, _WORKER["backend"]))
+        prep0, backend = cache[key]
+        prep = type(prep0)(config, scenario, prep0.law, prep0.variant, prep0.loop)
+        backend.p_value = param_values(scenario)
+        result, record = run(prep, backend=backend, out_dir=os.path.join(out_dir, "points", row["id"]), quiet=True)
+        # the point's own parameters, for resume and for the results table
+        with open(os.path.join(out_dir, "points", row["id"], "point.json"), "w") as fh:
+            json.dump(point, fh, sort_keys=True)
+        row.update(_row_from_run(result.status, result.message, result.metrics, result.wall_s))
+    except ConfigError as exc:
+        row.update({"status": "failed", "message": f"invalid point: {exc}", "wall_s": time.perf_counter() - t0})
+    except Exception as exc:  # one failing point never loses the others
+        row.update({"status": "failed", "message": f"{type(exc).__name__}: {exc}", "wall_s": time.perf_counter() - t0})
+    return row
+
+
+def _row_from_run(status: str, message: str, metrics: dict, wall_s: float) -> dict:
+    return {
+        "status": status,
+        "message": message,
+        "constraint_kept": not metrics["constraint_violated"],
+        "max_ratio": max(metrics["max_ratio"]),
+        "max_ratio_axes": metrics["max_ratio"],
+        "first_crossing_t": metrics["first_violation_t"],
+        "rms_z1_tail": metrics["rms_z1_tail"],
+        "max_abs_tau": metrics["max_abs_tau"],
+        "wall_s": wall_s,
+    }
+
+
+def _finished(out_dir: str, point: dict) -> dict | None:
+    pdir = os.path.join(out_dir, "points", point_id(point))
+    try:
+        with open(os.path.join(pdir, "point.json")) as fh:
+            if json.load(fh) != json.loads(json.dumps(point, sort_keys=True)):
+                return None
+        with open(os.path.join(pdir, "run.json")) as fh:
+            rec = json.load(fh)
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+    row = {"id": point_id(point), "params": point}
+    row.update(_row_from_run(rec["status"], rec["message"], rec["metrics"], rec["wall_s"]))
+    row["resumed"] = True
+    return row
+
+
+def _progress(done: int, total: int, failed: int, start: float, stream=sys.stderr) -> None:
+    width = 30
+    frac = done / total if total else 1.0
+    bar = "#" * int(width * frac) + "." * (width - int(width * frac))
+    elapsed = time.perf_counter() - start
+    eta = elapsed * (1 - frac) / frac if frac > 0 else float("nan")
+    print(f"\r  [{bar}] {done}/{total} points, {failed} failed, {elapsed:6.1f} s elapsed, ~{eta:6.1f} s left",
+          end="" if done < total else "\n", file=stream, flush=True)
+
+
+def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str, out_dir: str,
+              workers: int | None = None, backend: str = "casadi", quiet: bool = False) -> list[dict]:
+    """Run the grid (resuming finished points) and write results.csv / results.json / heatmaps."""
+    points = grid_points(params)
+    for point in points:  # validate every point before any long work
+        resolve(apply_point(base, point))
+    os.makedirs(os.path.join(out_dir, "points"), exist_ok=True)
+    rows: dict[str, dict] = {}
+    todo = []
+    for point in points:
+        done = _finished(out_dir, point)
+        if done is not None:
+            rows[done["id"]] = done
+        else:
+            todo.append(point)
+    workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
+    start = time.perf_counter()
+    failed = sum(1 for r in rows.values() if r["status"] == "failed")
+    if not quiet:
+        print(f"sblf sweep: {len(points)} points ({len(rows)} already done), {workers} workers, backend {backend}",
+              file=sys.stderr)
+    if todo:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, initargs=(law, variant, backend)) as pool:
+            futures = [pool.submit(_worker_run, point, base, out_dir) for point in todo]
+            for fut in as_completed(futures):
+                row = fut.result()
+                rows[row["id"]] = row
+                failed += row["status"] == "failed"
+                if not quiet:
+                    _progress(len(rows), len(points), failed, start)
+    ordered = [rows[point_id(p)] for p in points]
+    _write_results(out_dir, params, ordered, law, variant, base)
+    return ordered
+
+
+def _write_results(out_dir: str, params, rows: list[dict], law: str, variant: str, base: dict) -> None:
+    from .simulate import versions
+
+    keys = [k for k, _ in params]
+    payload = {"law": law, "variant": variant, "params": {k: v for k, v in params}, "base_config": base,
+               "versions": versions(), "points": rows}
+    tmp = os.path.join(out_dir, ".results.json.tmp")
+    with open(tmp, "w") as fh:
+        json.dump(payload, fh, indent=2, default=_json_default)
+        fh.write("\n")
+    os.replace(tmp, os.path.join(out_dir, "results.json"))
+    tmp = os.path.join(out_dir, ".results.csv.tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["id", *keys, "status", "constraint_kept", "max_ratio", "first_crossing_t",
+                    "rms_z1_x", "rms_z1_y", "rms_z1_psi", "max_tau_x", "max_tau_y", "max_tau_psi", "wall_s", "message"])
+        for r in rows:
+            rms = r.get("rms_z1_tail") or [None] * 3
+            tau = r.get("max_abs_tau") or [None] * 3
+            w.writerow([r["id"], *[r["params"][k] for k in keys], r["status"], r.get("constraint_kept"),
+                        r.get("max_ratio"), r.get("first_crossing_t"), *rms, *tau, round(r["wall_s"], 3), r["message"]])
+    os.replace(tmp, os.path.join(out_dir, "results.csv"))
+    if len(keys) >= 1:
+        heatmaps(out_dir, params, rows)
+
+
+def _json_default(obj):
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    raise TypeError(f"cannot serialise {obj!r}")
+
+
+def heatmaps(out_dir: str, params, rows: list[dict]) -> list[str]:
+    """Heatmaps of max ratio, tracking error and control effort over the first two parameters.
+
+    Where more parameters were swept, each cell shows the best value over the others.
+    """
+    from .plots import plt, save_figure
+
+    keys = [k for k, _ in params]
+    xs = params[0][1]
+    ys = params[1][1] if len(params) > 1 else [None]
+    quantities = {
+        "max_ratio": ("max_i |z1_i|/Nb_i", lambda r: r.get("max_ratio")),
+        "rms_z1": ("max_i rms z1_i (last 10%)", lambda r: _maxnone(r.get("rms_z1_tail"))),
+        "max_tau": ("max_i max_t |tau_i|", lambda r: _maxnone(r.get("max_abs_tau"))),
+    }
+    written = []
+    for qname, (label, get) in quantities.items():
+        grid = np.full((len(ys), len(xs)), np.nan)
+        for r in rows:
+            value = get(r) if r["status"] != "failed" else None
+            if value is None or not math.isfinite(value):
+                continue
+            i = ys.index(r["params"][keys[1]]) if len(keys) > 1 else 0
+            j = xs.index(r["params"][keys[0]])
+            grid[i, j] = value if np.isnan(grid[i, j]) else min(grid[i, j], value)
+        fig, ax = plt.subplots(figsize=(1.2 + 0.9 * len(xs), 1.0 + 0.7 * len(ys)), constrained_layout=True)
+        im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+        ax.set_xticks(range(len(xs)), [str(x) for x in xs])
+        ax.set_xlabel(keys[0])
+        if len(keys) > 1:
+            ax.set_yticks(range(len(ys)), [str(y) for y in ys])
+            ax.set_ylabel(keys[1])
+        else:
+            ax.set_yticks([])
+        for i in range(len(ys)):
+            for j in range(len(xs)):
+                text = "fail" if np.isnan(grid[i, j]) else f"{grid[i, j]:.3g}"
+                ax.text(j, i, text, ha="center", va="center", color="w", fontsize=7)
+        fig.colorbar(im, ax=ax, label=label)
+        ax.set_title(label, fontsize=9)
+        written += save_figure(fig, os.path.join(out_dir, f"heatmap_{qname}"))
+    return written
+
+
+def _maxnone(values):
+    if not values:
+        return None
+    vals = [v for v in values if v is not None]
+    return max(vals) if len(vals) == len(values) else None
+
+
+def _cmd_sweep(args) -> int:
+    from .cli import _select_backend
+
+    params = [parse_param(p) for p in args.param]
+    base = load_toml(args.config) if args.config else {}
+    if args.t_final is not None:
+        base.setdefault("sim", {})["t_final"] = args.t_final
+    backend = _select_backend(args.backend, quiet=args.quiet)
+    rows = run_sweep(params, base, args.law, args.variant, args.out, workers=args.workers, backend=backend,
+                     quiet=args.quiet)
+    failed = [r for r in rows if r["status"] == "failed"]
+    if not args.quiet:
+        kept = sum(1 for r in rows if r.get("constraint_kept"))
+        print(f"  {len(rows)} points: {kept} kept the constraints, {len(failed)} failed; wrote {args.out}/results.csv, "
+              f"results.json and heatmap_*.png/svg", file=sys.stderr)
+        for r in failed:
+            print(f"  failed {r['params']}: {r['message']}", file=sys.stderr)
+    return 0
+
+
+def register_cli(sub) -> None:
+    p = sub.add_parser("sweep", help="run a parameter grid on all cores (resumable)")
+    p.add_argument("--param", action="append", required=True, metavar="KEY=V1,V2,...",
+                   help="a configuration key and its values, e.g. nn.gamma=0.01,0.1,1 (repeatable); "
+                        "gains.K1_scale / gains.K2_scale scale the configured matrices")
+    p.add_argument("--law", choices=LAWS, default="sblf-nn")
+    p.add_argument("--variant", choices=VARIANTS, default="printed")
+    p.add_argument("--config", metavar="FILE.toml")
+    p.add_argument("--t-final", type=float, metavar="S")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--backend", choices=("c", "casadi"), default=None)
+    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.set_defaults(func=_cmd_sweep)
