@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .config import LAWS, VARIANTS, ConfigError, default_config, dump_toml, load_toml
+from .config import LAWS, SCENARIOS, VARIANTS, ConfigError, default_config, dump_toml, load_toml, resolve, scenario_overlay
 
 __all__ = ["main", "build_parser"]
 
@@ -19,7 +19,12 @@ class UsageError(Exception):
 
 
 def _user_config(args) -> dict:
-    user = load_toml(args.config) if getattr(args, "config", None) else {}
+    user = scenario_overlay(getattr(args, "scenario", None) or "paper")
+    if getattr(args, "config", None):
+        from .config import _merge
+
+        user = _merge(default_config(), user)
+        user = _merge(user, load_toml(args.config))
     sim = dict(user.get("sim", {}))
     if getattr(args, "t_final", None) is not None:
         sim["t_final"] = args.t_final
@@ -75,7 +80,7 @@ def _select_backend(requested: str | None, quiet: bool) -> str:
 
 
 def _cmd_config_show(args) -> int:
-    sys.stdout.write(dump_toml(default_config()))
+    sys.stdout.write(dump_toml(resolve(scenario_overlay(args.scenario))[0]))
     return 0
 
 
@@ -89,6 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="fixed-step closed-loop simulation")
     sim.add_argument("--law", choices=LAWS, default="sblf-nn")
     sim.add_argument("--variant", choices=VARIANTS, default="printed")
+    sim.add_argument("--scenario", choices=tuple(SCENARIOS), default="paper",
+                     help="named scenario the config file (if any) is applied on top of")
     sim.add_argument("--config", metavar="FILE.toml", help="scenario file (see `sblf config show`)")
     sim.add_argument("--t-final", type=float, metavar="S", help="horizon in s (overrides sim.t_final)")
     sim.add_argument("--dt", type=float, metavar="S", help="fixed step in s (overrides sim.dt)")
@@ -101,6 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     cfg = sub.add_parser("config", help="scenario configuration")
     cfg_sub = cfg.add_subparsers(dest="config_command", required=True)
     show = cfg_sub.add_parser("show", help="print the full default configuration as TOML")
+    show.add_argument("--scenario", choices=tuple(SCENARIOS), default="paper")
     show.set_defaults(func=_cmd_config_show)
 
     for register in _extensions():

@@ -30,6 +30,8 @@ __all__ = [
     "scenario_from_config",
     "LAWS",
     "VARIANTS",
+    "SCENARIOS",
+    "scenario_overlay",
 ]
 
 LAWS = ("sblf-ideal", "sblf-nn", "quad-ideal", "quad-nn")
@@ -109,6 +111,27 @@ def default_config() -> dict[str, Any]:
             "divergence_limit": 1e8,  # |state| beyond this stops the run as diverged
         },
     }
+
+
+# Named scenarios: overlays on default_config(). "_variant" is the law variant the scenario was
+# tuned for (not a configuration key). "paper-tuned" comes from the design study in
+# reports/paper/report.md (sblf sweep over nn.gamma x gains.K2_scale): the smallest change to the
+# paper's parameters under which sblf-nn keeps max |z1_i|/Nb_i <= 0.9 for 100 s with bounded tau.
+SCENARIOS: dict[str, dict] = {
+    "paper": {"_variant": "printed"},
+    "paper-tuned": {
+        "_variant": "printed",
+        "nn": {"gamma": [10.0, 10.0, 10.0]},
+        "gains": {"K2": [[11000.0, 0.0, 0.0], [0.0, 16000.0, 0.0], [0.0, 0.0, 1100.0]]},
+    },
+}
+
+
+def scenario_overlay(name: str) -> dict:
+    """The configuration overlay of a named scenario (see SCENARIOS)."""
+    if name not in SCENARIOS:
+        raise ConfigError(f"unknown scenario {name!r}; valid: {', '.join(SCENARIOS)}")
+    return copy.deepcopy({k: v for k, v in SCENARIOS[name].items() if not k.startswith("_")})
 
 
 _CHOICES = {
