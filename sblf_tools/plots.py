@@ -58,7 +58,8 @@ class SavedRun:
 
     @property
     def title(self) -> str:
-        return f"{self.record['law']} ({self.record['variant']})"
+        name = os.path.basename(os.path.normpath(self.path))
+        return f"{self.record['law']} ({self.record['variant']}), run '{name}'"
 
 
 def load_run(path: str) -> SavedRun:
