@@ -33,6 +33,7 @@ themselves (``casadi.external`` broadcasts scalars and passes NaN through).
 
 from __future__ import annotations
 
+import copy
 import ctypes
 import datetime
 import functools
@@ -1217,7 +1218,10 @@ def build_library(
     path, manifest, built = cache.get_or_build(key, lambda tmp: _build(tmp, sources, cc, cflags))
     cached = _LOADED.get(key)
     if cached is not None and cached.path == path and not built:
-        return cached
+        # already loaded in this process: share the handle (dlopen of the same path returns it anyway)
+        lib = copy.copy(cached)
+        lib.built = False
+        return lib
     lib = CompiledLibrary(path, manifest, built=built)
     _LOADED[key] = lib
     return lib
@@ -1345,7 +1349,7 @@ class CheckedFunction:
         if not finite.all():
             i = int(np.argmin(finite))
             raise ValueError(
-                f"{self.name}: input '{port['name']}'[{i}] = {arr.ravel(order='F')[i]!r} is not finite; "
+                f"{self.name}: input '{port['name']}'[{i}] = {float(arr.ravel(order='F')[i])!r} is not finite; "
                 f"valid: finite numbers (the generated code would propagate it silently)"
             )
         return ca.DM(arr.reshape(rows, cols, order="F"))
@@ -1411,7 +1415,7 @@ class CBackend:
             raise ValueError(f"p_value must have shape ({n_p},) (PARAM_LAYOUT), got {p.shape}")
         if not np.isfinite(p).all():
             i = int(np.argmin(np.isfinite(p)))
-            raise ValueError(f"p_value[{i}] = {p[i]!r} is not finite; valid: finite numbers")
+            raise ValueError(f"p_value[{i}] = {float(p[i])!r} is not finite; valid: finite numbers")
         return p
 
     def advance(self, k0, x0, n, dt, store_every, stop_on_barrier, limit) -> Chunk:
@@ -1424,7 +1428,7 @@ class CBackend:
         finite = np.isfinite(x0)
         if not finite.all():
             i = int(np.argmin(finite))
-            raise ValueError(f"x0 must be finite; non-finite entry {loop.labels[i]} = {x0[i]!r}")
+            raise ValueError(f"x0 must be finite; non-finite entry {loop.labels[i]} = {float(x0[i])!r}")
         k0 = _as_int("k0", k0, 0)
         n = _as_int("n", n, 0)
         store_every = _as_int("store_every", store_every, 1)
@@ -1605,7 +1609,7 @@ def _cmd_cache_clear(args) -> int:
 
 def register_cli(sub) -> None:
     """Add ``sblf codegen`` and ``sblf cache info|clear`` to the ``sblf`` command (cli._extensions)."""
-    from .config import LAWS, VARIANTS
+    from .config import LAWS, SCENARIOS, VARIANTS
 
     p = sub.add_parser(
         "codegen",
@@ -1616,6 +1620,8 @@ def register_cli(sub) -> None:
     )
     p.add_argument("--law", choices=LAWS, default="sblf-nn")
     p.add_argument("--variant", choices=VARIANTS, default="printed")
+    p.add_argument("--scenario", choices=tuple(SCENARIOS), default="paper",
+                   help="named scenario the config file (if any) is applied on top of")
     p.add_argument("--config", metavar="FILE.toml", help="scenario file (see `sblf config show`)")
     p.add_argument("--parametric", action="store_true",
                    help="gains, barrier, NN rates and width as runtime inputs p (one library for a sweep)")
