@@ -80,6 +80,7 @@ __all__ = [
     "default_claims_dir",
     "default_claim_files",
     "select_claims",
+    "preflight",
     "write_json",
     "write_markdown",
     "run_verify",
@@ -1520,7 +1521,7 @@ def _trajectory_notes(claim, worst, refine) -> list:
     if worst is None or not worst["fails"]:
         return []
     info = worst["info"]
-    notes = [f"the solution from the worst initial condition reaches the barrier: {info.get('message', '')}"]
+    notes = [f"the decisive run (first failing; pinned initial conditions first) reaches the barrier: {info.get('message', '')}"]
     ts = [info.get("first_violation_t")] + [r.get("first_violation_t") for r in refine]
     dts = [claim.scenario.dt] + [r["dt_s"] for r in refine]
     notes.append("crossing time vs step: " + ", ".join(f"dt = {d:g} s: t = {t}" for d, t in zip(dts, ts)))
@@ -1543,6 +1544,24 @@ def _one_line(res: ClaimResult) -> str:
     w = res.worst_violation
     ws = "n/a" if w is None else f"{w:.3g}"
     return f"  {c.id:<16s} {c.variant:<9s} {res.verdict:<5s}  worst {ws:>10s}  by {res.decided_by:<24s} {res.seconds:6.2f} s"
+
+
+def preflight(claim, settings: Settings) -> None:
+    """Refuse a claim before the long work: it must compile and its domain must contain points
+    (2**8 main samples, at least one satisfying the assumptions)."""
+    if not isinstance(claim, Claim):
+        return
+    try:
+        f = claim.function()
+    except Exception as exc:  # noqa: BLE001
+        raise ClaimError(f"{claim.label()}: cannot be compiled: {exc}") from None
+    if claim.domain.assume:
+        X = sample_domain(claim.domain.with_(shells=[], pins=[]), settings, log2=8)["main"]
+        ev = claim.evaluate(X, settings.threads)
+        if not (ev["assume"] >= 0).all(axis=0).any():
+            raise ClaimError(f"{claim.label()}: empty domain: none of {X.shape[1]} samples satisfies the domain's "
+                             f"assumptions")
+    del f
 
 
 def verify_claims(claims: Sequence, ctx: Context, log=None) -> list[ClaimResult]:
@@ -1845,10 +1864,7 @@ def run_verify(out_dir, config_file: str | None = None, patterns: str | None = N
     # refuse bad claims before the long work: compile each and check its domain
     for c in selected:
         if isinstance(c, Claim):
-            try:
-                c.function()
-            except Exception as exc:  # noqa: BLE001
-                raise ClaimError(f"{c.label()}: cannot be compiled: {exc}") from None
+            preflight(c, ctx.settings)
     os.makedirs(out_dir, exist_ok=True)
     if log:
         log(f"sblf verify: {len(selected)} claims from {', '.join(str(f) for f in files)}")
