@@ -369,7 +369,9 @@ class Claim:
     lhs, rhs : casadi.SX
         Same shape; after the domain's substitution, functions of the domain variables only.
     scale : casadi.SX, optional
-        Magnitude for the tolerance (same shape or scalar); default ``|lhs| + |rhs|``.
+        Magnitude for the tolerance (same shape or scalar); default ``|lhs| + |rhs|``. Where large terms
+        cancel (Lyapunov derivatives next to a barrier) give the sum of their magnitudes, e.g.
+        :func:`derivative_magnitude` ``+ |rhs|``: otherwise their rounding counts as a violation.
     rtol, atol : float
         A residual is a violation when it exceeds ``atol + rtol * scale``.
     along : Along, optional
