@@ -1,0 +1,453 @@
+"""Benchmark: 1000 RK4 steps of the paper's sblf-nn closed loop (1542 states) at dt = 1e-3, four ways.
+
+(a) ``c``          the compiled C loop: ``CBackend.advance`` (``sblf_rollout`` in the generated library)
+(b) ``casadi_vm``  a Python loop over the CasADi VM step: ``CasadiBackend.advance``
+(c) ``numpy``      an independent numpy RK4 of the same closed loop, vectorised over the RBF nodes
+                   (:class:`NumpyClosedLoop`, written from the paper's equations, not from sblf_tools)
+(d) ``scipy_rk45`` scipy ``solve_ivp`` RK45 on the numpy right-hand side, rtol 1e-8 (atol 1e-10), over
+                   the same 1 s; us_per_step = wall / 1000 (per millisecond simulated)
+
+Each round runs (a)-(d) once, in that order; the medians of ``--rounds`` (>= 5) interleaved rounds
+are reported, so drifts of the machine hit all four alike. The barrier is recorded, not stopped at
+(the printed law crosses the psi barrier at t = 0.875 s): every method takes the same 1000 steps.
+
+Accuracy is measured at t = 0.85 s, before that crossing: past it the printed law's 1/(Nb^2 - z1^2)
+terms are singular and no solution is a meaningful reference. The reference is the C RK4 at
+dt = 1e-4, its own error estimated from dt = 2e-4 by Richardson (|x_2e-4 - x_1e-4| / 15).
+
+Usage::
+
+    python benchmarks/bench_simulate.py [--json FILE] [--rounds N] [--markdown FILE] [--profile]
+
+Writes the Markdown table to benchmarks/RESULTS.md (``--markdown ''`` to skip).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from sblf_tools import codegen
+from sblf_tools.cache import BuildCache
+from sblf_tools.run import prepare
+from sblf_tools.simulate import CasadiBackend
+from sblf_tools.vessel import CYBERSHIP_II, PARAMETER_SETS
+
+HERE = Path(__file__).resolve().parent
+N_STEPS = 1000
+DT = 1e-3
+T_ACC = 0.85  # s, accuracy check time (before the psi barrier crossing at 0.875 s)
+TARGETS = {"casadi_vm": 10.0, "numpy": 6.0}  # required speed-up of C over these
+COLD_TARGET_S, CACHED_TARGET_S, RSS_TARGET_MB = 30.0, 1.0, 500.0
+
+
+# =================================================================================================
+# (c) the closed loop in numpy, written independently of sblf_tools' symbolic code
+# =================================================================================================
+
+
+class NumpyClosedLoop:
+    """x_dot = F(t, x) of law (20)-(21) (sblf-nn, printed) with the vessel (1), in numpy.
+
+    Implemented from the paper: z1 = eta - eta_d (35); alpha1 = J^T [-(Nb^T Nb - z1^T z1) K1 z1 +
+    eta_d_dot] (12); alpha1_dot by the chain rule along eta_dot = J v, differentiated by hand;
+    z2 = v - alpha1; S_k = exp(-|Z - mu_k|^2 / w^2), Z = [eta; v; alpha1; alpha1_dot] (5);
+    tau = -K2 z2 - Lambda^-1 J^T z1 + W^T S - (z2^T)^+ z1^T K1 z1 sum_i Nb_i^2/(Nb_i^2 - z1_i^2) (20)
+    with (z2^T)^+ = z2 / (|z2|^2 + delta); W_j_dot = -gamma_j (S_j z2_j + sigma_j W_j) (21);
+    v_dot = M^-1 (tau - C(v) v - D(v) v) (1) with Cybership II's C, D and M (Skjetne et al. 2005).
+    The 3-DOF part is scalar Python (small); the NN part is vectorised over the nodes.
+    """
+
+    def __init__(self, scenario, centres: np.ndarray):
+        sc = scenario
+        for what, value, want in (
+            ("pinv.mode", sc.pinv_mode, "regularised"),
+            ("disturbance.model", sc.disturbance_model, "none"),
+            ("reference.kind", sc.reference_kind, "paper-eq35"),
+            ("interpretation.eq20_y_denominator", sc.eq20_y_denominator, "y"),
+        ):
+            if value != want:
+                raise ValueError(f"NumpyClosedLoop implements {what} = {want!r} only, got {value!r}")
+        c = CYBERSHIP_II
+        M = PARAMETER_SETS[sc.parameter_set]()
+        self.Minv = np.linalg.inv(M)
+        self.m11, self.m22, self.m23 = M[0, 0], M[1, 1], M[1, 2]
+        self.c = c
+        self.Nb2 = np.asarray(sc.Nb, float) ** 2
+        self.Nb2_sum = float(self.Nb2.sum())
+        self.K1 = np.asarray(sc.K1, float)
+        self.K2 = np.asarray(sc.K2, float)
+        self.delta = float(sc.pinv_delta)
+        self.nodes = tuple(int(n) for n in sc.nodes)
+        l = max(self.nodes)
+        self.mu = np.asarray(centres, float)[:l]
+        self.mu_sq = np.einsum("ij,ij->i", self.mu, self.mu)
+        self.two_mu = 2.0 * self.mu
+        self.inv_w2 = 1.0 / sc.width**2
+        self.equal = len(set(self.nodes)) == 1
+        self.gamma = np.asarray(sc.gamma, float)
+        self.gs = self.gamma * np.asarray(sc.sigma, float)
+        self.splits = np.cumsum((0,) + self.nodes)
+        self.n = 6 + int(sum(self.nodes))
+
+    def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
+        c = self.c
+        ex, ey, psi, u, vv, r = (float(a) for a in x[:6])
+        W = x[6:]
+        cp, sp = math.cos(psi), math.sin(psi)
+        # eq. (35) and its derivatives
+        s05, c05, s11, c11, s1, c1 = (math.sin(0.5 * t), math.cos(0.5 * t), math.sin(1.1 * t), math.cos(1.1 * t),
+                                      math.sin(t), math.cos(t))
+        ed = (0.5 * s05, 10.0 * c11, 0.5 * math.pi * s1)
+        edd = np.array([0.25 * c05, -11.0 * s11, 0.5 * math.pi * c1])
+        eddd = np.array([-0.125 * s05, -12.1 * c11, -0.5 * math.pi * s1])
+        z1 = np.array([ex - ed[0], ey - ed[1], psi - ed[2]])
+        eta_dot = np.array([cp * u - sp * vv, sp * u + cp * vv, r])
+        JT = np.array([[cp, sp, 0.0], [-sp, cp, 0.0], [0.0, 0.0, 1.0]])
+        dJT = np.array([[-sp, cp, 0.0], [-cp, -sp, 0.0], [0.0, 0.0, 0.0]])  # d(J^T)/dpsi
+        # eq. (12) and its exact time derivative
+        fac = self.Nb2_sum - z1 @ z1
+        K1z1 = self.K1 @ z1
+        g = -fac * K1z1 + edd
+        alpha1 = JT @ g
+        z1_dot = eta_dot - edd
+        g_dot = 2.0 * (z1 @ z1_dot) * K1z1 - fac * (self.K1 @ z1_dot) + eddd
+        alpha1_dot = r * (dJT @ g) + JT @ g_dot
+        z2 = np.array([u, vv, r]) - alpha1
+        lam = self.Nb2 - z1 * z1
+        # eq. (5): |Z - mu_k|^2 = |Z|^2 - 2 mu_k.Z + |mu_k|^2, one matrix-vector product
+        Z = np.concatenate([x[:6], alpha1, alpha1_dot])
+        S = np.exp((self.two_mu @ Z - Z @ Z - self.mu_sq) * self.inv_w2)
+        # eqs. (20), (21)
+        if self.equal:
+            W3 = W.reshape(3, -1)
+            nn = W3 @ S
+            W_dot = (-(self.gamma * z2)[:, None] * S[None, :] - self.gs[:, None] * W3).ravel()
+        else:
+            nn = np.array([W[self.splits[j]:self.splits[j + 1]] @ S[: self.nodes[j]] for j in range(3)])
+            W_dot = np.concatenate([
+                -self.gamma[j] * z2[j] * S[: self.nodes[j]] - self.gs[j] * W[self.splits[j]:self.splits[j + 1]]
+                for j in range(3)
+            ])
+        pinv = z2 / (z2 @ z2 + self.delta)
+        tau = -self.K2 @ z2 - (JT @ z1) / lam + nn - pinv * ((z1 @ K1z1) * np.sum(self.Nb2 / lam))
+        # eq. (1): M v_dot = tau - C(v) v - D(v) v (g = 0, d = 0)
+        au, av, ar = abs(u), abs(vv), abs(r)
+        Cv = np.array([(-self.m22 * vv - self.m23 * r) * r, self.m11 * u * r,
+                       (self.m22 * vv + self.m23 * r) * u - self.m11 * u * vv])
+        Dv = np.array([
+            (-c.Xu - c.X_absu_u * au - c.Xuuu * u * u) * u,
+            (-c.Yv - c.Y_absv_v * av - c.Y_absr_v * ar) * vv + (-c.Yr - c.Y_absv_r * av - c.Y_absr_r * ar) * r,
+            (-c.Nv - c.N_absv_v * av - c.N_absr_v * ar) * vv + (-c.Nr - c.N_absv_r * av - c.N_absr_r * ar) * r,
+        ])
+        v_dot = self.Minv @ (tau - Cv - Dv)
+        out = np.empty(self.n)
+        out[:3] = eta_dot
+        out[3:6] = v_dot
+        out[6:] = W_dot
+        return out
+
+    def rk4(self, x: np.ndarray, n: int, dt: float, k0: int = 0) -> np.ndarray:
+        """``n`` RK4 steps with t_k = k dt (the global indexing of sblf_tools.simulate)."""
+        f = self.rhs
+        h = dt
+        for k in range(k0 + 1, k0 + n + 1):
+            t = (k - 1) * dt
+            k1 = f(t, x)
+            k2 = f(t + h / 2, x + h / 2 * k1)
+            k3 = f(t + h / 2, x + h / 2 * k2)
+            k4 = f(t + h, x + h * k3)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return x
+
+
+def check_numpy_rhs(nl: NumpyClosedLoop, loop, x0: np.ndarray, rng, n: int = 20) -> float:
+    """Max norm-wise relative difference of the numpy RHS against the CasADi RHS at perturbed states."""
+    worst = 0.0
+    for _ in range(n):
+        x = x0.copy()
+        x[:6] += rng.normal(0.0, 0.05, 6)
+        x[6:] = rng.normal(0.0, 0.5, x.size - 6)
+        t = float(rng.uniform(0.0, 10.0))
+        a = nl.rhs(t, x)
+        b = np.asarray(loop.rhs(t, x)).ravel()
+        worst = max(worst, float(np.abs(a - b).max() / np.abs(b).max()))
+    return worst
+
+
+# =================================================================================================
+# measurements
+# =================================================================================================
+
+
+def machine_info() -> dict:
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import casadi
+    import scipy
+
+    cc = codegen.find_compiler()
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "casadi": casadi.__version__,
+        "compiler": cc.version if cc else None,
+        "load_average_at_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+    }
+
+
+def cached_start_fresh_process(cache_root: Path) -> dict:
+    """Wall time of a fresh process's cached start: imports, prepare, CBackend (generate, hash, load)."""
+    code = (
+        "import time; t0 = time.perf_counter()\n"
+        "from sblf_tools.run import prepare\nfrom sblf_tools.codegen import CBackend\n"
+        "t1 = time.perf_counter(); be = CBackend(prepare(None, 'sblf-nn', 'printed').loop)\n"
+        "t2 = time.perf_counter(); import json; print(json.dumps({'imports_s': t1 - t0, 'start_s': t2 - t1, "
+        "'built': be.library.built}))\n"
+    )
+    env = {**os.environ, "SBLF_CACHE_DIR": str(cache_root)}
+    t0 = time.perf_counter()
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    wall = time.perf_counter() - t0
+    res = json.loads(out.stdout)
+    res["process_wall_s"] = wall
+    return res
+
+
+def perf_profile(program: Path, x0_file: Path) -> list[tuple[float, str]] | None:
+    """Where the C loop spends its time: ``perf record`` (task-clock) of sblf_sim, 1000 steps x 3."""
+    if shutil.which("perf") is None:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        data = Path(tmp) / "perf.data"
+        cmd = [str(program), "--x0", str(x0_file), "-n", "3000", "--every", "1000", "--no-barrier-stop",
+               "--limit", "1e308", "--quiet", "--out", os.devnull]
+        rec = subprocess.run(["perf", "record", "-q", "-e", "task-clock", "-o", str(data), *cmd],
+                             capture_output=True, text=True)
+        if rec.returncode not in (0, 3):
+            return None
+        rep = subprocess.run(["perf", "report", "-i", str(data), "--stdio", "--sort", "symbol"],
+                             capture_output=True, text=True)
+    rows = []
+    for line in rep.stdout.splitlines():
+        line = line.strip()
+        if not line or line.startswith("#") or "%" not in line:
+            continue
+        pct, _, rest = line.partition("%")
+        try:
+            rows.append((float(pct), rest.split("]", 1)[-1].strip()))
+        except ValueError:
+            continue
+    return rows[:8]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--json", metavar="FILE", help="write the results as JSON")
+    ap.add_argument("--rounds", type=int, default=7, help="interleaved rounds (>= 5; default 7)")
+    ap.add_argument("--markdown", default=str(HERE / "RESULTS.md"), metavar="FILE",
+                    help="Markdown table (default benchmarks/RESULTS.md; '' to skip)")
+    ap.add_argument("--profile", action="store_true", help="perf profile of the C loop (if perf exists)")
+    args = ap.parse_args(argv)
+    if args.rounds < 5:
+        ap.error(f"--rounds = {args.rounds} is out of range; valid: >= 5")
+    if not codegen.compiler_available():
+        print("bench_simulate: no C compiler found (set CC); the C rows need one", file=sys.stderr)
+        return 2
+
+    machine = machine_info()
+    prep = prepare(None, "sblf-nn", "printed")
+    loop, x0 = prep.loop, prep.x0()
+    tmp_cache = Path(tempfile.mkdtemp(prefix="sblf-bench-cache-"))
+    try:
+        # compile: cold (empty cache: generate + compile + load) and cached (same process, fresh graph)
+        t0 = time.perf_counter()
+        c_backend = codegen.CBackend(loop, "rk4", cache=BuildCache(tmp_cache))
+        cold = time.perf_counter() - t0
+        assert c_backend.library.built
+        t0 = time.perf_counter()
+        again = codegen.CBackend(prepare(None, "sblf-nn", "printed").loop, "rk4", cache=BuildCache(tmp_cache))
+        cached = time.perf_counter() - t0
+        assert not again.library.built
+        fresh = cached_start_fresh_process(tmp_cache)
+        manifest = c_backend.library.manifest
+        profile = None
+        if args.profile:
+            x0_file = tmp_cache / "x0.txt"
+            x0_file.write_text("\n".join(repr(float(v)) for v in x0))
+            profile = perf_profile(c_backend.library.program, x0_file)
+
+        vm_backend = CasadiBackend(loop, "rk4")
+        nl = NumpyClosedLoop(prep.scenario, loop.design.rbf.centres)
+        rhs_check = check_numpy_rhs(nl, loop, x0, np.random.default_rng(0))
+        if rhs_check > 1e-12:
+            raise AssertionError(f"numpy RHS differs from the CasADi RHS: relative {rhs_check:.3g} > 1e-12")
+
+        def run_c():
+            return c_backend.advance(0, x0, N_STEPS, DT, 10, False, 1e8).x_last
+
+        def run_vm():
+            return vm_backend.advance(0, x0, N_STEPS, DT, 10, False, 1e8).x_last
+
+        def run_np():
+            return nl.rk4(x0, N_STEPS, DT)
+
+        scipy_info = {}
+
+        def run_scipy():
+            sol = solve_ivp(nl.rhs, (0.0, N_STEPS * DT), x0, method="RK45", rtol=1e-8, atol=1e-10)
+            scipy_info.update(nfev=int(sol.nfev), steps=int(len(sol.t) - 1), status=int(sol.status))
+            return sol.y[:, -1]
+
+        methods = {"c": run_c, "casadi_vm": run_vm, "numpy": run_np, "scipy_rk45": run_scipy}
+        times = {m: [] for m in methods}
+        finals = {}
+        for _ in range(args.rounds):
+            for name, fn in methods.items():
+                t0 = time.perf_counter()
+                finals[name] = fn()
+                times[name].append(time.perf_counter() - t0)
+        us = {m: statistics.median(v) / N_STEPS * 1e6 for m, v in times.items()}
+        spread = {m: [min(v) / N_STEPS * 1e6, max(v) / N_STEPS * 1e6] for m, v in times.items()}
+
+        # accuracy at T_ACC against the C RK4 at dt = 1e-4 (Richardson error estimate from 2e-4)
+        def c_at(dt):
+            n = int(round(T_ACC / dt))
+            return c_backend.advance(0, x0, n, dt, n, False, 1e8).x_last
+
+        ref, ref2 = c_at(1e-4), c_at(2e-4)
+        n_acc = int(round(T_ACC / DT))
+        at = {
+            "c": c_at(DT),
+            "casadi_vm": vm_backend.advance(0, x0, n_acc, DT, n_acc, False, 1e8).x_last,
+            "numpy": nl.rk4(x0, n_acc, DT),
+            "scipy_rk45": solve_ivp(nl.rhs, (0.0, T_ACC), x0, method="RK45", rtol=1e-8, atol=1e-10,
+                                    t_eval=[T_ACC]).y[:, -1],
+        }
+        accuracy = {m: float(np.abs(v - ref).max()) for m, v in at.items()}
+        accuracy["reference_error_estimate"] = float(np.abs(ref2 - ref).max() / 15.0)
+        agreement = {
+            "c_vs_casadi_vm_1000_steps": float(np.abs(finals["c"] - finals["casadi_vm"]).max()),
+            "numpy_vs_c_at_0.85s": float(np.abs(at["numpy"] - at["c"]).max()),
+            "numpy_rhs_vs_casadi_rel": rhs_check,
+        }
+    finally:
+        shutil.rmtree(tmp_cache, ignore_errors=True)
+
+    rss_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    rss_children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+    ratios = {m: us[m] / us["c"] for m in ("casadi_vm", "numpy", "scipy_rk45")}
+    result = {
+        "scenario": "paper sblf-nn (printed), 1542 states, 1000 RK4 steps at dt = 1e-3, barrier recorded not stopped",
+        "us_per_step": us,
+        "us_per_step_min_max": spread,
+        "speedup_of_c": ratios,
+        "targets": {"c_vs_casadi_vm": TARGETS["casadi_vm"], "c_vs_numpy": TARGETS["numpy"], "cold_s": COLD_TARGET_S,
+                    "cached_s": CACHED_TARGET_S, "peak_rss_mb": RSS_TARGET_MB},
+        "compile_s": {"cold": cold, "cached": cached, "cached_fresh_process": fresh},
+        "compile_detail": {"generate_s": manifest["timings"]["generate_s"], "cc_s": manifest["timings"]["compile_s"],
+                           "source_bytes": manifest["sizes"]["source_bytes"],
+                           "source_lines": manifest["sizes"]["source_lines"],
+                           "monitor_instructions": manifest["functions"]["sblf_closed_loop_monitor"]["n_instructions"],
+                           "cflags": manifest["compiler"]["cflags"]},
+        "peak_rss_mb": rss_self,
+        "peak_rss_children_mb": rss_children,
+        "accuracy_at_0.85s_max_abs": accuracy,
+        "agreement": agreement,
+        "scipy_rk45": scipy_info,
+        "rounds": args.rounds,
+        "profile_c": profile,
+        "machine": machine,
+    }
+    print(json.dumps(result, indent=2))
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+    if args.markdown:
+        Path(args.markdown).write_text(markdown(result))
+    return 0
+
+
+def markdown(r: dict) -> str:
+    us, sp, acc = r["us_per_step"], r["us_per_step_min_max"], r["accuracy_at_0.85s_max_abs"]
+    label = {
+        "c": "(a) compiled C loop (`CBackend`, `sblf_rollout`)",
+        "casadi_vm": "(b) Python loop over the CasADi VM step (`CasadiBackend`)",
+        "numpy": "(c) numpy RK4, vectorised over nodes",
+        "scipy_rk45": "(d) scipy `solve_ivp` RK45 on (c)'s RHS, rtol 1e-8",
+    }
+    lines = [
+        "# Simulation benchmark",
+        "",
+        f"Generated by `python benchmarks/bench_simulate.py` (median of {r['rounds']} interleaved rounds). "
+        f"Scenario: {r['scenario']}.",
+        "",
+        "| method | us/step (median) | min - max | C is faster by | max abs state error at t = 0.85 s |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for m in ("c", "casadi_vm", "numpy", "scipy_rk45"):
+        ratio = "1" if m == "c" else f"{r['speedup_of_c'][m]:.1f}x"
+        lines.append(f"| {label[m]} | {us[m]:.1f} | {sp[m][0]:.1f} - {sp[m][1]:.1f} | {ratio} | {acc[m]:.2g} |")
+    cs, cd = r["compile_s"], r["compile_detail"]
+    sc = r["scipy_rk45"]
+    ag = r["agreement"]
+    lines += [
+        "",
+        f"scipy RK45: {sc.get('steps')} adaptive steps, {sc.get('nfev')} RHS evaluations over the 1 s "
+        f"(us/step = wall / 1000). Accuracy reference: C RK4 at dt = 1e-4 (its own error ~{acc['reference_error_estimate']:.1g}). "
+        f"C vs CasADi VM after 1000 steps: max |diff| = {ag['c_vs_casadi_vm_1000_steps']:.3g}; "
+        f"numpy RHS vs CasADi RHS: {ag['numpy_rhs_vs_casadi_rel']:.2g} relative.",
+        "",
+        "| build | seconds | target |",
+        "|---|---:|---:|",
+        f"| cold: generate + compile + load (empty cache) | {cs['cold']:.1f} | <= {r['targets']['cold_s']:g} |",
+        f"| cached start, same process (generate, hash, lookup, load) | {cs['cached']:.2f} | <= {r['targets']['cached_s']:g} |",
+        f"| cached start, fresh process (imports {cs['cached_fresh_process']['imports_s']:.2f} s + prepare + load) "
+        f"| {cs['cached_fresh_process']['imports_s'] + cs['cached_fresh_process']['start_s']:.2f} | |",
+        "",
+        f"Generated C: {cd['source_bytes'] / 1024:.0f} KiB, {cd['source_lines']} lines; the one SX Function "
+        f"(`sblf_closed_loop_monitor`, CSE) has {cd['monitor_instructions']} instructions; code generation "
+        f"{cd['generate_s']:.2f} s, compiler {cd['cc_s']:.1f} s (library and sblf_sim side by side), flags "
+        f"`{' '.join(cd['cflags'])}`.",
+        f"Peak RSS: {r['peak_rss_mb']:.0f} MB (this process), {r['peak_rss_children_mb']:.0f} MB (largest child, "
+        f"the compiler); target <= {r['targets']['peak_rss_mb']:g} MB.",
+        "",
+    ]
+    if r.get("profile_c"):
+        lines += ["C loop profile (`perf record -e task-clock` of `sblf_sim`, 3000 steps):", ""]
+        lines += [f"- {pct:.1f} % {sym}" for pct, sym in r["profile_c"]]
+        lines.append("")
+    m = r["machine"]
+    lines += [
+        f"Machine: {m['cpu']}, {m['cores']} cores, {m['platform']}; Python {m['python']}, numpy {m['numpy']}, "
+        f"scipy {m['scipy']}, CasADi {m['casadi']}, {m['compiler']}; load average at start {m['load_average_at_start']}.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
