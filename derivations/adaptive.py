@@ -21,7 +21,6 @@ Claims:
 from __future__ import annotations
 
 import casadi as ca
-import numpy as np
 
 from sblf_tools.backstepping import pinv_row
 from sblf_tools.verify import (

@@ -29,7 +29,6 @@ Claims files are Python modules that define ``claims(ctx) -> list`` (or a module
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import fnmatch
 import importlib.util
@@ -42,7 +41,7 @@ import traceback
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import casadi as ca
 import numpy as np
@@ -1914,7 +1913,8 @@ def register_cli(subparsers) -> None:
                    help="trajectory-check horizon in s (default %(default)s)")
     p.add_argument("--ic-samples", type=int, default=Settings.ic_samples, metavar="N",
                    help="sampled initial conditions per trajectory claim (default %(default)s)")
-    p.add_argument("--no-trajectory", action="store_true", help="skip the trajectory method")
+    p.add_argument("--no-trajectory", action="store_true",
+                   help="skip the trajectory method of identity/inequality claims (trajectory claims still simulate)")
     p.add_argument("--strict", action="store_true", help="exit 1 when a claim fails")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_verify)
