@@ -15,13 +15,15 @@ Structure (what keeps the C small and fast; measured on the 1542-state NN law, 2
   CSE halves the instructions (33.6k -> 17.6k) with bitwise identical results.
 - Every other Function that needs the closed loop (``sblf_closed_loop_rhs``, ``sblf_tau``,
   ``sblf_w_dot``, the steps) is a small MX Function *calling* the monitor, never a second copy of
-  the graph. A fully inlined SX RK4 step would be ~2 MB of C and >80 s at -O2; the per-Function
-  SX set (rhs, tau, w_dot, outputs, monitor) 3 MB. This file is ~0.45 MB and compiles in ~8 s.
+  the graph. Measured alternatives: a fully inlined SX RK4 step is ~2 MB of C and >80 s at -O2
+  (CASADI-NOTES); one SX Function per named quantity 3.1 MB; simulate.step_function's MX step over
+  the plain SX rhs and monitor 1.3 MB, 12 s. This file: 486 KiB, 19.6k lines, ~8.5 s at -O2.
 - The step loop is C: :data:`ROLLOUT_C` (hand-written, appended to the CasADi output) calls the
   generated ``sblf_<method>_step_k1`` (the step given k1 = f(t, x)) and the monitor, checks the
   stop conditions after every step and stores rows into caller buffers. Re-using the monitor's
   x_dot as the next k1 makes RK4 cost 4 (not 5) graph evaluations per step whenever the monitor's
-  time t + dt equals the next step's k*dt in floating point (2/3 of the steps at dt = 1e-3);
+  time t + dt equals the next step's k*dt in floating point (at dt = 1e-3: 97 % of the first 1000
+  steps, 67 % of 100 s);
   otherwise f(k*dt, x) is evaluated anew. Every evaluation thus sees exactly the arguments the
   CasADi backend uses, and the results are bitwise equal to it.
 
@@ -226,6 +228,17 @@ def _dense_sx(f: ca.Function) -> ca.Function:
     return ca.Function(f.name(), ins, [ca.densify(o) for o in outs], f.name_in(), f.name_out())
 
 
+def _increment(rhs, t, x, k1, h, method: str):
+    """x_next of one step given k1 = rhs(t, x): the operations of simulate.step_function, in its
+    order (so that the results are bitwise equal; tested)."""
+    if method == "rk4":
+        k2 = rhs(t + h / 2, x + h / 2 * k1)
+        k3 = rhs(t + h / 2, x + h / 2 * k2)
+        k4 = rhs(t + h, x + h * k3)
+        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x + h * k1
+
+
 def library_functions(loop: ClosedLoop, method: str = "rk4") -> dict[str, ca.Function]:
     """Every Function generated into the library, in generation order, under its C name.
 
@@ -260,16 +273,13 @@ def library_functions(loop: ClosedLoop, method: str = "rk4") -> dict[str, ca.Fun
     def f(tt, xx):
         return monitor(tt, xx, *pm)
 
-    def increment(k1):
-        # the operations of simulate.step_function, in its order (bitwise equality is tested)
-        if method == "rk4":
-            k2 = f(t + h / 2, x + h / 2 * k1)[0]
-            k3 = f(t + h / 2, x + h / 2 * k2)[0]
-            k4 = f(t + h, x + h * k3)[0]
-            return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        return x + h * k1
+    def rhs(tt, xx):
+        return f(tt, xx)[0]
 
-    x_next = increment(f(t, x)[0])
+    def increment(k1):
+        return _increment(rhs, t, x, k1, h, method)
+
+    x_next = increment(rhs(t, x))
     _, ratio, tau = f(t + h, x_next)
     x_full = ca.vertcat(eta, v, W)
     named = loop.named_functions()
@@ -314,13 +324,29 @@ def library_functions(loop: ClosedLoop, method: str = "rk4") -> dict[str, ca.Fun
 def reference_functions(loop: ClosedLoop, method: str = "rk4") -> dict[str, ca.Function]:
     """For each generated Function, the Python-side CasADi Function it must equal.
 
-    The named Functions of the closed loop, simulate.step_function for the step, and for the
-    library's own composites (monitor, step_k1) the VM evaluation of the same Function.
+    Built from the closed loop's own Functions, never from the library's CSE'd monitor: the named
+    Functions (``ClosedLoop.named_functions``), ``simulate.step_function`` for the step,
+    ``(loop.rhs, loop.monitor)`` for the monitor, and the step given k1 over ``loop.rhs``.
     """
     named = loop.named_functions()
-    lib = library_functions(loop, method)
-    refs = {name: named.get(name, fn) for name, fn in lib.items()}
+    pm, p_names = _p_inputs(loop, mx=True)
+    n = loop.n_states
+    t, h = ca.MX.sym("t"), ca.MX.sym("dt")
+    x, k1 = ca.MX.sym("x", n), ca.MX.sym("k1", n)
+
+    def rhs(tt, xx):
+        return loop.rhs(tt, xx, *pm)
+
+    refs = {name: named[name] for name in library_functions(loop, method) if name in named}
+    refs["sblf_closed_loop_monitor"] = ca.Function(
+        "ref_monitor", [t, x, *pm], [rhs(t, x), *loop.monitor(t, x, *pm)], ["t", "x", *p_names],
+        ["x_dot", "ratio", "tau"],
+    )
     refs[f"sblf_{method}_step"] = step_function(loop, method)
+    refs[f"sblf_{method}_step_k1"] = ca.Function(
+        "ref_step_k1", [t, x, k1, h, *pm], [_increment(rhs, t, x, k1, h, method)], ["t", "x", "k1", "dt", *p_names],
+        ["x_next"],
+    )
     return refs
 
 
