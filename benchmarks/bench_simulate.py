@@ -17,7 +17,7 @@ dt = 1e-4, its own error estimated from dt = 2e-4 by Richardson (|x_2e-4 - x_1e-
 
 Usage::
 
-    python benchmarks/bench_simulate.py [--json FILE] [--rounds N] [--markdown FILE] [--profile]
+    python benchmarks/bench_simulate.py [--json FILE] [--rounds N] [--markdown FILE] [--no-profile]
 
 Writes the Markdown table to benchmarks/RESULTS.md (``--markdown ''`` to skip).
 """
@@ -238,29 +238,29 @@ def cached_start_fresh_process(cache_root: Path) -> dict:
     return res
 
 
-def perf_profile(program: Path, x0_file: Path) -> list[tuple[float, str]] | None:
-    """Where the C loop spends its time: ``perf record`` (task-clock) of sblf_sim, 1000 steps x 3."""
+def perf_profile(program: Path, x0_file: Path, repeats: int = 5) -> list[tuple[float, str]] | None:
+    """Where the C loop spends its time: ``perf record`` (task-clock, 20 kHz) of sblf_sim, 5 x 1000 steps."""
     if shutil.which("perf") is None:
         return None
+    run = (f"{program} --x0 {x0_file} -n {N_STEPS} --dt {DT!r} --every {N_STEPS} --no-barrier-stop --quiet "
+           f"--out {os.devnull}")
     with tempfile.TemporaryDirectory() as tmp:
         data = Path(tmp) / "perf.data"
-        cmd = [str(program), "--x0", str(x0_file), "-n", "3000", "--every", "1000", "--no-barrier-stop",
-               "--limit", "1e308", "--quiet", "--out", os.devnull]
-        rec = subprocess.run(["perf", "record", "-q", "-e", "task-clock", "-o", str(data), *cmd],
-                             capture_output=True, text=True)
-        if rec.returncode not in (0, 3):
+        rec = subprocess.run(["perf", "record", "-q", "-F", "20000", "-e", "task-clock", "-o", str(data), "--", "sh",
+                              "-c", "; ".join([run] * repeats)], capture_output=True, text=True)
+        if rec.returncode != 0:
             return None
         rep = subprocess.run(["perf", "report", "-i", str(data), "--stdio", "--sort", "symbol"],
                              capture_output=True, text=True)
     rows = []
     for line in rep.stdout.splitlines():
         line = line.strip()
-        if not line or line.startswith("#") or "%" not in line:
+        if not line or line.startswith("#") or "%" not in line or "[" not in line:
             continue
         pct, _, rest = line.partition("%")
         try:
-            rows.append((float(pct), rest.split("]", 1)[-1].strip()))
-        except ValueError:
+            rows.append((float(pct), rest.split("]", 1)[1].split()[0]))
+        except (ValueError, IndexError):
             continue
     return rows[:8]
 
@@ -271,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=7, help="interleaved rounds (>= 5; default 7)")
     ap.add_argument("--markdown", default=str(HERE / "RESULTS.md"), metavar="FILE",
                     help="Markdown table (default benchmarks/RESULTS.md; '' to skip)")
-    ap.add_argument("--profile", action="store_true", help="perf profile of the C loop (if perf exists)")
+    ap.add_argument("--no-profile", action="store_true", help="skip the perf profile of the C loop")
     args = ap.parse_args(argv)
     if args.rounds < 5:
         ap.error(f"--rounds = {args.rounds} is out of range; valid: >= 5")
@@ -296,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
         fresh = cached_start_fresh_process(tmp_cache)
         manifest = c_backend.library.manifest
         profile = None
-        if args.profile:
+        if not args.no_profile:
             x0_file = tmp_cache / "x0.txt"
             x0_file.write_text("\n".join(repr(float(v)) for v in x0))
             profile = perf_profile(c_backend.library.program, x0_file)
@@ -417,14 +417,16 @@ def markdown(r: dict) -> str:
     lines += [
         "",
         f"scipy RK45: {sc.get('steps')} adaptive steps, {sc.get('nfev')} RHS evaluations over the 1 s "
-        f"(us/step = wall / 1000). Accuracy reference: C RK4 at dt = 1e-4 (its own error ~{acc['reference_error_estimate']:.1g}). "
+        f"(us/step = wall / 1000). Accuracy reference: C RK4 at dt = 1e-4 "
+        f"(its own error ~{acc['reference_error_estimate']:.1g}). "
         f"C vs CasADi VM after 1000 steps: max |diff| = {ag['c_vs_casadi_vm_1000_steps']:.3g}; "
         f"numpy RHS vs CasADi RHS: {ag['numpy_rhs_vs_casadi_rel']:.2g} relative.",
         "",
         "| build | seconds | target |",
         "|---|---:|---:|",
         f"| cold: generate + compile + load (empty cache) | {cs['cold']:.1f} | <= {r['targets']['cold_s']:g} |",
-        f"| cached start, same process (generate, hash, lookup, load) | {cs['cached']:.2f} | <= {r['targets']['cached_s']:g} |",
+        f"| cached start, same process (generate, hash, lookup, load) | {cs['cached']:.2f} "
+        f"| <= {r['targets']['cached_s']:g} |",
         f"| cached start, fresh process (imports {cs['cached_fresh_process']['imports_s']:.2f} s + prepare + load) "
         f"| {cs['cached_fresh_process']['imports_s'] + cs['cached_fresh_process']['start_s']:.2f} | |",
         "",
@@ -437,16 +439,63 @@ def markdown(r: dict) -> str:
         "",
     ]
     if r.get("profile_c"):
-        lines += ["C loop profile (`perf record -e task-clock` of `sblf_sim`, 3000 steps):", ""]
+        lines += ["C loop profile (`perf record -e task-clock` of `sblf_sim`, 5 x 1000 steps; "
+                  "`sblf_codegen_f0` is the CSE'd SX monitor):", ""]
         lines += [f"- {pct:.1f} % {sym}" for pct, sym in r["profile_c"]]
         lines.append("")
+    lines += closing_note(r)
     m = r["machine"]
     lines += [
         f"Machine: {m['cpu']}, {m['cores']} cores, {m['platform']}; Python {m['python']}, numpy {m['numpy']}, "
-        f"scipy {m['scipy']}, CasADi {m['casadi']}, {m['compiler']}; load average at start {m['load_average_at_start']}.",
+        f"scipy {m['scipy']}, CasADi {m['casadi']}, {m['compiler']}; "
+        f"load average at start {m['load_average_at_start']}.",
         "",
     ]
     return "\n".join(lines)
+
+
+def closing_note(r: dict) -> list[str]:
+    """Targets met or missed, and what limits the C loop, from the measured profile."""
+    t, us, cs = r["targets"], r["speedup_of_c"], r["compile_s"]
+    rows = [
+        ("C vs CasADi VM loop", f">= {t['c_vs_casadi_vm']:g}x", f"{us['casadi_vm']:.1f}x",
+         us["casadi_vm"] >= t["c_vs_casadi_vm"]),
+        ("C vs numpy", f">= {t['c_vs_numpy']:g}x", f"{us['numpy']:.1f}x", us["numpy"] >= t["c_vs_numpy"]),
+        ("cold codegen + compile", f"<= {t['cold_s']:g} s", f"{cs['cold']:.1f} s", cs["cold"] <= t["cold_s"]),
+        ("cached start", f"<= {t['cached_s']:g} s", f"{cs['cached']:.2f} s", cs["cached"] <= t["cached_s"]),
+        ("peak RSS", f"<= {t['peak_rss_mb']:g} MB", f"{r['peak_rss_mb']:.0f} MB", r["peak_rss_mb"] <= t["peak_rss_mb"]),
+    ]
+    lines = ["| target | required | measured | |", "|---|---:|---:|---|"]
+    lines += [f"| {a} | {b} | {c} | {'met' if ok else '**missed**'} |" for a, b, c, ok in rows]
+    lines.append("")
+    k = np.arange(1, N_STEPS + 1)
+    extra = float(np.mean((k - 1) * DT + DT != k * DT))
+    text = (
+        f"What limits the C loop: per RK4 step it evaluates the closed-loop graph {4 + extra:.2f} times (the "
+        f"monitor's x_dot at t + dt is re-used as the next k1 whenever t + dt == k dt in floating point, "
+        f"{100 * (1 - extra):.0f} % of the steps at dt = 1e-3; otherwise re-evaluated so that results stay bitwise "
+        f"equal to the CasADi backend)."
+    )
+    prof = r.get("profile_c")
+    if prof:
+        def share(pred):
+            return sum(p for p, sym in prof if pred(sym))
+
+        mon = share(lambda s: s.startswith("sblf_codegen_f0"))
+        exp = share(lambda s: "exp" in s or s == "@plt")
+        step = share(lambda s: "_step_k1" in s)
+        roll = share(lambda s: s == "sblf_rollout")
+        text += (
+            f" Measured shares: the CSE'd SX graph {mon:.0f} %, glibc exp {exp:.0f} % (512 Gaussian nodes per "
+            f"evaluation, ~{512 * (4 + extra):.0f} calls per step), the MX step's vector loops {step:.0f} %, the "
+            f"rollout's checks {roll:.0f} %. The remaining graph is scalar straight-line code near one instruction "
+            f"per cycle, and exp cannot be vectorised without changing its rounding (libmvec needs -ffast-math), "
+            f"so further speed would need a different, non-bitwise-equal formulation."
+        )
+    missed = [a for a, _, _, ok in rows if not ok]
+    if missed:
+        text += f" Missed on this run: {', '.join(missed)}; the numbers above are what this machine measured."
+    return lines + [text, ""]
 
 
 if __name__ == "__main__":

@@ -868,7 +868,8 @@ int main(int argc, char **argv) {
   if (SBLF_N_P > 0) {
     char *text;
     if (!p_file == !p_values) {
-      fprintf(stderr, "sblf_sim: this library takes %d runtime parameters: give --p FILE or --p-values LIST\n", SBLF_N_P);
+      fprintf(stderr, "sblf_sim: this library takes %d runtime parameters: give --p FILE or --p-values LIST\n",
+              SBLF_N_P);
       return 2;
     }
     text = p_file ? read_file(p_file) : 0;
@@ -918,7 +919,8 @@ int main(int argc, char **argv) {
       fprintf(stderr, "sblf_sim: sblf_rollout failed with code %d at step %lld\n", rc, k);
       return 1;
     }
-    for (r = 0; r < n_stored; ++r) print_row(out, k_buf[r], dt, x_buf + r * SBLF_N_STATES, r_buf + 3 * r, t_buf + 3 * r);
+    for (r = 0; r < n_stored; ++r)
+      print_row(out, k_buf[r], dt, x_buf + r * SBLF_N_STATES, r_buf + 3 * r, t_buf + 3 * r);
     if (n_stored > 0) memcpy(last_ratio, r_buf + 3 * (n_stored - 1), sizeof last_ratio);
     for (i = 0; i < 3; ++i) {
       max_ratio[i] = mr[i] > max_ratio[i] || isnan(mr[i]) ? mr[i] : max_ratio[i];
@@ -943,7 +945,8 @@ int main(int argc, char **argv) {
     fprintf(stderr, "sblf_sim: non-finite state at t = %.6g s (step %lld): state[%d] = %g; run stopped\n",
             (double) k * dt, k, flag_index, x[flag_index]);
   else if (flag == SBLF_FLAG_DIVERGED)
-    fprintf(stderr, "sblf_sim: divergence at t = %.6g s (step %lld): |state[%d]| = %.6g exceeds --limit %g; run stopped\n",
+    fprintf(stderr, "sblf_sim: divergence at t = %.6g s (step %lld): |state[%d]| = %.6g exceeds --limit %g; "
+            "run stopped\n",
             (double) k * dt, k, flag_index, fabs(x[flag_index]), limit);
   if (!quiet) {
     fprintf(stderr, "sblf_sim: %s after %lld %s steps of %g s (t = %.6g s); max |z1_i|/Nb_i = [%.6g, %.6g, %.6g]",
@@ -1031,7 +1034,8 @@ def _port_info(f: ca.Function, out: bool) -> list[dict]:
 
 
 FUNCTION_DOCS = {
-    "sblf_closed_loop_monitor": "closed-loop vector field and monitors (x_dot, |z1|/Nb, tau) at (t, x); one SX graph with CSE",
+    "sblf_closed_loop_monitor": "closed-loop vector field and monitors (x_dot, |z1|/Nb, tau) at (t, x); "
+    "one SX graph with CSE",
     "sblf_closed_loop_rhs": "closed-loop vector field x_dot = F(t, x), x = [eta; v; W_hat]",
     "sblf_alpha1": "virtual control alpha1, eq. (12)",
     "sblf_alpha1_dot": "exact time derivative of alpha1 along eta_dot = J(eta) v",
@@ -1196,8 +1200,10 @@ def _build(tmp: Path, sources: Sources, cc: Compiler, cflags: list[str]) -> dict
             "version": cc.version,
             "family": cc.family,
             "cflags": cflags,
-            "tuning": {f: "gcc -O2 vectorises no loop that needs a runtime alias check; the MX step's vector loops all do"
-                       for f in TUNING_CFLAGS.get(cc.family, ())},
+            "tuning": {
+                f: "gcc -O2 vectorises no loop that needs a runtime alias check; the MX step's vector loops all do"
+                for f in TUNING_CFLAGS.get(cc.family, ())
+            },
             "ldlibs": list(LDLIBS),
             "silenced_warnings": SILENCED_WARNINGS,
         },
@@ -1340,10 +1346,13 @@ class CompiledLibrary:
             )
         integer = int_symbol(f"{LIB_NAME}_casadi_int_size")
         if integer != ctypes.sizeof(ctypes.c_longlong):
-            raise RuntimeError(f"{self.so_path}: casadi_int is {integer} bytes, expected 8 (long long); refusing to load it")
+            raise RuntimeError(
+                f"{self.so_path}: casadi_int is {integer} bytes, expected 8 (long long); refusing to load it"
+            )
         n = int_symbol("sblf_n_states")
         if n != self.manifest["model"]["n_states"]:
-            raise RuntimeError(f"{self.so_path}: {n} states, but its manifest says {self.manifest['model']['n_states']}")
+            want = self.manifest["model"]["n_states"]
+            raise RuntimeError(f"{self.so_path}: {n} states, but its manifest says {want}")
 
     @property
     def n_states(self) -> int:
@@ -1361,7 +1370,8 @@ class CompiledLibrary:
         if name not in self._functions:
             spec = self.manifest["functions"].get(name)
             if spec is None or spec["kind"] != "casadi":
-                raise KeyError(f"{name!r} is not a generated function of {self.so_path}; valid: {', '.join(self.function_names())}")
+                valid = ", ".join(self.function_names())
+                raise KeyError(f"{name!r} is not a generated function of {self.so_path}; valid: {valid}")
             self._functions[name] = CheckedFunction(name, self.so_path, spec)
         return self._functions[name]
 
@@ -1408,7 +1418,8 @@ class CheckedFunction:
 
     def __call__(self, *args):
         if len(args) != len(self.in_names):
-            raise TypeError(f"{self.name} takes {len(self.in_names)} inputs ({', '.join(self.in_names)}), got {len(args)}")
+            ports = ", ".join(self.in_names)
+            raise TypeError(f"{self.name} takes {len(self.in_names)} inputs ({ports}), got {len(args)}")
         dms = [self._check(port, a) for port, a in zip(self.spec["inputs"], args)]
         outs = self.ext.call(dms)
         res = []
@@ -1534,7 +1545,9 @@ def _write_atomic(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-def export(library: CompiledLibrary, out_dir, extra: dict | None = None, data_files: dict[str, str] | None = None) -> Path:
+def export(
+    library: CompiledLibrary, out_dir, extra: dict | None = None, data_files: dict[str, str] | None = None
+) -> Path:
     """Copy a built library's files into ``out_dir`` and write ``out_dir/manifest.json`` last.
 
     ``extra`` is merged into the manifest; ``data_files`` (name -> text) are written alongside
@@ -1577,7 +1590,9 @@ def _cmd_codegen(args) -> int:
         print(f"sblf: error: {exc}", file=sys.stderr)
         return 1
     wall = time.perf_counter() - t0
-    data = {"x0.txt": _numbers_text(prep.x0(), f"initial state of the scenario ({loop.n_states} values: eta, v, W_hat)")}
+    data = {
+        "x0.txt": _numbers_text(prep.x0(), f"initial state of the scenario ({loop.n_states} values: eta, v, W_hat)")
+    }
     if loop.is_parametric:
         data["p.txt"] = _numbers_text(loop.p_value, "runtime parameters p of the scenario (PARAM_LAYOUT order)")
     out = Path(args.out)

@@ -288,7 +288,8 @@ def test_c_backend_is_chunking_independent_and_supports_euler(ideal_prep, cache_
     assert np.array_equal(np.concatenate(parts), whole.x_store)
     ce = codegen.CBackend(loop, "euler", cache=BuildCache(cache_dir))
     assert "sblf_euler_step" in ce.library.function_names()
-    _assert_chunks_equal(ce.advance(0, x0, 300, 1e-3, 7, True, 1e8), CasadiBackend(loop, "euler").advance(0, x0, 300, 1e-3, 7, True, 1e8))
+    vm = CasadiBackend(loop, "euler")
+    _assert_chunks_equal(ce.advance(0, x0, 300, 1e-3, 7, True, 1e8), vm.advance(0, x0, 300, 1e-3, 7, True, 1e8))
 
 
 @pytest.mark.needs_cc
@@ -446,7 +447,8 @@ def test_manifest_describes_functions_compiler_and_versions(ideal_lib, ideal_pre
     flags = m["compiler"]["cflags"]
     for f in ("-std=c99", "-Wall", "-Wextra", "-Werror"):
         assert f in flags
-    assert [f for f in flags if f.startswith("-Wno-")] == list(m["compiler"]["silenced_warnings"]) == ["-Wno-unused-parameter"]
+    silenced = [f for f in flags if f.startswith("-Wno-")]
+    assert silenced == list(m["compiler"]["silenced_warnings"]) == ["-Wno-unused-parameter"]
     assert m["casadi_version"] == ca.__version__ and m["casadi_real"] == "double" and m["compiler"]["version"]
     header = (ideal_lib.path / "sblf_codegen.h").read_text()
     assert "int sblf_rollout(" in header and "#define SBLF_N_STATES 6" in header
