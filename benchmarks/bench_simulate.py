@@ -485,12 +485,17 @@ def closing_note(r: dict) -> list[str]:
         exp = share(lambda s: "exp" in s or s == "@plt")
         step = share(lambda s: "_step_k1" in s)
         roll = share(lambda s: s == "sblf_rollout")
+        n_instr = r["compile_detail"]["monitor_instructions"]
+        per_eval = mon / 100 * r["us_per_step"]["c"] / (4 + extra)
+        per_exp = exp / 100 * r["us_per_step"]["c"] / (512 * (4 + extra)) * 1e3
         text += (
-            f" Measured shares: the CSE'd SX graph {mon:.0f} %, glibc exp {exp:.0f} % (512 Gaussian nodes per "
-            f"evaluation, ~{512 * (4 + extra):.0f} calls per step), the MX step's vector loops {step:.0f} %, the "
-            f"rollout's checks {roll:.0f} %. The remaining graph is scalar straight-line code near one instruction "
-            f"per cycle, and exp cannot be vectorised without changing its rounding (libmvec needs -ffast-math), "
-            f"so further speed would need a different, non-bitwise-equal formulation."
+            f" Measured shares: the CSE'd SX graph {mon:.0f} % ({per_eval:.1f} us per evaluation of its {n_instr} "
+            f"instructions, {per_eval / n_instr * 1e3:.2f} ns each: scalar straight-line code), glibc exp "
+            f"{exp:.0f} % (512 Gaussian nodes per evaluation, ~{512 * (4 + extra):.0f} calls per step, "
+            f"{per_exp:.1f} ns each), the MX step's vector loops {step:.0f} %, the rollout's checks {roll:.0f} %. "
+            f"The VM exposes no cycle counters (perf stat: cycles not supported), so shares are from task-clock "
+            f"sampling. A vector exp (glibc's libmvec) is only used under -ffast-math and rounds differently, so "
+            f"further speed would need a formulation that is no longer bitwise equal to the CasADi backend."
         )
     missed = [a for a, _, _, ok in rows if not ok]
     if missed:
