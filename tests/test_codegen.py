@@ -34,7 +34,9 @@ REL_TOL = 1e-12
 
 def _need_cc():
     if not codegen.compiler_available():
-        pytest.skip("no working C compiler ($CC, else cc, cannot compile a C99 program); compile tests skipped")
+        cc = os.environ.get("CC") or "cc"
+        pytest.skip(f"no working C compiler: {cc!r} (from {'$CC' if os.environ.get('CC') else 'the default'}) cannot "
+                    f"compile a C99 program; set CC or install gcc to run the compile tests")
 
 
 @pytest.fixture(scope="session")
