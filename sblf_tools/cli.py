@@ -48,6 +48,11 @@ def _cmd_simulate(args) -> int:
             f"{sc.n_steps} {sc.method} steps of {sc.dt:g} s, backend {backend}",
             file=sys.stderr,
         )
+        if backend == "c":
+            from .cache import cache_root
+
+            print(f"  loading the compiled library (a first build takes ~10 s; cached in {cache_root()})",
+                  file=sys.stderr)
     result, _ = run(prep, backend=backend, out_dir=args.out, quiet=args.quiet)
     m = result.metrics
     if not args.quiet:

@@ -114,15 +114,16 @@ def default_config() -> dict[str, Any]:
 
 
 # Named scenarios: overlays on default_config(). "_variant" is the law variant the scenario was
-# tuned for (not a configuration key). "paper-tuned" comes from the design study in
-# reports/paper/report.md (sblf sweep over nn.gamma x gains.K2_scale): the smallest change to the
-# paper's parameters under which sblf-nn keeps max |z1_i|/Nb_i <= 0.9 for 100 s with bounded tau.
+# tuned for (not a configuration key). "paper-tuned" is the pick of the design study in
+# reports/paper/report.md (sblf sweep, nn.gamma x gains.K2_scale, 100 s, sblf-nn printed): among the
+# points with max_i |z1_i|/Nb_i <= 0.9, the one with the smallest peak |tau| (report.TUNING_RULE).
 SCENARIOS: dict[str, dict] = {
     "paper": {"_variant": "printed"},
     "paper-tuned": {
         "_variant": "printed",
-        "nn": {"gamma": [10.0, 10.0, 10.0]},
-        "gains": {"K2": [[11000.0, 0.0, 0.0], [0.0, 16000.0, 0.0], [0.0, 0.0, 1100.0]]},
+        "_sweep_point": {"nn.gamma": 10.0, "gains.K2_scale": 3.0},
+        "nn": {"gamma": [10.0, 10.0, 10.0]},  # Gamma_i = 10 I (paper: 0.01 I)
+        "gains": {"K2": [[3300.0, 0.0, 0.0], [0.0, 4800.0, 0.0], [0.0, 0.0, 330.0]]},  # 3 x the paper's K2
     },
 }
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import SCENARIOS, ConfigError, dump_toml, resolve
+from .config import SCENARIOS, ConfigError, dump_toml, resolve, scenario_overlay
 
 __all__ = ["RunSpec", "default_runs", "reproduce", "source_hash", "register_cli", "SWEEP_GRID"]
 
@@ -60,6 +60,17 @@ def default_runs() -> list[RunSpec]:
 SWEEP_GRID = [("nn.gamma", [0.01, 1.0, 10.0]), ("gains.K2_scale", [1.0, 3.0, 10.0])]
 
 
+TUNING_RULE = "max_i |z1_i|/Nb_i <= 0.9 over the 100 s, then the smallest peak max_i max_t |tau_i|"
+
+
+def tuned_pick(rows: list[dict]) -> dict | None:
+    """The sweep point TUNING_RULE selects (None if no point keeps max ratio <= 0.9)."""
+    ok = [r for r in rows if r["status"] == "completed" and r.get("max_ratio") is not None and r["max_ratio"] <= 0.9]
+    if not ok:
+        return None
+    return min(ok, key=lambda r: max(r["max_abs_tau"]))
+
+
 def source_hash(root: Path | None = None) -> str:
     """SHA-256 over the package and derivations sources: what the committed report was generated from."""
     root = root or Path(__file__).resolve().parent.parent
@@ -73,16 +84,12 @@ def source_hash(root: Path | None = None) -> str:
     return h.hexdigest()
 
 
-def _scenario_config(name: str) -> dict:
-    return {k: v for k, v in SCENARIOS[name].items() if not k.startswith("_")}
-
-
 def _run_all(specs: list[RunSpec], out: Path, backend: str, quiet: bool) -> dict:
     from .run import prepare, run
 
     timings = {}
     for spec in specs:
-        cfg = _scenario_config(spec.scenario)
+        cfg = scenario_overlay(spec.scenario)
         cfg.setdefault("sim", {})
         cfg["sim"] = {**cfg["sim"], "store_every": REPORT_STORE_EVERY}
         prep = prepare(cfg, spec.law, spec.variant)
@@ -93,6 +100,42 @@ def _run_all(specs: list[RunSpec], out: Path, backend: str, quiet: bool) -> dict
             print(f"  run {spec.name:24s} {result.status:9s} t_end = {result.arrays['t'][-1]:7.3f} s, "
                   f"max ratio {max(result.metrics['max_ratio']):.3f}, {timings[spec.name]:.1f} s", file=sys.stderr)
     return timings
+
+
+BARRIER_STUDY_DT = (1e-3, 5e-4, 2.5e-4, 1.25e-4)
+
+
+def _barrier_study(out: Path, backend: str) -> list[dict]:
+    """sblf-nn as printed, refined in dt: does the psi crossing converge, and what torque does it take?"""
+    from .run import prepare, run
+
+    rows = []
+    for dt in BARRIER_STUDY_DT:
+        prep = prepare({"sim": {"t_final": 1.0, "dt": dt, "store_every": 1}}, "sblf-nn", "printed")
+        result, _ = run(prep, backend=backend, quiet=True)
+        m = result.metrics
+        ratio = np.abs(result.arrays["z1"]) / prep.scenario.Nb
+        before = ratio[:-1].max(axis=1) if result.status == "barrier" else ratio.max(axis=1)
+        rows.append({
+            "dt": dt,
+            "status": result.status,
+            "first_crossing_t": m["first_violation_t"],
+            "closest_gap_before": float(1.0 - before.max()),
+            "max_abs_tau": m["max_abs_tau"],
+        })
+    _write_json(out / "barrier_study.json", rows)
+    return rows
+
+
+def _barrier_study_table(rows: list[dict]) -> str:
+    if not rows:
+        return ""
+    lines = ["| dt [s] | status | first crossing [s] | closest 1 - \\|z1_i\\|/Nb_i before it | max \\|tau\\| (x, y, psi) |",
+             "|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['dt']:g} | {r['status']} | {_fmt(r['first_crossing_t'], 6)} | {r['closest_gap_before']:.3g} | "
+                     f"{_fmt(r['max_abs_tau'], 3)} |")
+    return "\n".join(lines)
 
 
 def _draw(specs: list[RunSpec], out: Path) -> dict[str, list[str]]:
@@ -114,7 +157,7 @@ def _verification(out: Path, quiet: bool) -> dict | None:
 
     vdir = out / "verification"
     t0 = time.perf_counter()
-    code = cli_main(["verify", "--out", str(vdir)])
+    code = cli_main(["verify", "--out", str(vdir)] + (["--quiet"] if quiet else []))
     if code not in (0, 1) or not (vdir / "verification.json").exists():
         if not quiet:
             print(f"  verification did not produce {vdir / 'verification.json'} (exit {code})", file=sys.stderr)
@@ -138,11 +181,15 @@ def _metrics_json(specs, out: Path, sweep_rows, verification) -> dict:
         runs[spec.name] = {"law": spec.law, "variant": spec.variant, "scenario": spec.scenario,
                            "status": run["status"], "message": run["message"], "metrics": run["metrics"]}
     sweep = [{"params": r["params"], "status": r["status"], "constraint_kept": r.get("constraint_kept"),
-              "max_ratio": r.get("max_ratio"), "first_crossing_t": r.get("first_crossing_t")} for r in sweep_rows]
+              "max_ratio": r.get("max_ratio"), "first_crossing_t": r.get("first_crossing_t"),
+              "max_abs_tau": r.get("max_abs_tau")} for r in sweep_rows]
     ver = None
     if verification is not None:
         ver = [{"id": c["id"], "variant": c["variant"], "verdict": c["verdict"]} for c in verification["claims"]]
-    return {"source_hash": source_hash(), "runs": runs, "sweep": sweep, "verification": ver}
+    pick = tuned_pick(sweep_rows) if sweep_rows else None
+    return {"source_hash": source_hash(), "runs": runs, "sweep": sweep, "verification": ver,
+            "tuned_pick": None if pick is None else pick["params"],
+            "paper_tuned": SCENARIOS["paper-tuned"].get("_sweep_point")}
 
 
 def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool = False,
@@ -158,7 +205,7 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
     out_path.mkdir(parents=True, exist_ok=True)
     specs = default_runs()
     t_all = time.perf_counter()
-    sweep_rows, sweep_wall, verification, timings = [], 0.0, None, {}
+    sweep_rows, sweep_wall, verification, timings, study = [], 0.0, None, {}, []
     if redraw_only:
         missing = [s.name for s in specs if not (out_path / "runs" / s.name / "run.json").exists()]
         if missing:
@@ -169,20 +216,24 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
             sweep_wall = sum(r["wall_s"] for r in sweep_rows)
         if (out_path / "verification" / "verification.json").exists():
             verification = json.loads((out_path / "verification" / "verification.json").read_text())
+        if (out_path / "barrier_study.json").exists():
+            study = json.loads((out_path / "barrier_study.json").read_text())
     else:
         timings = _run_all(specs, out_path, backend, quiet)
+        study = _barrier_study(out_path, backend)
         if with_sweep:
             t0 = time.perf_counter()
             base = {"sim": {"store_every": REPORT_STORE_EVERY}}
             sweep_rows = run_sweep(SWEEP_GRID, base, "sblf-nn", SCENARIOS["paper-tuned"]["_variant"],
-                                   str(out_path / "sweep"), backend=backend, quiet=quiet)
+                                   str(out_path / "sweep"), backend=backend, quiet=quiet, keep_trajectories=False)
             sweep_wall = time.perf_counter() - t0
         verification = _verification(out_path, quiet) if with_verification else None
     figs = _draw(specs, out_path)
     metrics = _metrics_json(specs, out_path, sweep_rows, verification)
+    metrics["barrier_study"] = study
     _write_json(out_path / "metrics.json", metrics)
     text = _report_markdown(specs, out_path, figs, sweep_rows, verification, timings, sweep_wall,
-                            time.perf_counter() - t_all, backend)
+                            time.perf_counter() - t_all, backend, study)
     (out_path / "report.md").write_text(text)
     return out_path
 
@@ -394,11 +445,12 @@ def _sweep_table(rows) -> str:
     return "\n".join(lines)
 
 
-def _report_markdown(specs, out: Path, figs, sweep_rows, verification, timings, sweep_wall, wall_all, backend) -> str:
+def _report_markdown(specs, out: Path, figs, sweep_rows, verification, timings, sweep_wall, wall_all, backend,
+                     study=()) -> str:
     from .simulate import versions
 
-    paper_cfg = resolve(_scenario_config("paper"))[0]
-    tuned_cfg = resolve(_scenario_config("paper-tuned"))[0]
+    paper_cfg = resolve(scenario_overlay("paper"))[0]
+    tuned_cfg = resolve(scenario_overlay("paper-tuned"))[0]
     run0, _ = _load(out, specs[0].name)
     ver_summary, derivation = _verification_sections(verification)
     L = []
@@ -429,6 +481,17 @@ def _report_markdown(specs, out: Path, figs, sweep_rows, verification, timings, 
     L.append("The paper states that the vessel tracks with high precision and that the constraints are never "
              "violated (Figs. 2-3). With the printed parameters:\n")
     L.append(_evidence(out) + "\n")
+    if study:
+        L.append("**Is the crossing a discretisation artefact?** The same run, refined in dt (1 s horizon, every step "
+                 "checked):\n")
+        L.append(_barrier_study_table(study) + "\n")
+        L.append("The crossing time converges as dt shrinks while the torque just before it grows: the exact solution "
+                 "reaches the barrier's neighbourhood at the same instant, and only an unbounded control (the coupling "
+                 "and (z2^T)^dagger terms grow like 1/(Nb_i^2 - z1_i^2)) could hold it inside. The verification's "
+                 "`thm3.2` records the same finding (V2 stays finite up to the crossing, so in exact arithmetic the "
+                 "state would be held within ~1e-35 of the barrier by a torque that no actuator or double-precision "
+                 "implementation delivers). Either way the printed parameters do not give the constraint-keeping, "
+                 "high-precision tracking of Figs. 2-3 with a bounded input.\n")
     for spec in specs:
         if spec.name not in figs:
             continue
@@ -441,8 +504,15 @@ def _report_markdown(specs, out: Path, figs, sweep_rows, verification, timings, 
     if sweep_rows:
         L.append("![max ratio](sweep/heatmap_max_ratio.png) ![rms](sweep/heatmap_rms_z1.png) "
                  "![tau](sweep/heatmap_max_tau.png)\n")
+    pick = tuned_pick(sweep_rows) if sweep_rows else None
+    shipped = SCENARIOS["paper-tuned"].get("_sweep_point")
+    if pick is not None:
+        agree = "is" if pick["params"] == shipped else "is **not**"
+        L.append(f"Selection rule: {TUNING_RULE}. The sweep picks {pick['params']} (max ratio "
+                 f"{pick['max_ratio']:.3g}, peak |tau| {max(pick['max_abs_tau']):.4g}); the shipped `paper-tuned` "
+                 f"scenario {agree} this point.\n")
     L.append("The shipped `paper-tuned` scenario (`sblf simulate --scenario paper-tuned`) changes only:\n")
-    L.append("```toml\n" + dump_toml(_scenario_config("paper-tuned"), comments=False).strip() + "\n```\n")
+    L.append("```toml\n" + dump_toml(scenario_overlay("paper-tuned"), comments=False).strip() + "\n```\n")
     L.append("## Verification of the derivation\n")
     L.append(ver_summary + "\n")
     L.append("## Derivation, step by step\n")

@@ -123,8 +123,8 @@ def _structure_key(cfg: dict) -> str:
 _WORKER: dict = {}
 
 
-def _worker_init(law: str, variant: str, backend: str) -> None:
-    _WORKER.update({"law": law, "variant": variant, "backend": backend, "loops": {}})
+def _worker_init(law: str, variant: str, backend: str, keep_trajectories: bool = True) -> None:
+    _WORKER.update({"law": law, "variant": variant, "backend": backend, "loops": {}, "keep": keep_trajectories})
 
 
 def _worker_run(point: dict, base: dict, out_dir: str) -> dict:
@@ -145,6 +145,8 @@ def _worker_run(point: dict, base: dict, out_dir: str) -> dict:
         prep = type(prep0)(config, scenario, prep0.law, prep0.variant, prep0.loop)
         backend.p_value = param_values(scenario)
         result, record = run(prep, backend=backend, out_dir=os.path.join(out_dir, "points", row["id"]), quiet=True)
+        if not _WORKER.get("keep", True):
+            os.remove(os.path.join(out_dir, "points", row["id"], "trajectory.npz"))
         # the point's own parameters, for resume and for the results table
         with open(os.path.join(out_dir, "points", row["id"], "point.json"), "w") as fh:
             json.dump(point, fh, sort_keys=True)
@@ -197,7 +199,8 @@ def _progress(done: int, total: int, failed: int, start: float, stream=sys.stder
 
 
 def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str, out_dir: str,
-              workers: int | None = None, backend: str = "casadi", quiet: bool = False) -> list[dict]:
+              workers: int | None = None, backend: str = "casadi", quiet: bool = False,
+              keep_trajectories: bool = True) -> list[dict]:
     """Run the grid (resuming finished points) and write results.csv / results.json / heatmaps."""
     points = grid_points(params)
     for point in points:  # validate every point before any long work
@@ -218,7 +221,8 @@ def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str
         print(f"sblf sweep: {len(points)} points ({len(rows)} already done), {workers} workers, backend {backend}",
               file=sys.stderr)
     if todo:
-        with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, initargs=(law, variant, backend)) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
+                                 initargs=(law, variant, backend, keep_trajectories)) as pool:
             futures = [pool.submit(_worker_run, point, base, out_dir) for point in todo]
             for fut in as_completed(futures):
                 row = fut.result()

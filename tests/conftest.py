@@ -13,6 +13,14 @@ def _have_cc() -> bool:
     return shutil.which(os.environ.get("CC", "gcc")) is not None or shutil.which("cc") is not None
 
 
+def pytest_configure(config):
+    # Compiled libraries go to one per-session cache (shared by all tests, never the user's ~/.cache).
+    if "SBLF_CACHE_DIR" not in os.environ:
+        import tempfile
+
+        os.environ["SBLF_CACHE_DIR"] = tempfile.mkdtemp(prefix="sblf-test-cache-")
+
+
 def pytest_collection_modifyitems(config, items):
     if _have_cc():
         return

@@ -1,0 +1,68 @@
+"""The committed reproduction (reports/paper) is current and consistent; report pieces behave."""
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from sblf_tools.config import SCENARIOS
+from sblf_tools.report import source_hash, tuned_pick
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER = ROOT / "reports" / "paper"
+
+
+def test_source_hash_tracks_the_sources(tmp_path):
+    for sub in ("sblf_tools", "derivations"):
+        shutil.copytree(ROOT / sub, tmp_path / sub, ignore=shutil.ignore_patterns("__pycache__"))
+    h0 = source_hash(tmp_path)
+    assert h0 == source_hash(ROOT)
+    with open(tmp_path / "derivations" / "step1.py", "a") as fh:
+        fh.write("\n# edit\n")
+    assert source_hash(tmp_path) != h0
+
+
+def test_tuned_pick_rule():
+    rows = [
+        {"params": {"a": 1}, "status": "completed", "max_ratio": 0.95, "max_abs_tau": [1, 1, 1]},
+        {"params": {"a": 2}, "status": "completed", "max_ratio": 0.5, "max_abs_tau": [9, 1, 1]},
+        {"params": {"a": 3}, "status": "completed", "max_ratio": 0.8, "max_abs_tau": [5, 6, 1]},
+        {"params": {"a": 4}, "status": "barrier", "max_ratio": 1.0, "max_abs_tau": [1, 1, 1]},
+    ]
+    assert tuned_pick(rows)["params"] == {"a": 3}
+    assert tuned_pick(rows[:1]) is None
+
+
+@pytest.fixture(scope="module")
+def committed():
+    path = PAPER / "metrics.json"
+    if not path.exists():
+        pytest.fail("reports/paper/metrics.json is missing: run `sblf reproduce --out reports/paper` and commit it")
+    return json.loads(path.read_text())
+
+
+def test_committed_report_is_current(committed):
+    assert committed["source_hash"] == source_hash(), (
+        "reports/paper was generated from other sources: rerun `sblf reproduce --out reports/paper` and commit it"
+    )
+    assert (PAPER / "report.md").exists()
+
+
+def test_committed_report_is_complete_and_consistent(committed):
+    runs = committed["runs"]
+    assert set(runs) >= {"sblf-nn_printed", "sblf-nn_corrected", "quad-nn_printed", "sblf-ideal_printed",
+                         "paper-tuned_sblf-nn"}
+    for name in runs:
+        run = json.loads((PAPER / "runs" / name / "run.json").read_text())
+        assert run["metrics"] == runs[name]["metrics"]
+        assert (PAPER / "runs" / name / "trajectory.npz").exists()
+    tuned = runs["paper-tuned_sblf-nn"]
+    assert tuned["status"] == "completed" and max(tuned["metrics"]["max_ratio"]) <= 0.9
+    assert committed["tuned_pick"] == SCENARIOS["paper-tuned"]["_sweep_point"] == committed["paper_tuned"]
+    verdicts = {(c["id"], c["variant"]): c["verdict"] for c in committed["verification"]}
+    assert verdicts[("eq13", "printed")] == "fails" and verdicts[("eq13", "corrected")] == "holds"
+    assert verdicts[("eq19", "corrected")] == "holds"
+    text = (PAPER / "report.md").read_text()
+    for fig in ("sblf-nn_printed_z1", "quad-nn_printed_z1", "paper-tuned_sblf-nn_tau"):
+        assert f"figures/{fig}.png" in text and (PAPER / "figures" / f"{fig}.svg").exists()
