@@ -26,7 +26,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from .barrier import quadratic_v1, sblf_gradient_weights, sblf_v1
+from .barrier import quadratic_v1, sblf_v1
 from .config import LAWS, VARIANTS, Scenario
 from .rbf import RBFLayer, build_rbf, gaussian_basis
 from .reference import Reference, paper_reference

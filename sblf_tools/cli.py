@@ -9,9 +9,19 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .config import LAWS, SCENARIOS, VARIANTS, ConfigError, default_config, dump_toml, load_toml, resolve, scenario_overlay
+from .config import (
+    LAWS,
+    SCENARIOS,
+    VARIANTS,
+    ConfigError,
+    default_config,
+    dump_toml,
+    load_toml,
+    resolve,
+    scenario_overlay,
+)
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "add_design_args"]
 
 
 class UsageError(Exception):
@@ -89,6 +99,16 @@ def _cmd_config_show(args) -> int:
     return 0
 
 
+def add_design_args(parser: argparse.ArgumentParser, scenario: bool = True) -> None:
+    """--law, --variant, [--scenario,] --config: how every subcommand names the design it works on."""
+    parser.add_argument("--law", choices=LAWS, default="sblf-nn")
+    parser.add_argument("--variant", choices=VARIANTS, default="printed")
+    if scenario:
+        parser.add_argument("--scenario", choices=tuple(SCENARIOS), default="paper",
+                            help="named scenario the config file (if any) is applied on top of")
+    parser.add_argument("--config", metavar="FILE.toml", help="scenario file (see `sblf config show`)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sblf",
@@ -97,11 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     sim = sub.add_parser("simulate", help="fixed-step closed-loop simulation")
-    sim.add_argument("--law", choices=LAWS, default="sblf-nn")
-    sim.add_argument("--variant", choices=VARIANTS, default="printed")
-    sim.add_argument("--scenario", choices=tuple(SCENARIOS), default="paper",
-                     help="named scenario the config file (if any) is applied on top of")
-    sim.add_argument("--config", metavar="FILE.toml", help="scenario file (see `sblf config show`)")
+    add_design_args(sim)
     sim.add_argument("--t-final", type=float, metavar="S", help="horizon in s (overrides sim.t_final)")
     sim.add_argument("--dt", type=float, metavar="S", help="fixed step in s (overrides sim.dt)")
     sim.add_argument("--backend", choices=("c", "casadi"), default=None,

@@ -1676,7 +1676,7 @@ def _cmd_cache_clear(args) -> int:
 
 def register_cli(sub) -> None:
     """Add ``sblf codegen`` and ``sblf cache info|clear`` to the ``sblf`` command (cli._extensions)."""
-    from .config import LAWS, SCENARIOS, VARIANTS
+    from .cli import add_design_args
 
     p = sub.add_parser(
         "codegen",
@@ -1685,11 +1685,7 @@ def register_cli(sub) -> None:
         "libsblf_codegen.so and the standalone program sblf_sim, write DIR/manifest.json. "
         "Builds are cached (see `sblf cache info`).",
     )
-    p.add_argument("--law", choices=LAWS, default="sblf-nn")
-    p.add_argument("--variant", choices=VARIANTS, default="printed")
-    p.add_argument("--scenario", choices=tuple(SCENARIOS), default="paper",
-                   help="named scenario the config file (if any) is applied on top of")
-    p.add_argument("--config", metavar="FILE.toml", help="scenario file (see `sblf config show`)")
+    add_design_args(p)
     p.add_argument("--parametric", action="store_true",
                    help="gains, barrier, NN rates and width as runtime inputs p (one library for a sweep)")
     p.add_argument("--quiet", action="store_true", help="no summary on stderr")

@@ -82,57 +82,44 @@ def _mark_stop(ax, run: SavedRun) -> None:
         ax.axvline(run.arrays["t"][-1], color="k", lw=0.8, ls=":")
 
 
-def plot_eta(run: SavedRun):
-    """eta (solid) against eta_d (dashed), Figs. 2 and 6."""
-    t, eta, eta_d = run.arrays["t"], run.arrays["eta"], run.arrays["eta_d"]
-    fig, axes = _three_axes(f"eta vs eta_d: {run.title}", "")
+def _plot_components(run: SavedRun, key: str, title: str, ylabel: str, units, reference: str | None = None,
+                     barrier: bool = False):
+    """One panel per axis of the N x 3 array ``key`` (optionally against ``reference`` and the barrier)."""
+    t, y = run.arrays["t"], run.arrays[key]
+    fig, axes = _three_axes(f"{title}: {run.title}", "")
     for i, ax in enumerate(axes):
         st = AXIS_STYLE[i]
-        ax.plot(t, eta[:, i], color=st["color"], lw=1.2, label=r"$\eta$")
-        ax.plot(t, eta_d[:, i], color="k", lw=0.9, ls="--", label=r"$\eta_d$")
-        ax.set_ylabel(f"{st['label']} [{UNITS_POS[i]}]")
+        ax.plot(t, y[:, i], color=st["color"], lw=1.2, label=ylabel)
+        if reference is not None:
+            ax.plot(t, run.arrays[reference][:, i], color="k", lw=0.9, ls="--", label=reference)
+        if barrier:
+            for sign in (1, -1):
+                ax.axhline(sign * run.Nb[i], color="k", ls="--", lw=0.9)
+        ax.set_ylabel(f"{ylabel} {st['label']} [{units[i]}]")
         _mark_stop(ax, run)
-    axes[0].legend(loc="upper right", fontsize=8)
+    if reference is not None:
+        axes[0].legend(loc="upper right", fontsize=8)
     return fig
+
+
+def plot_eta(run: SavedRun):
+    """eta (solid) against eta_d (dashed), Figs. 2 and 6."""
+    return _plot_components(run, "eta", "eta vs eta_d", "eta", UNITS_POS, reference="eta_d")
 
 
 def plot_z1(run: SavedRun):
     """z1 with the barrier lines +-Nb1 (dashed), Figs. 3 and 7."""
-    t, z1 = run.arrays["t"], run.arrays["z1"]
-    Nb = run.Nb
-    fig, axes = _three_axes(f"tracking error z1 and barrier: {run.title}", "")
-    for i, ax in enumerate(axes):
-        st = AXIS_STYLE[i]
-        ax.plot(t, z1[:, i], color=st["color"], lw=1.2)
-        for s in (1, -1):
-            ax.axhline(s * Nb[i], color="k", ls="--", lw=0.9)
-        ax.set_ylabel(f"z1 {st['label']} [{UNITS_POS[i]}]")
-        _mark_stop(ax, run)
-    return fig
+    return _plot_components(run, "z1", "tracking error z1 and barrier", "z1", UNITS_POS, barrier=True)
 
 
 def plot_z2(run: SavedRun):
     """z2 = v - alpha1, Figs. 4 and 8."""
-    t, z2 = run.arrays["t"], run.arrays["z2"]
-    fig, axes = _three_axes(f"z2 = v - alpha1: {run.title}", "")
-    for i, ax in enumerate(axes):
-        st = AXIS_STYLE[i]
-        ax.plot(t, z2[:, i], color=st["color"], lw=1.0)
-        ax.set_ylabel(f"z2 {st['label']} [{UNITS_VEL[i]}]")
-        _mark_stop(ax, run)
-    return fig
+    return _plot_components(run, "z2", "z2 = v - alpha1", "z2", UNITS_VEL)
 
 
 def plot_tau(run: SavedRun):
     """Control input tau, Figs. 5 and 9."""
-    t, tau = run.arrays["t"], run.arrays["tau"]
-    fig, axes = _three_axes(f"control input tau: {run.title}", "")
-    for i, ax in enumerate(axes):
-        st = AXIS_STYLE[i]
-        ax.plot(t, tau[:, i], color=st["color"], lw=1.0)
-        ax.set_ylabel(f"tau {st['label']} [{UNITS_TAU[i]}]")
-        _mark_stop(ax, run)
-    return fig
+    return _plot_components(run, "tau", "control input tau", "tau", UNITS_TAU)
 
 
 def plot_lyapunov(run: SavedRun):
@@ -153,16 +140,7 @@ def plot_lyapunov(run: SavedRun):
 
 def plot_nn_fit(run: SavedRun):
     """The NN output W_hat^T S(Z) against f = Cv + Dv + g - d + M alpha1_dot it should approximate, eq. (22)."""
-    t, nn, f = run.arrays["t"], run.arrays["nn_out"], run.arrays["f_model"]
-    fig, axes = _three_axes(f"NN output vs the function of eq. (22): {run.title}", "")
-    for i, ax in enumerate(axes):
-        st = AXIS_STYLE[i]
-        ax.plot(t, f[:, i], color="k", lw=0.9, label="f (true)")
-        ax.plot(t, nn[:, i], color=st["color"], lw=1.1, label=r"$\hat W^T S(Z)$")
-        ax.set_ylabel(f"{st['label']} [{UNITS_TAU[i]}]")
-        _mark_stop(ax, run)
-    axes[0].legend(loc="upper right", fontsize=8)
-    return fig
+    return _plot_components(run, "nn_out", "NN output vs f of eq. (22)", "W^T S", UNITS_TAU, reference="f_model")
 
 
 FIGURES = {

@@ -303,8 +303,9 @@ def _evidence(out: Path) -> str:
     k = len(t) - 1
     ratio = np.abs(a["z1"]) / Nb
     axis = int(np.argmax(ratio[k]))
-    names = ("x", "y", "psi")
-    eta_d_dot_max = np.abs(np.array([0.25, 11.0, np.pi / 2]))
+    from .reference import paper_reference_closed_form
+
+    eta_d_dot_max = np.abs(paper_reference_closed_form(np.linspace(0.0, 100.0, 100001))[1]).max(axis=1)
     nn_err = np.abs(a["f_model"][: k + 1] - a["nn_out"][: k + 1]).max(axis=0)
     f_max = np.abs(a["f_model"][: k + 1]).max(axis=0)
     nn_max = np.abs(a["nn_out"][: k + 1]).max(axis=0)
@@ -323,10 +324,10 @@ def _evidence(out: Path) -> str:
         f"{_fmt(eta_d_dot_max.tolist(), 3)} (m/s, m/s, rad/s): 11 m/s in y is ~20 times its service speed, and "
         f"quadratic damping Y|v|v = -36.47 kg/m alone then demands ~4.4 kN. "
         + _decomposition(run, a, k - 1, axis),
-        f"- **Why the proof does not prevent it.** The BLF argument needs the NN approximation (6) with a bound "
-        f"eps_bar valid on the whole compact set the state visits and the printed derivation to be right; the "
-        f"verification below shows which printed steps fail, and the closed-loop claims (Theorem 3.2) are "
-        f"checked along this trajectory.",
+        "- **Why the proof does not prevent it.** The BLF argument needs the NN approximation (6) with a bound "
+        "eps_bar valid on the whole compact set the state visits and the printed derivation to be right; the "
+        "verification below shows which printed steps fail, and the closed-loop claims (Theorem 3.2) are "
+        "checked along this trajectory.",
         f"- **Control effort.** max |tau| = {_fmt(run['metrics']['max_abs_tau'], 3)} (N, N, N m) before the crossing.",
     ]
     return "\n".join(lines)

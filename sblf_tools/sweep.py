@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import LAWS, VARIANTS, ConfigError, default_config, load_toml, resolve
+from .config import ConfigError, default_config, resolve
 
 __all__ = ["parse_param", "grid_points", "apply_point", "run_sweep", "register_cli", "RUNTIME_KEYS"]
 
@@ -319,10 +319,10 @@ def _maxnone(values):
 
 
 def _cmd_sweep(args) -> int:
-    from .cli import _select_backend
+    from .cli import _select_backend, _user_config
 
     params = [parse_param(p) for p in args.param]
-    base = load_toml(args.config) if args.config else {}
+    base = _user_config(args)
     if args.t_final is not None:
         base.setdefault("sim", {})["t_final"] = args.t_final
     backend = _select_backend(args.backend, quiet=args.quiet)
@@ -339,13 +339,13 @@ def _cmd_sweep(args) -> int:
 
 
 def register_cli(sub) -> None:
+    from .cli import add_design_args
+
     p = sub.add_parser("sweep", help="run a parameter grid on all cores (resumable)")
     p.add_argument("--param", action="append", required=True, metavar="KEY=V1,V2,...",
                    help="a configuration key and its values, e.g. nn.gamma=0.01,0.1,1 (repeatable); "
                         "gains.K1_scale / gains.K2_scale scale the configured matrices")
-    p.add_argument("--law", choices=LAWS, default="sblf-nn")
-    p.add_argument("--variant", choices=VARIANTS, default="printed")
-    p.add_argument("--config", metavar="FILE.toml")
+    add_design_args(p)
     p.add_argument("--t-final", type=float, metavar="S")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--backend", choices=("c", "casadi"), default=None)

@@ -16,10 +16,10 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from sblf_tools import verify as V
 from sblf_tools.backstepping import pinv_exact
 from sblf_tools.cli import main
 from sblf_tools.config import ConfigError
-from sblf_tools import verify as V
 
 
 @pytest.fixture(scope="module")
