@@ -32,7 +32,7 @@ def test_regularised_pinv_error_bound(rng):
         n2 = z @ z
         # z/(n2 + delta) = z/n2 * n2/(n2 + delta): relative error delta/(n2 + delta), i.e. < 1e-6/|z2|^2
         np.testing.assert_allclose(reg, ex * (n2 / (n2 + delta)), rtol=1e-14)
-        assert np.linalg.norm(ex - reg) <= (delta / n2) * np.linalg.norm(ex) * (1 + 1e-9)
+        assert np.linalg.norm(ex - reg) <= (delta / n2 + 4e-16) * np.linalg.norm(ex)
 
 
 def test_printed_coupling_equals_corrected_only_without_rotation(rng):
