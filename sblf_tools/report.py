@@ -8,10 +8,10 @@ report is written from the saved runs, the sweep table and ``verification/verifi
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import re
+import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import SCENARIOS, ConfigError, dump_toml, resolve, scenario_overlay
+from .simulate import source_hash
 
 __all__ = ["RunSpec", "default_runs", "reproduce", "source_hash", "register_cli", "SWEEP_GRID"]
 
@@ -69,19 +70,6 @@ def tuned_pick(rows: list[dict]) -> dict | None:
     if not ok:
         return None
     return min(ok, key=lambda r: max(r["max_abs_tau"]))
-
-
-def source_hash(root: Path | None = None) -> str:
-    """SHA-256 over the package and derivations sources: what the committed report was generated from."""
-    root = root or Path(__file__).resolve().parent.parent
-    h = hashlib.sha256()
-    files = sorted((root / "sblf_tools").glob("*.py")) + sorted((root / "derivations").glob("*.py"))
-    for path in files:
-        h.update(path.relative_to(root).as_posix().encode())
-        h.update(b"\0")
-        h.update(path.read_bytes().replace(b"\r\n", b"\n"))
-        h.update(b"\0")
-    return h.hexdigest()
 
 
 def _run_all(specs: list[RunSpec], out: Path, backend: str, quiet: bool) -> dict:
@@ -223,6 +211,8 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
         study = _barrier_study(out_path, backend)
         if with_sweep:
             t0 = time.perf_counter()
+            # the main job recomputes the design study (resume is for interrupted sweeps)
+            shutil.rmtree(out_path / "sweep", ignore_errors=True)
             base = {"sim": {"store_every": REPORT_STORE_EVERY}}
             sweep_rows = run_sweep(SWEEP_GRID, base, "sblf-nn", SCENARIOS["paper-tuned"]["_variant"],
                                    str(out_path / "sweep"), backend=backend, quiet=quiet, keep_trajectories=False)

@@ -7,6 +7,7 @@ becomes non-finite, exceeds the divergence limit, or (for barrier laws) |z1_i| >
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import platform
@@ -14,6 +15,7 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable, Protocol
 
 import casadi as ca
@@ -29,6 +31,7 @@ __all__ = [
     "SimulationResult",
     "simulate",
     "versions",
+    "source_hash",
     "write_run",
     "AXES",
 ]
@@ -171,6 +174,19 @@ def _git_commit() -> str | None:
         return None
 
 
+def source_hash(root: Path | None = None) -> str:
+    """SHA-256 over the package and derivations sources (what a result was computed with)."""
+    root = root or Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    files = sorted((root / "sblf_tools").glob("*.py")) + sorted((root / "derivations").glob("*.py"))
+    for path in files:
+        h.update(path.relative_to(root).as_posix().encode())
+        h.update(b"\0")
+        h.update(path.read_bytes().replace(b"\r\n", b"\n"))
+        h.update(b"\0")
+    return h.hexdigest()
+
+
 def versions() -> dict:
     from . import __version__
 
@@ -180,6 +196,7 @@ def versions() -> dict:
         "numpy": np.__version__,
         "sblf_tools": __version__,
         "git_commit": _git_commit(),
+        "source_hash": source_hash(),
         "platform": platform.platform(),
     }
 

@@ -107,6 +107,15 @@ def point_id(point: dict) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
+def _fingerprint(point: dict, base: dict, law: str, variant: str) -> str:
+    """What a finished point was computed from: a resumed sweep reuses it only if all of this matches."""
+    from .simulate import source_hash
+
+    text = json.dumps({"config": resolve(apply_point(base, point))[0], "law": law, "variant": variant,
+                       "source": source_hash()}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def _structure_key(cfg: dict) -> str:
     flat = {}
     for section, table in cfg.items():
@@ -147,9 +156,12 @@ def _worker_run(point: dict, base: dict, out_dir: str) -> dict:
         result, record = run(prep, backend=backend, out_dir=os.path.join(out_dir, "points", row["id"]), quiet=True)
         if not _WORKER.get("keep", True):
             os.remove(os.path.join(out_dir, "points", row["id"], "trajectory.npz"))
-        # the point's own parameters, for resume and for the results table
-        with open(os.path.join(out_dir, "points", row["id"], "point.json"), "w") as fh:
-            json.dump(point, fh, sort_keys=True)
+        # the point's parameters and fingerprint, for resume (written last: its presence marks "finished")
+        tmp = os.path.join(out_dir, "points", row["id"], ".point.json.tmp")
+        with open(tmp, "w") as fh:
+            json.dump({"params": point, "fingerprint": _fingerprint(point, base, prep.law, prep.variant)}, fh,
+                      sort_keys=True)
+        os.replace(tmp, os.path.join(out_dir, "points", row["id"], "point.json"))
         row.update(_row_from_run(result.status, result.message, result.metrics, result.wall_s))
     except ConfigError as exc:
         row.update({"status": "failed", "message": f"invalid point: {exc}", "wall_s": time.perf_counter() - t0})
@@ -172,11 +184,12 @@ def _row_from_run(status: str, message: str, metrics: dict, wall_s: float) -> di
     }
 
 
-def _finished(out_dir: str, point: dict) -> dict | None:
+def _finished(out_dir: str, point: dict, fingerprint: str) -> dict | None:
+    """The saved row of a point computed from exactly this configuration, law, variant and code, or None."""
     pdir = os.path.join(out_dir, "points", point_id(point))
     try:
         with open(os.path.join(pdir, "point.json")) as fh:
-            if json.load(fh) != json.loads(json.dumps(point, sort_keys=True)):
+            if json.load(fh).get("fingerprint") != fingerprint:
                 return None
         with open(os.path.join(pdir, "run.json")) as fh:
             rec = json.load(fh)
@@ -209,7 +222,7 @@ def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str
     rows: dict[str, dict] = {}
     todo = []
     for point in points:
-        done = _finished(out_dir, point)
+        done = _finished(out_dir, point, _fingerprint(point, base, law, variant))
         if done is not None:
             rows[done["id"]] = done
         else:

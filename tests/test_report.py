@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 
 from sblf_tools.config import SCENARIOS
-from sblf_tools.report import source_hash, tuned_pick
+from sblf_tools.report import tuned_pick
+from sblf_tools.simulate import source_hash
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "reports" / "paper"

@@ -58,6 +58,13 @@ def test_sweep_matches_direct_runs_and_resumes(tmp_path):
     resumed = {r["id"]: r.get("resumed", False) for r in rows2}
     assert resumed[keep] and not resumed[lost]
     assert [r["max_ratio"] for r in rows2] == [r["max_ratio"] for r in rows]
+    # a different base configuration (or law, variant, code) never reuses the saved points
+    rows3 = run_sweep(params, {"sim": {"t_final": 0.2}}, "sblf-nn", "printed", str(out), workers=1,
+                      backend="casadi", quiet=True)
+    assert not any(r.get("resumed") for r in rows3)
+    rows4 = run_sweep(params, {"sim": {"t_final": 0.2}}, "sblf-nn", "corrected", str(out), workers=1,
+                      backend="casadi", quiet=True)
+    assert not any(r.get("resumed") for r in rows4)
 
 
 def test_failing_point_is_recorded_with_reason(tmp_path):
