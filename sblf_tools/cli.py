@@ -66,15 +66,22 @@ def _cmd_simulate(args) -> int:
     result, _ = run(prep, backend=backend, out_dir=args.out, quiet=args.quiet)
     m = result.metrics
     if not args.quiet:
+        z1_end = result.arrays["z1"][-1]
+        first = m["first_violation_t"]
         print(
-            f"{result.status}: {result.message}\n"
-            f"  max |z1_i|/Nb_i = {[round(r, 4) for r in m['max_ratio']]}, constraint violated: "
-            f"{m['constraint_violated']} (first at t = {m['first_violation_t']}), "
-            f"rms z1 (last 10%) = {m['rms_z1_tail']}, wall {result.wall_s:.2f} s\n"
+            f"{result.message}\n"
+            f"  z1(t_end) = {_vec(z1_end)}; max_t |z1_i|/Nb_i = {_vec(m['max_ratio'])} (x, y, psi); "
+            f"constraint {'violated first at t = %.6g s' % first if first is not None else 'kept'}\n"
+            f"  rms z1 over the last 10% = {_vec(m['rms_z1_tail'])}; max |tau| = {_vec(m['max_abs_tau'])}; "
+            f"wall {result.wall_s:.2f} s\n"
             f"  wrote {args.out}/trajectory.npz and {args.out}/run.json",
             file=sys.stderr,
         )
     return 0 if result.status == "completed" else 3
+
+
+def _vec(values) -> str:
+    return "[" + ", ".join("-" if v is None else f"{v:.4g}" for v in values) + "]"
 
 
 def _select_backend(requested: str | None, quiet: bool) -> str:

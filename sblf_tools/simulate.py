@@ -218,7 +218,7 @@ def _stop_message(flag: int, index: int, t: float, loop: ClosedLoop, x: np.ndarr
             f"divergence at t = {t:.6g} s: |{label}| = {abs(x[index]):.6g} exceeds sim.divergence_limit; "
             f"run stopped (partial trajectory kept)"
         )
-    return "completed"
+    return f"completed: all steps to t = {t:.6g} s taken"
 
 
 def simulate(

@@ -78,3 +78,22 @@ def test_two_identical_runs_are_bit_identical(tmp_path):
     assert set(outs[0].files) == set(outs[1].files)
     for name in outs[0].files:
         assert np.array_equal(outs[0][name], outs[1][name], equal_nan=True), name
+
+
+def test_ideal_law_tracks_a_user_reference_on_a_user_vessel():
+    import casadi as ca
+
+    import sblf_tools as sb
+
+    prep = prepare({"sim": {"t_final": 5.0}}, "sblf-ideal", "printed")
+    vessel = sb.custom_vessel(np.diag([30.0, 40.0, 3.0]), C=lambda v: ca.SX.zeros(3, 3),
+                              D=lambda v: ca.diag(ca.vertcat(2.0, 3.0, 1.0) + ca.fabs(v)))
+    t = vessel.t
+    ref = sb.reference_from_expr(t, ca.vertcat(0.1 * ca.sin(t), 10.0 * ca.cos(0.3 * t), 0.2 * t))
+    loop = sb.build_closed_loop(sb.build_design(prep.scenario, "sblf-ideal", "printed", vessel=vessel, reference=ref))
+    x0 = loop.initial_state([0.05, 9.7, 0.1], [0.0, 0.0, 0.0])
+    result = sb.simulate(loop, x0, 1e-3, 20000, sb.CasadiBackend(loop), store_every=100)
+    assert result.status == "completed"
+    z1 = result.arrays["z1"]
+    assert np.abs(z1[0]).max() > 0.05 and np.abs(z1[-1]).max() < 1e-3 * np.abs(z1[0]).max()
+    np.testing.assert_allclose(result.arrays["eta_d"][-1], [0.1 * np.sin(20.0), 10 * np.cos(6.0), 4.0], rtol=1e-12)
