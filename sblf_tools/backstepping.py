@@ -26,7 +26,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from .barrier import quadratic_v1, sblf_v1
+from .barrier import barrier_gap, quadratic_v1, sblf_v1
 from .config import LAWS, VARIANTS, Scenario
 from .rbf import RBFLayer, build_rbf, gaussian_basis
 from .reference import Reference, paper_reference
@@ -87,7 +87,7 @@ def alpha1_expr(law: str, variant: str, J, z1, eta_d_dot, K1, Nb) -> ca.SX:
         return J.T @ (-factor * (K1 @ z1) + eta_d_dot)
     # corrected: per-axis factor Lambda = diag(Nb_i^2 - z1_i^2), so that (13) holds with
     # V1_dot = -z1^T K1 z1 + z1^T Lambda^-1 J z2.
-    lam = Nb**2 - z1**2
+    lam = barrier_gap(z1, Nb)
     return J.T @ (-lam * (K1 @ z1) + eta_d_dot)
 
 
@@ -104,7 +104,7 @@ def coupling_expr(law: str, variant: str, J, z1, Nb) -> ca.SX:
     """The term of (18)/(20) that cancels the z1-z2 coupling of (13) (enters tau with a minus sign)."""
     if law.startswith("quad"):
         return J.T @ z1
-    lam = Nb**2 - z1**2
+    lam = barrier_gap(z1, Nb)
     if variant == "printed":
         # eq. (18): sum_i I_i J^T z1 / (Nb_i^2 - z1_i^2) = Lambda^-1 J^T z1
         return (J.T @ z1) / lam
@@ -305,7 +305,7 @@ def build_design(
         if law.startswith("sblf"):
             # eq. (20): - sum_i Nb_i^2 (z2^T)^dagger z1^T K1 z1 / (Nb_i^2 - z1_i^2)
             z1Kz1 = ca.dot(z1, K1 @ z1)
-            den = Nb**2 - z1**2
+            den = barrier_gap(z1, Nb)
             if interpretation.eq20_y_denominator == "psi":
                 den = ca.vertcat(den[0], Nb[2] ** 2 - z1[1] ** 2, den[2])
             tau = tau - pinv * z1Kz1 * ca.sum1(Nb**2 / den)

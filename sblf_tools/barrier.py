@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-__all__ = ["sblf_scalar", "ablf_scalar", "sblf_v1", "quadratic_v1", "sblf_gradient_weights"]
+__all__ = ["sblf_scalar", "ablf_scalar", "sblf_v1", "quadratic_v1", "barrier_gap"]
 
 
 def sblf_scalar(x, Nb):
@@ -31,9 +31,9 @@ def sblf_v1(z1, Nb):
     return 0.5 * ca.sum1(sblf_scalar(z1, Nb))
 
 
-def sblf_gradient_weights(z1, Nb):
-    """dV1/dz1_i / z1_i = 1 / (Nb_i^2 - z1_i^2): the per-axis weights of eq. (10)."""
-    return 1.0 / (Nb**2 - z1**2)
+def barrier_gap(z1, Nb):
+    """Nb_i^2 - z1_i^2: the per-axis denominators of eqs. (10)-(20) (dV1/dz1_i = z1_i / gap_i)."""
+    return Nb**2 - z1**2
 
 
 def quadratic_v1(z1):
