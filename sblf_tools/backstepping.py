@@ -11,6 +11,9 @@ Variants
 --------
 ``printed``   the equations as printed. Where the print is an evident typo we follow the evident
               intent and make the literal reading selectable (see ``Interpretation``).
+``minimal``   the smallest change that makes the printed design consistent: the printed alpha1
+              (12) (stabilising for diagonal K1, with V1_dot <= -z1^T K1 z1 + coupling) and the
+              coupling term J^T Lambda^-1 z1 of the corrected variant in (18)/(20).
 ``corrected`` the laws that make the printed Lyapunov identities true (see derivations/):
               alpha1 (12) with the per-axis factor Lambda = diag(Nb_i^2 - z1_i^2) instead of the
               scalar Nb^T Nb - z1^T z1, and the coupling term of (18)/(20) as J^T Lambda^-1 z1
@@ -81,7 +84,7 @@ def alpha1_expr(law: str, variant: str, J, z1, eta_d_dot, K1, Nb) -> ca.SX:
     """Virtual control alpha1, eq. (12), per law and variant."""
     if law.startswith("quad"):
         return J.T @ (-K1 @ z1 + eta_d_dot)
-    if variant == "printed":
+    if variant in ("printed", "minimal"):
         # eq. (12): alpha1 = J^T [-(Nb^T Nb - z1^T z1) K1 z1 + eta_d_dot]
         factor = ca.dot(Nb, Nb) - ca.dot(z1, z1)
         return J.T @ (-factor * (K1 @ z1) + eta_d_dot)
@@ -148,6 +151,7 @@ class Design:
     p_value: np.ndarray  # the scenario's numbers for p
     Nb_expr: ca.SX  # Nb as it enters the expressions (from p, or numbers)
     extras: dict = field(default_factory=dict)
+    tau_max: np.ndarray | None = None  # actuator limit applied by the closed loop (None: no limit)
 
     @property
     def is_parametric(self) -> bool:
@@ -312,6 +316,8 @@ def build_design(
         # eq. (21): W_hat_i_dot = -Gamma_i (S_i(Z) z2_i + varsigma_i W_hat_i), Gamma_i = gamma_i I
         gamma, sigma = prm["gamma"], prm["sigma"]
         W_dot = ca.vertcat(*[-gamma[j] * (S_j[j] * z2[j] + sigma[j] * blocks[j]) for j in range(3)])
+        if not scenario.nn_adapt:  # nn.adapt = false: the network is frozen at W0 (no-NN baseline)
+            W_dot = ca.SX.zeros(W_dot.shape)
     design = Design(
         law=law,
         variant=variant,
@@ -343,5 +349,6 @@ def build_design(
         p_value=param_values(scenario),
         Nb_expr=Nb,
         extras={"coupling": coupling},
+        tau_max=None if scenario.tau_max is None else np.asarray(scenario.tau_max, dtype=float),
     )
     return design if parametric else design.numeric()

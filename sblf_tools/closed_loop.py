@@ -13,10 +13,11 @@ import numpy as np
 
 from .backstepping import Design
 
-__all__ = ["ClosedLoop", "build_closed_loop", "OUTPUT_NAMES", "state_labels"]
+__all__ = ["ClosedLoop", "build_closed_loop", "saturate", "OUTPUT_NAMES", "state_labels"]
 
 # Per-sample outputs stored in trajectory.npz (all 3-vectors except V1, V2).
-OUTPUT_NAMES = ("eta_d", "z1", "z2", "alpha1", "alpha1_dot", "tau", "V1", "V2", "nn_out", "f_model")
+# ``tau`` is what the law commands, ``tau_applied`` what reaches the plant (saturated, [actuator]).
+OUTPUT_NAMES = ("eta_d", "z1", "z2", "alpha1", "alpha1_dot", "tau", "V1", "V2", "nn_out", "f_model", "tau_applied")
 
 
 def state_labels(n_weights_per_axis: tuple[int, ...] = ()) -> list[str]:
@@ -32,6 +33,7 @@ class ClosedLoop:
     design: Design
     x: ca.SX
     x_dot: ca.SX
+    tau_applied: ca.SX  # sat(tau) under the actuator limit, tau itself without one
 
     @property
     def n_states(self) -> int:
@@ -62,7 +64,8 @@ class ClosedLoop:
     @cached_property
     def outputs(self) -> ca.Function:
         d = self.design
-        exprs = [d.reference.eta_d, d.z1, d.z2, d.alpha1, d.alpha1_dot, d.tau, d.V1, d.V2, d.nn_out, d.f_model]
+        exprs = [d.reference.eta_d, d.z1, d.z2, d.alpha1, d.alpha1_dot, d.tau, d.V1, d.V2, d.nn_out, d.f_model,
+                 self.tau_applied]
         return self.function("sblf_outputs", [d.t, self.x], exprs, ["t", "x"], list(OUTPUT_NAMES))
 
     @cached_property
@@ -109,9 +112,22 @@ class ClosedLoop:
         return np.concatenate([np.asarray(eta0, float), np.asarray(v0, float), np.full(n_w, float(W0))])
 
 
+def saturate(tau: ca.SX, tau_max: np.ndarray | None) -> ca.SX:
+    """Per-axis actuator saturation min(max(tau_i, -tau_max_i), tau_max_i); ``tau`` itself for no limit."""
+    if tau_max is None:
+        return tau
+    limit = ca.DM(np.asarray(tau_max, dtype=float).reshape(3, 1))
+    return ca.fmin(ca.fmax(tau, -limit), limit)
+
+
 def build_closed_loop(design: Design) -> ClosedLoop:
-    """x = [eta; v; W_hat], x_dot = [J v; M^-1 (tau + d - C v - D v - g); W_hat_dot] under ``design``."""
+    """x = [eta; v; W_hat], x_dot = [J v; M^-1 (sat(tau) + d - C v - D v - g); W_hat_dot] under ``design``.
+
+    The plant sees the saturated torque (``design.tau_max``); the adaptation law (21) and the monitors
+    see the commanded one, as an implementation that clips at the actuator would.
+    """
     vessel = design.vessel
     x = ca.vertcat(design.eta, design.v, design.W)
-    x_dot = ca.vertcat(vessel.eta_dot(), vessel.v_dot(design.tau), design.W_dot)
-    return ClosedLoop(design, x, x_dot)
+    tau_applied = saturate(design.tau, design.tau_max)
+    x_dot = ca.vertcat(vessel.eta_dot(), vessel.v_dot(tau_applied), design.W_dot)
+    return ClosedLoop(design, x, x_dot, tau_applied)

@@ -86,7 +86,7 @@ log = logging.getLogger(__name__)
 LIB_NAME = "sblf_codegen"  # sblf_codegen.c/.h; CasADi prefixes its helper symbols with "sblf_codegen_"
 SIM_NAME = "sblf_sim"
 SO_NAME = f"lib{LIB_NAME}.so"
-KEY_SCHEMA = "sblf_tools.codegen/1"  # bump when the build procedure changes in a way the texts do not show
+KEY_SCHEMA = "sblf_tools.codegen/2"  # bump when the build procedure changes in a way the texts do not show
 
 # -std=c99 -pedantic: the code must be portable C99 (what a user copies onto a target).
 # -ffp-contract=off: no fused multiply-add, so the C rounds exactly as the CasADi VM does (gcc in
@@ -384,8 +384,8 @@ int sblf_rollout(const casadi_real *x0, const casadi_real *p, long long k0, long
                  long long capacity, long long *k_store, casadi_real *x_store,
                  casadi_real *ratio_store, casadi_real *tau_store, long long *n_stored,
                  casadi_real *x_last, long long *k_last, casadi_real *max_ratio,
-                 casadi_real *max_abs_tau, long long *first_violation_k, int *flag,
-                 int *flag_index);
+                 long long *max_ratio_k, casadi_real *max_abs_tau, long long *first_violation_k,
+                 int *flag, int *flag_index);
 """
 )
 
@@ -407,6 +407,7 @@ ROLLOUT_C = Template(
  *    else, if stop_on_barrier, has some ratio >= 1 (SBLF_FLAG_BARRIER, axis of the largest ratio);
  *  - max_ratio, max_abs_tau (numpy.maximum semantics: a NaN propagates) and first_violation_k
  *    (first step with a ratio >= 1, -1 if none) cover every step with a finite state within limit;
+ *    max_ratio_k[j] is the first step at which max_ratio[j] was attained (-1 if no step was);
  *  - rows with k % store_every == 0, and the stopping row, go to k_store and x_store (row-major,
  *    SBLF_N_STATES per row), and to ratio_store / tau_store (3 per row) unless these are NULL.
  * The outputs are valid when SBLF_OK is returned. Thread-safe: all work memory is per call.
@@ -539,16 +540,16 @@ int sblf_rollout(const casadi_real *x0, const casadi_real *p, long long k0, long
                  long long capacity, long long *k_store, casadi_real *x_store,
                  casadi_real *ratio_store, casadi_real *tau_store, long long *n_stored,
                  casadi_real *x_last, long long *k_last, casadi_real *max_ratio,
-                 casadi_real *max_abs_tau, long long *first_violation_k, int *flag,
-                 int *flag_index) {
+                 long long *max_ratio_k, casadi_real *max_abs_tau, long long *first_violation_k,
+                 int *flag, int *flag_index) {
   sblf_workspace ws;
   casadi_real *block, *x, *xn, *k1, *k1n, *swap;
   casadi_real ratio[3], tau[3];
   long long k, k_done = k0, stored = 0, first = -1;
   int have_k1 = 0, rc = SBLF_OK, stop = SBLF_FLAG_OK, index = -1, i, j;
 
-  if (!x0 || !n_stored || !x_last || !k_last || !max_ratio || !max_abs_tau || !first_violation_k || !flag
-      || !flag_index || (SBLF_N_P > 0 && !p))
+  if (!x0 || !n_stored || !x_last || !k_last || !max_ratio || !max_ratio_k || !max_abs_tau || !first_violation_k
+      || !flag || !flag_index || (SBLF_N_P > 0 && !p))
     return SBLF_ERR_ARGS;
   if (k0 < 0 || n_steps < 0 || store_every < 1 || capacity < 0 || !(dt > 0) || !isfinite(dt) || !(limit > 0))
     return SBLF_ERR_ARGS;
@@ -567,6 +568,7 @@ int sblf_rollout(const casadi_real *x0, const casadi_real *p, long long k0, long
   memcpy(x, x0, sizeof(casadi_real) * (size_t) SBLF_N_STATES);
   for (j = 0; j < 3; ++j) {
     max_ratio[j] = 0.0;
+    max_ratio_k[j] = -1;
     max_abs_tau[j] = 0.0;
   }
 
@@ -604,6 +606,7 @@ int sblf_rollout(const casadi_real *x0, const casadi_real *p, long long k0, long
       } else {
         int hit = 0;
         for (j = 0; j < 3; ++j) {
+          if (max_ratio_k[j] < 0 || ratio[j] > max_ratio[j]) max_ratio_k[j] = k;
           max_ratio[j] = sblf_np_maximum(max_ratio[j], ratio[j]);
           max_abs_tau[j] = sblf_np_maximum(max_abs_tau[j], fabs(tau[j]));
           if (ratio[j] >= 1.0) hit = 1;
@@ -913,8 +916,9 @@ int main(int argc, char **argv) {
   while (done < n_steps && flag == SBLF_FLAG_OK) {
     long long n = n_steps - done < SIM_CHUNK ? n_steps - done : SIM_CHUNK, n_stored, k_last, fv, r;
     double mr[3], mt[3];
+    long long mrk[3];
     rc = sblf_rollout(x, p, k, n, dt, every, stop_on_barrier, limit, capacity, k_buf, x_buf, r_buf, t_buf,
-                      &n_stored, x_last, &k_last, mr, mt, &fv, &flag, &flag_index);
+                      &n_stored, x_last, &k_last, mr, mrk, mt, &fv, &flag, &flag_index);
     if (rc != SBLF_OK) {
       fprintf(stderr, "sblf_sim: sblf_rollout failed with code %d at step %lld\n", rc, k);
       return 1;
@@ -1294,7 +1298,7 @@ _LL = ctypes.c_longlong
 _ROLLOUT_ARGTYPES = [
     _VOIDP, _VOIDP, _LL, _LL, ctypes.c_double, _LL, ctypes.c_int, ctypes.c_double,
     _LL, _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP,
-    _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP,
+    _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP,
 ]  # fmt: skip
 _ROLLOUT_ERRORS = {
     1: "an argument is out of range",
@@ -1509,6 +1513,7 @@ class CBackend:
         n_stored = np.zeros(1, dtype=np.int64)
         k_last = np.zeros(1, dtype=np.int64)
         max_ratio = np.zeros(3, dtype=np.float64)
+        max_ratio_k = np.zeros(3, dtype=np.int64)
         max_tau = np.zeros(3, dtype=np.float64)
         first = np.zeros(1, dtype=np.int64)
         flag = np.zeros(1, dtype=np.int32)
@@ -1516,7 +1521,8 @@ class CBackend:
         rc = self.library.rollout(
             _ptr(x0), _ptr(p), k0, n, dt, store_every, int(bool(stop_on_barrier)), limit,
             capacity, _ptr(k_store), _ptr(x_store), None, None, _ptr(n_stored),
-            _ptr(x_last), _ptr(k_last), _ptr(max_ratio), _ptr(max_tau), _ptr(first), _ptr(flag), _ptr(index),
+            _ptr(x_last), _ptr(k_last), _ptr(max_ratio), _ptr(max_ratio_k), _ptr(max_tau), _ptr(first), _ptr(flag),
+            _ptr(index),
         )  # fmt: skip
         if rc != 0:
             raise RuntimeError(f"sblf_rollout failed (code {rc}: {_ROLLOUT_ERRORS.get(rc, 'unknown')})")
@@ -1528,6 +1534,7 @@ class CBackend:
             x_last=x_last,
             max_ratio=max_ratio,
             max_abs_tau=max_tau,
+            max_ratio_k=max_ratio_k,
             first_violation_k=None if first[0] < 0 else int(first[0]),
             flag=int(flag[0]),
             flag_index=int(index[0]),

@@ -35,7 +35,7 @@ __all__ = [
 ]
 
 LAWS = ("sblf-ideal", "sblf-nn", "quad-ideal", "quad-nn")
-VARIANTS = ("printed", "corrected")
+VARIANTS = ("printed", "corrected", "minimal")
 
 
 class ConfigError(ValueError):
@@ -90,6 +90,14 @@ def default_config() -> dict[str, Any]:
             "gamma": [0.01, 0.01, 0.01],  # Gamma_i = gamma_i * I, Sec. IV: Gamma_i = 0.01
             "sigma": [0.1, 0.1, 0.1],  # sigma-modification varsigma_i, eq. (21), Sec. IV: 0.1
             "W0": 0.0,  # W_j(0): zero vectors, Sec. IV
+            # false: W_hat_dot = 0, so W_hat stays W0 (W0 = 0: the same gains with no network at
+            # all); the learning diagnostics' no-NN baseline.
+            "adapt": True,
+        },
+        "actuator": {
+            # Per-axis saturation |tau_i| <= tau_max_i [N, N, N m] applied between the law and the
+            # plant (every backend and the generated C). The paper states no limit: [] = none.
+            "tau_max": [],
         },
         "pinv": {
             # (z2^T)^dagger in eq. (20). "exact": z2/|z2|^2 (0 at z2 = 0), discontinuous;
@@ -249,6 +257,8 @@ class Scenario:
     gamma: np.ndarray
     sigma: np.ndarray
     W0: float
+    nn_adapt: bool  # False: W_hat_dot = 0 (no learning)
+    tau_max: np.ndarray | None  # actuator saturation |tau_i| <= tau_max_i [N, N, N m]; None: no limit
     pinv_mode: str
     pinv_delta: float
     eq20_y_denominator: str
@@ -261,6 +271,18 @@ class Scenario:
     @property
     def n_steps(self) -> int:
         return int(round(self.t_final / self.dt))
+
+
+def _tau_max(cfg: dict) -> np.ndarray | None:
+    value = cfg["actuator"]["tau_max"]
+    if isinstance(value, (list, tuple)) and len(value) == 0:
+        return None
+    arr = _vector(cfg, "actuator", "tau_max")
+    if np.any(arr <= 0.0):
+        raise ConfigError(
+            f"'actuator.tau_max' = {arr.tolist()} is out of range; valid: [] (no limit) or 3 numbers > 0 [N, N, N m]"
+        )
+    return arr
 
 
 def _int(cfg: dict, section: str, key: str, lo: int) -> int:
@@ -279,6 +301,14 @@ def scenario_from_config(cfg: dict) -> Scenario:
     A0 = _vector(cfg, "constraints", "A0")
     Nb = Nc1 - A0
     for i, axis in enumerate(("x", "y", "psi")):
+        if Nc1[i] <= 0.0:
+            raise ConfigError(
+                f"constraints.Nc1[{i}] ({axis}) = {Nc1[i]:.6g} is out of range; valid: Nc1 > 0 (|eta_{axis}| < Nc1)"
+            )
+        if A0[i] < 0.0:
+            raise ConfigError(
+                f"constraints.A0[{i}] ({axis}) = {A0[i]:.6g} is out of range; valid: A0 >= 0 (|eta_d,{axis}| <= A0)"
+            )
         if Nb[i] <= 0.0:
             raise ConfigError(
                 f"Nb1[{axis}] = constraints.Nc1[{i}] - constraints.A0[{i}] = {Nb[i]:.6g} is out of range; "
@@ -299,6 +329,10 @@ def scenario_from_config(cfg: dict) -> Scenario:
         if np.any(arr <= 0.0):
             raise ConfigError(f"'nn.{name}' = {arr.tolist()} is out of range; valid: every entry > 0")
     dist_amp = _vector(cfg, "disturbance", "amplitude")
+    tau_max = _tau_max(cfg)
+    adapt = cfg["nn"]["adapt"]
+    if not isinstance(adapt, bool):
+        raise ConfigError(f"'nn.adapt' = {adapt!r} is out of range; valid: true or false")
     sc = Scenario(
         seed=seed,
         parameter_set=_choice(cfg, "vessel", "parameter_set"),
@@ -320,6 +354,8 @@ def scenario_from_config(cfg: dict) -> Scenario:
         gamma=gamma,
         sigma=sigma,
         W0=_scalar(cfg, "nn", "W0"),
+        nn_adapt=adapt,
+        tau_max=tau_max,
         pinv_mode=_choice(cfg, "pinv", "mode"),
         pinv_delta=_scalar(cfg, "pinv", "delta", 0.0, strict=False),
         eq20_y_denominator=_choice(cfg, "interpretation", "eq20_y_denominator"),
@@ -333,8 +369,16 @@ def scenario_from_config(cfg: dict) -> Scenario:
         raise ConfigError(
             f"'pinv.delta' = {sc.pinv_delta!r} is out of range for pinv.mode = 'regularised'; valid: delta > 0"
         )
-    from .reference import paper_reference_closed_form
+    from .reference import PAPER_AMPLITUDE, paper_reference_closed_form
 
+    # Assumption 2 / Sec. IV: |eta_d,i(t)| <= A0_i for all t. The eq. (35) amplitudes are exact.
+    for i, axis in enumerate(("x", "y", "psi")):
+        if A0[i] < PAPER_AMPLITUDE[i]:
+            raise ConfigError(
+                f"constraints.A0[{i}] ({axis}) = {A0[i]:.6g} is below the amplitude of the reference eq. (35), "
+                f"max_t |eta_d,{axis}(t)| = {PAPER_AMPLITUDE[i]:.6g}; valid: A0 >= {PAPER_AMPLITUDE[i]:.6g} "
+                f"(Assumption 2: |eta_d| <= A0, which makes |z1| < Nb1 imply |eta| < Nc1)"
+            )
     eta_d0 = paper_reference_closed_form(np.array([0.0]))[0][:, 0]
     z1_0 = sc.eta0 - eta_d0
     for i, axis in enumerate(("x", "y", "psi")):

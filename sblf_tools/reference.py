@@ -7,7 +7,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-__all__ = ["Reference", "reference_from_expr", "paper_reference", "paper_reference_closed_form"]
+__all__ = ["Reference", "reference_from_expr", "paper_reference", "paper_reference_closed_form", "PAPER_AMPLITUDE"]
+
+# max_t |eta_d,i(t)| of eq. (35), exactly (each component is a pure sinusoid): Assumption 2's A0 must be
+# at least this for |z1| < Nb1 to imply |eta| < Nc1.
+PAPER_AMPLITUDE = (0.5, 10.0, np.pi / 2)
 
 
 @dataclass(frozen=True)

@@ -7,11 +7,14 @@ from dataclasses import dataclass
 from .backstepping import build_design
 from .closed_loop import ClosedLoop, build_closed_loop
 from .config import Scenario, resolve
+from .reference_integrator import ReferenceOptions, RhsEvaluator, casadi_evaluator, compiled_evaluator, integrate_reference
 from .simulate import CasadiBackend, SimulationResult, progress_printer, simulate, versions, write_run
+from .verdict import apply_verdict, classify, combine_with_recheck
 
-__all__ = ["Prepared", "prepare", "make_backend", "run", "BACKENDS"]
+__all__ = ["Prepared", "prepare", "make_backend", "make_evaluator", "run", "run_reference", "BACKENDS", "INTEGRATORS"]
 
 BACKENDS = ("casadi", "c")
+INTEGRATORS = ("fixed", "reference")
 
 
 @dataclass
@@ -49,20 +52,55 @@ def make_backend(prep: Prepared, backend: str = "casadi"):
     raise ValueError(f"backend {backend!r}; valid: {', '.join(BACKENDS)}")
 
 
-def run(prep: Prepared, backend="casadi", out_dir: str | None = None, quiet: bool = True) -> tuple[SimulationResult, dict]:
-    """Simulate ``prep`` with ``backend`` (a name or a Backend object); optionally write ``out_dir``."""
-    be = make_backend(prep, backend) if isinstance(backend, str) else backend
+def make_evaluator(prep: Prepared, backend) -> RhsEvaluator:
+    """The right-hand side for the reference integrator: the compiled library of ``backend`` if it has one
+    (a CBackend or the name "c"), else the CasADi VM."""
+    library = getattr(backend, "library", None)
+    if library is None and backend == "c":
+        from .codegen import build_library
+
+        library = build_library(prep.loop, prep.scenario.method)
+    p_value = getattr(backend, "p_value", None)
+    if library is not None:
+        return compiled_evaluator(prep.loop, library, p_value)
+    return casadi_evaluator(prep.loop, p_value)
+
+
+def fixed_label(prep: Prepared, backend_name: str) -> str:
     sc = prep.scenario
-    result = simulate(
-        prep.loop,
-        prep.x0(),
-        sc.dt,
-        sc.n_steps,
-        be,
-        store_every=sc.store_every,
-        divergence_limit=sc.divergence_limit,
-        progress=None if quiet else progress_printer(),
+    return f"fixed-step {sc.method} dt = {sc.dt:g} s ({backend_name} backend)"
+
+
+def run_reference(prep: Prepared, backend="casadi", options: ReferenceOptions | None = None, quiet: bool = True,
+                  t_final: float | None = None) -> SimulationResult:
+    """The error-controlled reference solution of ``prep`` (its verdict in ``extra["verdict"]``)."""
+    sc = prep.scenario
+    options = options or ReferenceOptions()
+    evaluator = make_evaluator(prep, backend)
+    result = integrate_reference(
+        prep.loop, prep.x0(), sc.t_final if t_final is None else t_final, evaluator, options,
+        store_dt=sc.dt * sc.store_every, divergence_limit=sc.divergence_limit, Nc1=sc.Nc1,
+        p_value=getattr(backend, "p_value", None), progress=None if quiet else progress_printer(),
     )
+    label = f"reference {options.method} rtol = {options.rtol:g}, atol = {options.atol:g} ({evaluator.name})"
+    apply_verdict(result, classify(result, label, options.near_gap))
+    return result
+
+
+def run(prep: Prepared, backend="casadi", out_dir: str | None = None, quiet: bool = True,
+        integrator: str = "fixed", recheck: bool = True,
+        reference_options: ReferenceOptions | None = None) -> tuple[SimulationResult, dict]:
+    """Simulate ``prep`` and give the run its verdict; optionally write ``out_dir``.
+
+    ``integrator="fixed"`` (default) runs the fixed-step simulator on ``backend`` (a name or a Backend
+    object); a run that does not end ``kept`` is then re-examined by the reference integrator unless
+    ``recheck=False`` (see :mod:`sblf_tools.verdict`). ``integrator="reference"`` runs the
+    error-controlled reference integrator only.
+    """
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator {integrator!r}; valid: {', '.join(INTEGRATORS)}")
+    sc = prep.scenario
+    reference_options = reference_options or ReferenceOptions()
     record = {
         "law": prep.law,
         "variant": prep.variant,
@@ -72,7 +110,35 @@ def run(prep: Prepared, backend="casadi", out_dir: str | None = None, quiet: boo
         "parameter_set": sc.parameter_set,
         "node_counts": prep.loop.design.node_counts(),
         "n_states": prep.loop.n_states,
+        "actuator_tau_max": None if sc.tau_max is None else [float(v) for v in sc.tau_max],
     }
+    if integrator == "reference":
+        result = run_reference(prep, backend, reference_options, quiet)
+    else:
+        be = make_backend(prep, backend) if isinstance(backend, str) else backend
+        result = simulate(
+            prep.loop,
+            prep.x0(),
+            sc.dt,
+            sc.n_steps,
+            be,
+            store_every=sc.store_every,
+            divergence_limit=sc.divergence_limit,
+            progress=None if quiet else progress_printer(),
+            Nc1=sc.Nc1,
+        )
+        result.extra["integrator"] = {"name": "fixed", "method": sc.method, "dt": sc.dt, "backend": be.name,
+                                      "steps": int(round(result.arrays["t"][-1] / sc.dt))}
+        verdict = classify(result, fixed_label(prep, be.name), reference_options.near_gap)
+        if recheck and verdict["class"] != "kept":
+            ref = run_reference(prep, be, reference_options, quiet=True)
+            ref_end = ref.extra["stop"]["t"] if ref.status != "completed" else sc.t_final
+            verdict = combine_with_recheck(verdict, ref.extra["verdict"], ref_end)
+            result.extra["recheck"] = {"status": ref.status, "message": ref.message, "metrics": ref.metrics,
+                                       "integrator": ref.extra["integrator"], "stop": ref.extra["stop"],
+                                       "events": ref.extra["events"]}
+            result.extra["recheck_result"] = ref
+        apply_verdict(result, verdict)
     if out_dir is not None:
         write_run(out_dir, result, record)
     return result, record

@@ -22,6 +22,7 @@ import casadi as ca
 import numpy as np
 
 from .closed_loop import OUTPUT_NAMES, ClosedLoop
+from .jsonio import write_json_atomic
 
 __all__ = [
     "step_function",
@@ -34,6 +35,9 @@ __all__ = [
     "source_hash",
     "write_run",
     "AXES",
+    "AXIS_KEYS",
+    "evaluate_rows",
+    "run_metrics",
 ]
 
 AXES = ("x (north)", "y (east)", "psi (heading)")
@@ -85,6 +89,7 @@ class Chunk:
     first_violation_k: int | None  # first step with some |z1_i| >= Nb_i
     flag: int  # FLAG_*
     flag_index: int  # offending state (nonfinite/diverged) or axis (barrier); -1 if none
+    max_ratio_k: np.ndarray = field(default_factory=lambda: np.full(3, -1, dtype=np.int64))  # first step of max_ratio
 
 
 class Backend(Protocol):
@@ -113,6 +118,7 @@ class CasadiBackend:
         x = np.asarray(x0, dtype=float)
         ks, xs = [], []
         max_ratio = np.zeros(3)
+        max_ratio_k = np.full(3, -1, dtype=np.int64)
         max_tau = np.zeros(3)
         first_violation = None
         flag, index = FLAG_OK, -1
@@ -128,6 +134,8 @@ class CasadiBackend:
             elif np.abs(x).max() > limit:
                 flag, index = FLAG_DIVERGED, int(np.argmax(np.abs(x)))
             else:
+                newer = (max_ratio_k < 0) | (ratio > max_ratio)
+                max_ratio_k[newer] = k
                 np.maximum(max_ratio, ratio, out=max_ratio)
                 np.maximum(max_tau, np.abs(tau), out=max_tau)
                 if first_violation is None and (ratio >= 1.0).any():
@@ -146,6 +154,7 @@ class CasadiBackend:
             x_last=x,
             max_ratio=max_ratio,
             max_abs_tau=max_tau,
+            max_ratio_k=max_ratio_k,
             first_violation_k=first_violation,
             flag=flag,
             flag_index=index,
@@ -221,6 +230,28 @@ def _stop_message(flag: int, index: int, t: float, loop: ClosedLoop, x: np.ndarr
     return f"completed: all steps to t = {t:.6g} s taken"
 
 
+def evaluate_rows(loop: ClosedLoop, ts: np.ndarray, xs: np.ndarray, extra: list) -> dict[str, np.ndarray]:
+    """The trajectory.npz columns (t, eta, v, W_norm and OUTPUT_NAMES) of states ``xs`` at times ``ts``."""
+    ts = np.asarray(ts, dtype=float)
+    xs = np.asarray(xs, dtype=float).reshape(len(ts), -1)
+    n_w = int(loop.design.W.shape[0])
+    nodes = loop.design.rbf.nodes if loop.design.rbf is not None else ()
+    rows: dict[str, np.ndarray] = {"t": ts, "eta": xs[:, 0:3], "v": xs[:, 3:6]}
+    if n_w and len(ts):
+        splits = np.cumsum((6,) + nodes)
+        rows["W_norm"] = np.stack(
+            [np.linalg.norm(xs[:, splits[j] : splits[j + 1]], axis=1) for j in range(3)], axis=1
+        )
+    else:
+        rows["W_norm"] = np.zeros((len(ts), 3))
+    if len(ts):
+        out = loop.outputs.map(len(ts))(ts[None, :], xs.T, *extra)
+        for name, value in zip(OUTPUT_NAMES, out):
+            arr = np.asarray(value).T
+            rows[name] = arr[:, 0] if arr.shape[1] == 1 else arr
+    return rows
+
+
 def simulate(
     loop: ClosedLoop,
     x0: np.ndarray,
@@ -231,10 +262,13 @@ def simulate(
     divergence_limit: float = 1e8,
     progress: Callable[[float, float], None] | None = None,
     chunk_steps: int = 2000,
+    Nc1: np.ndarray | None = None,
 ) -> SimulationResult:
     """Run ``n_steps`` fixed steps from ``x0`` at t = 0 and evaluate the stored outputs.
 
-    For a parametric loop the runtime parameters are the backend's ``p_value``.
+    For a parametric loop the runtime parameters are the backend's ``p_value``. ``Nc1`` (the output
+    constraint |eta| < Nc1) adds ``max_eta_ratio`` to the metrics. The last step taken is always
+    stored, so ``z1(t_end)`` and the tail rms are those of the end of the run.
     """
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (loop.n_states,):
@@ -243,34 +277,17 @@ def simulate(
         raise ValueError(f"x0 must be finite; non-finite entry {loop.labels[int(np.argmin(np.isfinite(x0)))]}")
     stop_on_barrier = loop.design.is_barrier
     extra = [getattr(backend, "p_value", loop.p_value)] if loop.is_parametric else []
-    outputs = loop.outputs
-    n_w = int(loop.design.W.shape[0])
-    nodes = loop.design.rbf.nodes if loop.design.rbf is not None else ()
-    rows: dict[str, list] = {name: [] for name in ("t", "eta", "v", "W_norm", *OUTPUT_NAMES)}
+    parts: list[dict[str, np.ndarray]] = []
 
     def store(ks: np.ndarray, xs: np.ndarray) -> None:
-        if len(ks) == 0:
-            return
-        ts = ks * dt
-        out = outputs.map(len(ks))(ts[None, :], xs.T, *extra)
-        rows["t"].append(ts)
-        rows["eta"].append(xs[:, 0:3])
-        rows["v"].append(xs[:, 3:6])
-        if n_w:
-            splits = np.cumsum((6,) + nodes)
-            rows["W_norm"].append(
-                np.stack([np.linalg.norm(xs[:, splits[j] : splits[j + 1]], axis=1) for j in range(3)], axis=1)
-            )
-        else:
-            rows["W_norm"].append(np.zeros((len(ks), 3)))
-        for name, value in zip(OUTPUT_NAMES, out):
-            arr = np.asarray(value).T
-            rows[name].append(arr[:, 0] if arr.shape[1] == 1 else arr)
+        if len(ks):
+            parts.append(evaluate_rows(loop, ks * dt, xs, extra))
 
     t_start = time.perf_counter()
     store(np.array([0]), x0[None, :])
     max_ratio = np.asarray(loop.z1_ratio(0.0, x0, *extra)).ravel()
-    max_tau = np.abs(np.asarray(outputs(0.0, x0, *extra)[OUTPUT_NAMES.index("tau")]).ravel())
+    max_ratio_k = np.zeros(3, dtype=np.int64)
+    max_tau = np.abs(outputs_tau(loop, 0.0, x0, extra))
     first_violation_k = 0 if (max_ratio >= 1.0).any() else None
     k, x = 0, x0
     flag, index = FLAG_OK, -1
@@ -278,6 +295,8 @@ def simulate(
         n = min(chunk_steps, n_steps - k)
         ch = backend.advance(k, x, n, dt, store_every, stop_on_barrier, divergence_limit)
         store(ch.k_store, ch.x_store)
+        newer = (ch.max_ratio_k >= 0) & (ch.max_ratio > max_ratio)
+        max_ratio_k[newer] = ch.max_ratio_k[newer]
         np.maximum(max_ratio, ch.max_ratio, out=max_ratio)
         np.maximum(max_tau, ch.max_abs_tau, out=max_tau)
         if first_violation_k is None and ch.first_violation_k is not None:
@@ -288,29 +307,90 @@ def simulate(
             progress(k * dt, n_steps * dt)
         if flag != FLAG_OK:
             break
+    if parts[-1]["t"][-1] != k * dt:  # the last step taken is always stored
+        store(np.array([k]), np.asarray(x)[None, :])
     wall = time.perf_counter() - t_start
-    arrays = {name: np.concatenate(vals) if vals else np.zeros(0) for name, vals in rows.items()}
-    arrays["W_final"] = np.asarray(x[6:], dtype=float) if n_w else np.zeros(0)
+    arrays = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
+    arrays["W_final"] = np.asarray(x[6:], dtype=float) if int(loop.design.W.shape[0]) else np.zeros(0)
     last_ratio = np.abs(arrays["z1"][-1]) / loop.design.Nb
     message = _stop_message(flag, index, k * dt, loop, x, last_ratio)
-    metrics = _metrics(arrays, max_ratio, max_tau, first_violation_k, dt)
-    return SimulationResult(arrays, STATUS[flag], message, metrics, wall, backend.name)
+    metrics = run_metrics(arrays, max_ratio, max_ratio_k * dt, max_tau, first_violation_k, dt, Nc1)
+    stop = stop_info(flag, index, k * dt, loop)
+    return SimulationResult(arrays, STATUS[flag], message, metrics, wall, backend.name, {"stop": stop})
 
 
-def _metrics(arrays, max_ratio, max_tau, first_violation_k, dt) -> dict:
+def outputs_tau(loop: ClosedLoop, t: float, x: np.ndarray, extra: list) -> np.ndarray:
+    """The commanded torque tau(t, x) (what the law asks for, before any actuator limit)."""
+    return np.asarray(loop.outputs(t, x, *extra)[OUTPUT_NAMES.index("tau")]).ravel()
+
+
+AXIS_KEYS = ("x", "y", "psi")
+RMS_WINDOW_S = 10.0  # s, the window of metrics.rms_z1_windows
+
+
+def stop_info(flag: int, index: int, t: float, loop: ClosedLoop) -> dict:
+    """Where a run stopped: time, and the axis (barrier) or the state (non-finite, diverged)."""
+    info = {"t": float(t), "axis": None, "state": None}
+    if flag == FLAG_BARRIER:
+        info["axis"] = AXIS_KEYS[index]
+    elif flag in (FLAG_NONFINITE, FLAG_DIVERGED):
+        info["state"] = loop.labels[index] if index < len(loop.labels) else f"x[{index}]"
+    return info
+
+
+def run_metrics(arrays, max_ratio, max_ratio_t, max_tau, first_violation_t_or_k, dt, Nc1=None) -> dict:
+    """The metrics of run.json from the stored rows and the every-step maxima.
+
+    ``max_ratio`` / ``min_gap`` / ``max_abs_tau`` cover every step (for the reference integrator:
+    every accepted step, with the closest approach located between steps); ``max_eta_ratio``,
+    ``rms_z1_tail`` and ``rms_z1_windows`` are taken over the stored rows. The first violation is a
+    step index (times ``dt``) or, with ``dt = None``, already a time. Non-finite values become None.
+    """
     t = arrays["t"]
     z1 = arrays["z1"]
     finite = np.isfinite(z1).all(axis=1)
     t_end = t[-1]
     tail = finite & (t >= 0.9 * t_end)
     rms = np.sqrt(np.mean(z1[tail] ** 2, axis=0)) if tail.any() else np.full(3, np.nan)
-    return {
-        "max_ratio": [float(r) for r in max_ratio],
-        "constraint_violated": bool(first_violation_k is not None),
-        "first_violation_t": None if first_violation_k is None else float(first_violation_k * dt),
-        "rms_z1_tail": [None if not np.isfinite(r) else float(r) for r in rms],
-        "max_abs_tau": [float(v) for v in max_tau],
+    max_ratio = np.asarray(max_ratio, dtype=float)
+    fv = first_violation_t_or_k
+    first_t = None if fv is None else float(fv * dt if dt is not None else fv)
+    metrics = {
+        "max_ratio": [finite_or_none(r) for r in max_ratio],
+        "min_gap": [finite_or_none(1.0 - r) for r in max_ratio],
+        "min_gap_t": [finite_or_none(v) for v in np.asarray(max_ratio_t, dtype=float)],
+        "constraint_violated": bool(fv is not None),
+        "first_violation_t": first_t,
+        "rms_z1_tail": [finite_or_none(r) for r in rms],
+        "rms_z1_windows": windowed_rms(t[finite], z1[finite]),
+        "max_abs_tau": [finite_or_none(v) for v in max_tau],
     }
+    if Nc1 is not None:
+        eta = arrays["eta"]
+        ok = np.isfinite(eta).all(axis=1)
+        ratio = np.abs(eta[ok]) / np.asarray(Nc1, dtype=float) if ok.any() else np.full((1, 3), np.nan)
+        metrics["max_eta_ratio"] = [finite_or_none(r) for r in ratio.max(axis=0)]
+    return metrics
+
+
+def finite_or_none(value) -> float | None:
+    value = float(value)
+    return value if np.isfinite(value) else None
+
+
+def windowed_rms(t: np.ndarray, z1: np.ndarray, window: float = RMS_WINDOW_S) -> dict:
+    """rms of z1 per axis over consecutive windows [k w, (k+1) w) of the stored rows: Theorem 3.2's
+    asymptotic tracking shows as a sequence decaying to 0, an ultimate bound as a plateau."""
+    if len(t) == 0:
+        return {"window_s": window, "t_start": [], "rms": []}
+    n_win = max(1, int(np.ceil(t[-1] / window - 1e-9)))
+    starts, values = [], []
+    for k in range(n_win):
+        sel = (t >= k * window) & ((t < (k + 1) * window) if k < n_win - 1 else (t <= t[-1]))
+        if sel.any():
+            starts.append(k * window)
+            values.append([float(v) for v in np.sqrt(np.mean(z1[sel] ** 2, axis=0))])
+    return {"window_s": window, "t_start": starts, "rms": values}
 
 
 def write_run(out_dir: str, result: SimulationResult, record: dict) -> None:
@@ -330,11 +410,16 @@ def write_run(out_dir: str, result: SimulationResult, record: dict) -> None:
             "backend": result.backend,
         }
     )
-    json_tmp = os.path.join(out_dir, ".run.json.tmp")
-    with open(json_tmp, "w") as fh:
-        json.dump(payload, fh, indent=2, sort_keys=False)
-        fh.write("\n")
-    os.replace(json_tmp, os.path.join(out_dir, "run.json"))
+    for key in ("verdict", "integrator", "recheck"):
+        if key in result.extra:
+            payload[key] = result.extra[key]
+    ref = result.extra.get("recheck_result")
+    if ref is not None:  # the reference solution of a re-checked run, same columns as trajectory.npz
+        tmp = os.path.join(out_dir, ".recheck_trajectory.npz.tmp")
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **ref.arrays)
+        os.replace(tmp, os.path.join(out_dir, "recheck_trajectory.npz"))
+    write_json_atomic(os.path.join(out_dir, "run.json"), payload)
 
 
 def progress_printer(stream=sys.stderr, every_s: float = 2.0) -> Callable[[float, float], None]:

@@ -1,0 +1,447 @@
+"""Error-controlled reference integration of the closed loop, with event location and breakdown detection.
+
+Why this exists: next to a barrier the SBLF closed loop is extremely stiff (terms in 1/(Nb_i^2 - z1_i^2)),
+and a fixed-step RK4 run can step *across* a barrier that the exact solution only grazes. A verdict about
+the system, not about the integrator, needs a solution whose local error is controlled.
+
+How (measured on the paper's 1542-state adaptive loop, 2-core VM; benchmarks/bench_reference.py):
+scipy's OdeSolver classes are stepped one accepted step at a time, over the closed loop's right-hand
+side evaluated by the compiled library (``sblf_eval_monitor``, ~13 us per evaluation) or, without a C
+compiler, by the CasADi VM. DOP853 (explicit, order 8, rtol 1e-10) is the default: it reaches the
+printed law's breakdown at t = 1.5315 s in ~0.3 s of wall time; Radau and BDF (given the exact sparse
+CasADi Jacobian, 13k non-zeros) reach the same point to 8 digits and are available as cross-checks.
+CVODES with a dense Jacobian did not reach 1.6 s within 5 minutes (CASADI-NOTES), so it is not used.
+
+What it decides, at every accepted step [t_old, t_new] (gap_i = 1 - |z1_i|/Nb_i, z1 = eta - eta_d):
+- **barrier contact** (gap = 0) located as an event on the solver's dense output (root of
+  Nb_i^2 - z1_i^2 by brentq): terminal for the barrier laws (the SBLF is undefined beyond), recorded
+  for the quadratic laws;
+- **closest approach** per axis: the smallest gap over the step, refined between sample points of the
+  dense output (bounded scalar minimisation), with its time;
+- **integration breakdown** as its own stop reason (``unresolved``): the solver fails (step below the
+  spacing of doubles), the step falls below ``min_step`` x max(1, |t|), the run stalls (``stall_steps``
+  accepted steps advancing t by less than ``stall_span``), or ``max_steps`` is exhausted; with the time,
+  the gaps and the torque at the last accepted state;
+- **divergence** (|x| > divergence limit) and **non-finite** states at accepted steps.
+Rows are stored on the fixed grid t = j * store_dt (dense output) plus *every accepted step* while some
+gap is below ``near_gap`` (so the approach to the barrier can be plotted), the events and the last state.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import time
+from dataclasses import asdict, dataclass
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+from scipy import optimize
+from scipy.integrate import BDF, DOP853, LSODA, RK45, Radau
+
+from .closed_loop import ClosedLoop
+from .simulate import AXIS_KEYS, SimulationResult, evaluate_rows, finite_or_none, run_metrics
+
+__all__ = ["ReferenceOptions", "METHODS", "RhsEvaluator", "compiled_evaluator", "casadi_evaluator",
+           "integrate_reference"]
+
+METHODS = {"DOP853": DOP853, "RK45": RK45, "Radau": Radau, "BDF": BDF, "LSODA": LSODA}
+IMPLICIT = ("Radau", "BDF", "LSODA")
+
+
+@dataclass(frozen=True)
+class ReferenceOptions:
+    """Settings of the reference integrator (recorded in run.json under ``integrator``).
+
+    method : scipy OdeSolver: DOP853 (default), RK45, Radau, BDF, LSODA (the implicit ones use the exact
+        CasADi Jacobian).
+    rtol, atol : local error tolerances (atol on every state: m, rad, m/s, rad/s, NN weights).
+    near_gap : store every accepted step while min_i gap_i < near_gap; also the "near contact" flag.
+    min_step : breakdown when the accepted step is below min_step * max(1, |t|) (s).
+    stall_steps, stall_span : breakdown when ``stall_steps`` accepted steps advance t by < stall_span (s).
+    max_steps : breakdown after this many accepted steps (a budget, never silently truncated).
+    max_near_rows : at most this many extra near-contact rows are stored (the events are always kept).
+    samples : dense-output sample points per step for the gap search (besides the step's ends).
+    """
+
+    method: str = "DOP853"
+    rtol: float = 1e-10
+    atol: float = 1e-12
+    near_gap: float = 1e-3
+    min_step: float = 1e-14
+    stall_steps: int = 20000
+    stall_span: float = 1e-9
+    max_steps: int = 5_000_000
+    max_near_rows: int = 5000
+    samples: int = 6
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"reference method {self.method!r}; valid: {', '.join(METHODS)}")
+        for name in ("rtol", "atol", "near_gap", "stall_span"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise ValueError(f"reference option {name} = {value!r} is out of range; valid: a finite number > 0")
+        if not (np.isfinite(self.min_step) and self.min_step >= 0):
+            raise ValueError(f"reference option min_step = {self.min_step!r} is out of range; valid: >= 0")
+        if self.rtol < 1e-13:
+            raise ValueError(f"reference option rtol = {self.rtol!r} is out of range; valid: rtol >= 1e-13 "
+                             f"(below it the error estimate is round-off)")
+        for name in ("stall_steps", "max_steps", "max_near_rows", "samples"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"reference option {name} = {value!r} is out of range; valid: an integer >= 1")
+
+    def record(self) -> dict:
+        return asdict(self)
+
+
+class RhsEvaluator:
+    """(x_dot, ratio = |z1|/Nb, tau) at (t, x), counting evaluations."""
+
+    name = "?"
+
+    def __init__(self):
+        self.n_eval = 0
+
+    def monitor(self, t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
+        return self.monitor(t, x)[0]
+
+
+class _CompiledEvaluator(RhsEvaluator):
+    name = "compiled C (sblf_eval_monitor)"
+
+    def __init__(self, library, n_states: int, p_value: np.ndarray | None):
+        super().__init__()
+        self.fn = library.dll.sblf_eval_monitor
+        vp = ctypes.c_void_p
+        self.fn.argtypes = [ctypes.c_double, vp, vp, vp, vp, vp]
+        self.fn.restype = ctypes.c_int
+        self.x = np.zeros(n_states)
+        self.x_dot = np.zeros(n_states)
+        self.ratio = np.zeros(3)
+        self.tau = np.zeros(3)
+        self.p = np.ascontiguousarray(p_value if p_value is not None and len(p_value) else np.zeros(1), dtype=float)
+
+    def monitor(self, t, x):
+        self.n_eval += 1
+        self.x[:] = x
+        if not np.isfinite(self.x).all():  # the C guard refuses non-finite input: propagate NaN instead
+            nan = np.full(self.x.size, np.nan)
+            return nan, np.full(3, np.nan), np.full(3, np.nan)
+        rc = self.fn(float(t), self.x.ctypes.data, self.p.ctypes.data, self.x_dot.ctypes.data,
+                     self.ratio.ctypes.data, self.tau.ctypes.data)
+        if rc != 0:
+            raise RuntimeError(f"sblf_eval_monitor failed with code {rc} at t = {t!r}")
+        return self.x_dot.copy(), self.ratio.copy(), self.tau.copy()
+
+
+class _CasadiEvaluator(RhsEvaluator):
+    name = "CasADi VM"
+
+    def __init__(self, loop: ClosedLoop, p_value: np.ndarray | None):
+        super().__init__()
+        self.extra = [p_value] if loop.is_parametric else []
+        self.rhs_fn = loop.rhs
+        self.mon_fn = loop.monitor
+
+    def monitor(self, t, x):
+        self.n_eval += 1
+        x_dot = np.asarray(self.rhs_fn(t, x, *self.extra)).ravel()
+        ratio, tau = self.mon_fn(t, x, *self.extra)
+        return x_dot, np.asarray(ratio).ravel(), np.asarray(tau).ravel()
+
+
+def compiled_evaluator(loop: ClosedLoop, library, p_value=None) -> RhsEvaluator:
+    """The closed loop of a loaded :class:`~sblf_tools.codegen.CompiledLibrary` (its CSE'd monitor)."""
+    return _CompiledEvaluator(library, loop.n_states, loop.p_value if p_value is None else p_value)
+
+
+def casadi_evaluator(loop: ClosedLoop, p_value=None) -> RhsEvaluator:
+    return _CasadiEvaluator(loop, loop.p_value if p_value is None else p_value)
+
+
+def _jacobian(loop: ClosedLoop, p_value, dense: bool) -> Callable:
+    """The exact d(x_dot)/dx by CasADi AD, sparse (CSC) or dense, for the implicit methods."""
+    import scipy.sparse as sp
+
+    jac_expr = ca.jacobian(loop.x_dot, loop.x)
+    inputs = [loop.design.t, loop.x] + ([loop.design.p] if loop.is_parametric else [])
+    fn = ca.Function("sblf_closed_loop_jac_x", inputs, [jac_expr])
+    extra = [p_value] if loop.is_parametric else []
+    rows, cols = (np.asarray(v) for v in jac_expr.sparsity().get_triplet())
+    n = loop.n_states
+
+    def jac(t, x):
+        values = np.asarray(fn(t, x, *extra).nonzeros())
+        mat = sp.csc_matrix((values, (rows, cols)), shape=(n, n))
+        return mat.toarray() if dense else mat
+
+    return jac
+
+
+def _reference_eta_d(loop: ClosedLoop) -> Callable[[np.ndarray], np.ndarray]:
+    ref = loop.design.reference
+    fn = ca.Function("sblf_eta_d", [ref.t], [ref.eta_d])
+    cache: dict[int, ca.Function] = {}
+
+    def eta_d(ts: np.ndarray) -> np.ndarray:  # (n,) -> (n, 3)
+        ts = np.atleast_1d(np.asarray(ts, dtype=float))
+        m = cache.get(len(ts))
+        if m is None:
+            m = cache[len(ts)] = fn.map(len(ts))
+        return np.asarray(m(ts[None, :])).T
+
+    return eta_d
+
+
+@dataclass
+class _Tracker:
+    """Per-axis extrema and events along the accepted steps."""
+
+    Nb: np.ndarray
+    min_gap: np.ndarray
+    min_gap_t: np.ndarray
+    peak_tau: np.ndarray
+    peak_tau_t: np.ndarray
+    first_cross_t: float | None = None
+    first_cross_axis: int | None = None
+
+    def update_gap(self, ts: np.ndarray, gaps: np.ndarray) -> None:  # gaps (n, 3)
+        for i in range(3):
+            j = int(np.argmin(gaps[:, i]))
+            if gaps[j, i] < self.min_gap[i]:
+                self.min_gap[i] = gaps[j, i]
+                self.min_gap_t[i] = ts[j]
+
+    def update_tau(self, t: float, tau: np.ndarray) -> None:
+        a = np.abs(tau)
+        newer = a > self.peak_tau
+        self.peak_tau[newer] = a[newer]
+        self.peak_tau_t[newer] = t
+
+
+def integrate_reference(
+    loop: ClosedLoop,
+    x0: np.ndarray,
+    t_final: float,
+    evaluator: RhsEvaluator,
+    options: ReferenceOptions = ReferenceOptions(),
+    store_dt: float = 0.01,
+    divergence_limit: float = 1e8,
+    Nc1: np.ndarray | None = None,
+    p_value: np.ndarray | None = None,
+    progress: Callable[[float, float], None] | None = None,
+) -> SimulationResult:
+    """Integrate ``loop`` from (0, x0) to ``t_final`` with error control; classify how it ends.
+
+    Returns a :class:`~sblf_tools.simulate.SimulationResult` with the fixed-step path's arrays and
+    metrics, ``status`` in {completed, barrier, unresolved, diverged, nonfinite}, and in ``extra``:
+    ``stop`` (t, axis, state, reason), ``integrator`` (options, step statistics), ``events``.
+    """
+    if not (np.isfinite(t_final) and t_final > 0):
+        raise ValueError(f"t_final = {t_final!r} is out of range; valid: a finite number > 0")
+    if not (np.isfinite(store_dt) and store_dt > 0):
+        raise ValueError(f"store_dt = {store_dt!r} is out of range; valid: a finite number > 0")
+    x0 = np.asarray(x0, dtype=float)
+    if x0.shape != (loop.n_states,) or not np.isfinite(x0).all():
+        raise ValueError(f"x0 must be a finite vector of shape ({loop.n_states},)")
+    p_value = loop.p_value if p_value is None else np.asarray(p_value, dtype=float)
+    extra = [p_value] if loop.is_parametric else []
+    Nb = np.asarray(loop.design.Nb, dtype=float)
+    if loop.is_parametric:
+        Nb = np.asarray(p_value[:3], dtype=float)  # PARAM_LAYOUT starts with Nb
+    barrier_law = loop.design.is_barrier
+    eta_d = _reference_eta_d(loop)
+
+    def gaps_at(ts: np.ndarray, etas: np.ndarray) -> np.ndarray:
+        return 1.0 - np.abs(etas - eta_d(ts)) / Nb
+
+    kwargs = {}
+    if options.method in IMPLICIT:
+        kwargs["jac"] = _jacobian(loop, p_value, dense=options.method == "LSODA")
+    solver_cls = METHODS[options.method]
+    solver = solver_cls(evaluator.rhs, 0.0, x0, t_final, rtol=options.rtol, atol=options.atol, **kwargs)
+
+    t_wall = time.perf_counter()
+    _, ratio0, tau0 = evaluator.monitor(0.0, x0)
+    tr = _Tracker(Nb, 1.0 - ratio0, np.zeros(3), np.abs(tau0), np.zeros(3))
+    store_t: list[float] = [0.0]
+    store_x: list[np.ndarray] = [x0.copy()]
+    grid_next = 1
+    n_near = 0
+    n_accepted = 0
+    h_min = np.inf
+    h_min_t = None
+    recent: list[float] = []  # times of the last stall_steps accepted steps (ring by slicing)
+    status, reason, stop_t, stop_axis, stop_state = "completed", "", t_final, None, None
+    events: list[dict] = []
+    x_last, t_last = x0, 0.0
+
+    while True:
+        message = solver.step()
+        if solver.status == "failed":
+            status, reason = "unresolved", f"the {options.method} solver failed: {message}"
+            break
+        t_old, t_new = solver.t_old, solver.t
+        h = t_new - t_old
+        x_new = np.asarray(solver.y, dtype=float)
+        n_accepted += 1
+        if h < h_min:
+            h_min, h_min_t = h, t_new
+        if not np.isfinite(x_new).all():
+            status = "nonfinite"
+            i = int(np.argmin(np.isfinite(x_new)))
+            stop_state = loop.labels[i] if i < len(loop.labels) else f"x[{i}]"
+            reason = f"non-finite accepted state {stop_state} at t = {t_new:.9g} s"
+            stop_t = t_new
+            break
+        dense = solver.dense_output()
+        # gap search over the step: its ends and interior samples of the dense output
+        ts = np.linspace(t_old, t_new, options.samples + 2)
+        xs = np.asarray(dense(ts)).T
+        xs[-1] = x_new
+        g = gaps_at(ts, xs[:, :3])
+        crossed_axis = None
+        if tr.first_cross_t is None and (g <= 0.0).any():
+            j = int(np.argmax((g <= 0.0).any(axis=1)))  # first sample at or beyond a barrier
+            axes = [i for i in range(3) if g[j, i] <= 0.0]
+            t_hits = []
+            for i in axes:
+                lo = ts[j - 1] if j > 0 else t_old
+
+                def f(tt, i=i):
+                    z = float(np.asarray(dense(tt))[i]) - float(eta_d(tt)[0, i])
+                    return Nb[i] ** 2 - z * z
+
+                t_hits.append(optimize.brentq(f, lo, ts[j], xtol=1e-15, rtol=4 * np.finfo(float).eps)
+                              if f(lo) > 0 else lo)
+            k = int(np.argmin(t_hits))
+            crossed_axis, t_hit = axes[k], t_hits[k]
+            if tr.first_cross_t is None:
+                tr.first_cross_t, tr.first_cross_axis = t_hit, crossed_axis
+                events.append({"kind": "barrier contact", "t": t_hit, "axis": AXIS_KEYS[crossed_axis]})
+            tr.min_gap[crossed_axis] = min(tr.min_gap[crossed_axis], 0.0)
+            if tr.min_gap[crossed_axis] == 0.0:
+                tr.min_gap_t[crossed_axis] = t_hit
+        tr.update_gap(ts, g)
+        # refine the closest approach between samples (the gap of a graze can be 1e-9 or less)
+        for i in range(3):
+            j = int(np.argmin(g[:, i]))
+            if 0 < j < len(ts) - 1 and g[j, i] < 0.5 and g[j, i] > 0:
+                def gi(tt, i=i):
+                    z = float(np.asarray(dense(tt))[i]) - float(eta_d(tt)[0, i])
+                    return 1.0 - abs(z) / Nb[i]
+
+                res = optimize.minimize_scalar(gi, bounds=(ts[j - 1], ts[j + 1]), method="bounded",
+                                               options={"xatol": max(1e-16, 1e-6 * (ts[j + 1] - ts[j - 1]))})
+                if res.fun < tr.min_gap[i]:
+                    tr.min_gap[i], tr.min_gap_t[i] = float(res.fun), float(res.x)
+        _, ratio_new, tau_new = evaluator.monitor(t_new, x_new)
+        tr.update_tau(t_new, tau_new)
+        # rows: the grid, then every accepted step near a barrier
+        while grid_next * store_dt < t_new - 1e-12 * max(1.0, t_new):
+            tg = grid_next * store_dt
+            store_t.append(tg)
+            store_x.append(np.asarray(dense(tg), dtype=float))
+            grid_next += 1
+        near = bool(((g > 0.0) & (g < options.near_gap)).any()) or crossed_axis is not None
+        if near and n_near < options.max_near_rows:
+            store_t.append(t_new)
+            store_x.append(x_new.copy())
+            n_near += 1
+        x_last, t_last = x_new, t_new
+        if crossed_axis is not None and barrier_law:
+            status = "barrier"
+            stop_t, stop_axis = tr.first_cross_t, AXIS_KEYS[tr.first_cross_axis]
+            reason = (f"the reference solution reaches the barrier on axis {stop_axis} at t = {stop_t:.9g} s "
+                      f"(event located on the dense output)")
+            x_hit = np.asarray(dense(stop_t), dtype=float)
+            store_t.append(stop_t)
+            store_x.append(x_hit)
+            x_last, t_last = x_hit, stop_t
+            break
+        big = np.abs(x_new).max()
+        if big > divergence_limit:
+            i = int(np.argmax(np.abs(x_new)))
+            status, stop_t = "diverged", t_new
+            stop_state = loop.labels[i] if i < len(loop.labels) else f"x[{i}]"
+            reason = f"|{stop_state}| = {big:.6g} exceeds sim.divergence_limit = {divergence_limit:.6g}"
+            break
+        if options.min_step > 0 and h < options.min_step * max(1.0, abs(t_new)) and t_new < t_final:
+            status, stop_t = "unresolved", t_new
+            reason = (f"integration breakdown: accepted step {h:.3g} s below the floor "
+                      f"{options.min_step:.3g} x max(1, t)")
+            break
+        recent.append(t_new)
+        if len(recent) > options.stall_steps:
+            recent = recent[-options.stall_steps:]
+            if recent[-1] - recent[0] < options.stall_span:
+                status, stop_t = "unresolved", t_new
+                reason = (f"integration breakdown: stiffness stall, {options.stall_steps} accepted steps advanced t "
+                          f"by {recent[-1] - recent[0]:.3g} s < {options.stall_span:.3g} s")
+                break
+        if n_accepted >= options.max_steps and solver.status == "running":
+            status, stop_t = "unresolved", t_new
+            reason = f"integration budget exhausted: {options.max_steps} accepted steps reached at t = {t_new:.9g} s"
+            break
+        if progress is not None:
+            progress(t_new, t_final)
+        if solver.status == "finished":
+            break
+    if status == "unresolved" and solver.status == "failed":
+        stop_t = t_last
+    if store_t[-1] != t_last:
+        store_t.append(t_last)
+        store_x.append(np.asarray(x_last, dtype=float))
+    wall = time.perf_counter() - t_wall
+
+    order = np.argsort(np.asarray(store_t), kind="stable")
+    ts_all = np.asarray(store_t)[order]
+    xs_all = np.asarray(store_x)[order]
+    keep = np.concatenate([[True], np.diff(ts_all) > 0])
+    arrays = evaluate_rows(loop, ts_all[keep], xs_all[keep], extra)
+    arrays["W_final"] = np.asarray(x_last[6:], dtype=float) if int(loop.design.W.shape[0]) else np.zeros(0)
+    _, ratio_end, tau_end = evaluator.monitor(t_last, x_last) if np.isfinite(x_last).all() else (None, None, None)
+    first = tr.first_cross_t
+    metrics = run_metrics(arrays, 1.0 - tr.min_gap, tr.min_gap_t, tr.peak_tau, first, None, Nc1)
+    gaps_end = None if ratio_end is None else [finite_or_none(1.0 - r) for r in ratio_end]
+    stop = {"t": float(stop_t if status != "completed" else t_last), "axis": stop_axis, "state": stop_state,
+            "reason": reason or f"reached t_final = {t_final:g} s",
+            "gap_at_stop": gaps_end, "tau_at_stop": None if tau_end is None else [finite_or_none(v) for v in tau_end]}
+    if status == "unresolved":
+        tight = int(np.argmin(gaps_end)) if gaps_end is not None else None
+        stop["axis"] = AXIS_KEYS[tight] if tight is not None else None
+    stats = {
+        "name": "reference",
+        "method": options.method,
+        "options": options.record(),
+        "rhs": evaluator.name,
+        "accepted_steps": n_accepted,
+        "rhs_evaluations": int(getattr(solver, "nfev", 0)),
+        "monitor_evaluations": evaluator.n_eval,
+        "jacobian_evaluations": int(getattr(solver, "njev", 0)),
+        "lu_decompositions": int(getattr(solver, "nlu", 0)),
+        "smallest_step": finite_or_none(h_min),
+        "smallest_step_t": h_min_t,
+        "near_contact_rows": n_near,
+        "stored_rows": int(keep.sum()),
+        "wall_s": wall,
+    }
+    message = _message(status, stop, metrics, t_final)
+    return SimulationResult(arrays, status, message, metrics, wall, f"reference ({options.method})",
+                            {"stop": stop, "integrator": stats, "events": events})
+
+
+def _message(status: str, stop: dict, metrics: dict, t_final: float) -> str:
+    gaps = ", ".join("-" if g is None else f"{g:.3g}" for g in metrics["min_gap"])
+    if status == "completed":
+        return f"completed (reference integrator): t = {t_final:g} s reached; closest gaps 1 - |z1_i|/Nb_i = [{gaps}]"
+    at = f"t = {stop['t']:.9g} s"
+    where = f" on axis {stop['axis']}" if stop.get("axis") else (f" ({stop['state']})" if stop.get("state") else "")
+    tau = stop.get("tau_at_stop")
+    tau_txt = "" if not tau else " ; |tau| there = [" + ", ".join("-" if v is None else f"{abs(v):.3g}" for v in tau) + "]"
+    return f"{status} at {at}{where}: {stop['reason']}; closest gaps [{gaps}]{tau_txt}"
