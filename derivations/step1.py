@@ -100,4 +100,22 @@ def claims(ctx):
             notes=notes,
             along=Along(d, sc, V=d.V1),
         ))
+    # minimal correction: the printed alpha1 (12) is stabilising for diagonal K1, since
+    # Nb^T Nb - z1^T z1 >= Nb_i^2 - z1_i^2 on every axis; only (13)'s constant is wrong
+    d = ctx.design("sblf-ideal", "minimal")
+    dom = tracking_domain(d)
+    K1 = ca.DM(d.K1)
+    V1_dot = time_derivative(d.V1, d)
+    cpl = coupling_13(d)
+    rhs = -ca.dot(d.z1, K1 @ d.z1) + sum(cpl)
+    out.append(Claim(
+        "eq13", r"\dot V_1 \le -z_1^T K_1 z_1 + z_1^T \Lambda^{-1} J(\eta) z_2\ \text{under the printed } \alpha_1\ (12),"
+                r"\ K_1\ \text{diagonal}",
+        V1_dot, rhs, dom, kind="inequality", variant="minimal",
+        title="V1_dot under the printed alpha1 (12): an inequality with coefficient 1",
+        scale=derivative_magnitude(d.V1, d) + ca.fabs(ca.dot(d.z1, K1 @ d.z1)) + _abs_sum(cpl),
+        notes="for diagonal K1 = diag(k_i): V1_dot - coupling = -(Nb^T Nb - z1^T z1) sum_i k_i z1_i^2/(Nb_i^2 - z1_i^2) "
+              "<= -sum_i k_i z1_i^2; a non-diagonal K1 breaks it",
+        along=Along(d, ctx.design_scenario(d), V=d.V1),
+    ))
     return out

@@ -106,6 +106,20 @@ def claims(ctx):
             along=Along(d, sc, V=d.V2),
         ))
         if variant == "corrected":
+            # minimal correction: printed alpha1 (12), coupling term J^T Lambda^-1 z1; (19) as an inequality
+            dm = ctx.design("sblf-ideal", "minimal")
+            v_dot_m = dm.vessel.v_dot(dm.tau)
+            V2_dot_min = time_derivative(dm.V2, dm, v_dot=v_dot_m)
+            rhs_min = -ca.dot(dm.z1, K1 @ dm.z1) - ca.dot(dm.z2, K2 @ dm.z2)
+            out.append(Claim(
+                "eq19", r"\dot V_2 \le -z_1^T K_1 z_1 - z_2^T K_2 z_2\ \text{under the printed } \alpha_1\ (12)\ \text{and }"
+                        r"\tau = Cv + Dv + g - d + M\dot\alpha_1 - K_2 z_2 - J^T\Lambda^{-1} z_1",
+                V2_dot_min, rhs_min, tracking_domain(dm), kind="inequality", variant="minimal",
+                title="closed loop of (18) with only the coupling term corrected",
+                scale=derivative_magnitude(dm.V2, dm, v_dot=v_dot_m) + ca.fabs(rhs_min),
+                notes="K1 diagonal; the printed alpha1's factor Nb^T Nb - z1^T z1 dominates each Nb_i^2 - z1_i^2",
+                along=Along(dm, ctx.design_scenario(dm), V=dm.V2),
+            ))
             # corrected alpha1, coupling of (18) as printed (Lambda^-1 J^T z1): isolates the erratum in (18)
             cpl_printed = coupling_expr("sblf-ideal", "printed", ves.J, z1, ca.DM(d.Nb))
             tau_mixed = d.f_model - K2 @ z2 - cpl_printed

@@ -21,7 +21,7 @@ from .config import (
     scenario_overlay,
 )
 
-__all__ = ["main", "build_parser", "add_design_args"]
+__all__ = ["main", "build_parser", "add_design_args", "add_integrator_args", "reference_options_from_args"]
 
 
 class UsageError(Exception):
@@ -46,38 +46,80 @@ def _user_config(args) -> dict:
     return user
 
 
+def reference_options_from_args(args):
+    """ReferenceOptions from --ref-method/--rtol/--atol/--near-gap (bad values: exit 2 before any work)."""
+    from .reference_integrator import ReferenceOptions
+
+    kwargs = {}
+    for name in ("ref_method", "rtol", "atol", "near_gap"):
+        value = getattr(args, name, None)
+        if value is not None:
+            kwargs["method" if name == "ref_method" else name] = value
+    try:
+        return ReferenceOptions(**kwargs)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def add_integrator_args(parser: argparse.ArgumentParser, integrator: bool = True) -> None:
+    """--integrator, --no-recheck and the reference integrator's options (simulate, sweep, reproduce)."""
+    from .reference_integrator import METHODS
+
+    if integrator:
+        parser.add_argument("--integrator", choices=("fixed", "reference"), default="fixed",
+                            help="fixed: fixed-step simulator (default, C or CasADi backend); reference: "
+                                 "error-controlled scipy integrator with event location")
+    parser.add_argument("--no-recheck", action="store_true",
+                        help="do not re-examine a fixed-step run that stops (barrier, divergence, NaN) "
+                             "with the reference integrator")
+    parser.add_argument("--ref-method", choices=tuple(METHODS), default=None,
+                        help="reference integrator method (default DOP853)")
+    parser.add_argument("--rtol", type=float, default=None, help="reference integrator rtol (default 1e-10)")
+    parser.add_argument("--atol", type=float, default=None, help="reference integrator atol (default 1e-12)")
+    parser.add_argument("--near-gap", type=float, default=None,
+                        help="near-contact threshold on 1 - |z1_i|/Nb_i (default 1e-3)")
+
+
 def _cmd_simulate(args) -> int:
     from .run import prepare, run
+    from .verdict import summary_line
 
+    ref_options = reference_options_from_args(args)
     prep = prepare(_user_config(args), args.law, args.variant)  # validates first
     backend = _select_backend(args.backend, quiet=args.quiet)
     if not args.quiet:
         sc = prep.scenario
-        print(
-            f"sblf simulate: law {args.law}, variant {args.variant}, {prep.loop.n_states} states, "
-            f"{sc.n_steps} {sc.method} steps of {sc.dt:g} s, backend {backend}",
-            file=sys.stderr,
-        )
+        how = (f"{sc.n_steps} {sc.method} steps of {sc.dt:g} s, backend {backend}" if args.integrator == "fixed" else
+               f"reference integrator {ref_options.method} (rtol {ref_options.rtol:g}, atol {ref_options.atol:g}) "
+               f"to t = {sc.t_final:g} s, right-hand side from the {backend} backend")
+        print(f"sblf simulate: law {args.law}, variant {args.variant}, {prep.loop.n_states} states, {how}",
+              file=sys.stderr)
         if backend == "c":
             from .cache import cache_root
 
             print(f"  loading the compiled library (a first build takes ~10 s; cached in {cache_root()})",
                   file=sys.stderr)
-    result, _ = run(prep, backend=backend, out_dir=args.out, quiet=args.quiet)
+    result, _ = run(prep, backend=backend, out_dir=args.out, quiet=args.quiet, integrator=args.integrator,
+                    recheck=not args.no_recheck, reference_options=ref_options)
     m = result.metrics
+    verdict = result.extra["verdict"]
     if not args.quiet:
         z1_end = result.arrays["z1"][-1]
-        first = m["first_violation_t"]
+        violated = m["constraint_violated"]
+        kept = ("violated" if violated else "kept") if violated is not None else "undecided (unresolved)"
+        recheck = result.extra.get("recheck")
+        recheck_txt = f"\n  re-check: {recheck['message']}" if recheck else ""
         print(
-            f"{result.message}\n"
-            f"  z1(t_end) = {_vec(z1_end)}; max_t |z1_i|/Nb_i = {_vec(m['max_ratio'])} (x, y, psi); "
-            f"constraint {'violated first at t = %.6g s' % first if first is not None else 'kept'}\n"
+            f"{result.message}{recheck_txt}\n"
+            f"  {summary_line(verdict)}\n"
+            f"  z1(t_end = {result.arrays['t'][-1]:.6g} s) = {_vec(z1_end)}; max_t |z1_i|/Nb_i = {_vec(m['max_ratio'])}; "
+            f"max_t |eta_i|/Nc1_i = {_vec(m.get('max_eta_ratio', [None] * 3))} (x, y, psi); constraint {kept}\n"
             f"  rms z1 over the last 10% = {_vec(m['rms_z1_tail'])}; max |tau| = {_vec(m['max_abs_tau'])}; "
             f"wall {result.wall_s:.2f} s\n"
             f"  wrote {args.out}/trajectory.npz and {args.out}/run.json",
             file=sys.stderr,
         )
-    return 0 if result.status == "completed" else 3
+    return 0 if verdict["class"] == "kept" and result.status == "completed" else 3
 
 
 def _vec(values) -> str:
@@ -123,12 +165,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True)
 
-    sim = sub.add_parser("simulate", help="fixed-step closed-loop simulation")
+    sim = sub.add_parser("simulate", help="closed-loop simulation (fixed-step, or the reference integrator) with a verdict")
     add_design_args(sim)
     sim.add_argument("--t-final", type=float, metavar="S", help="horizon in s (overrides sim.t_final)")
     sim.add_argument("--dt", type=float, metavar="S", help="fixed step in s (overrides sim.dt)")
     sim.add_argument("--backend", choices=("c", "casadi"), default=None,
                      help="c (compiled, default where a compiler exists) or casadi (VM)")
+    add_integrator_args(sim)
     sim.add_argument("--quiet", action="store_true", help="no progress on stderr")
     sim.add_argument("--out", required=True, metavar="DIR")
     sim.set_defaults(func=_cmd_simulate)

@@ -125,14 +125,19 @@ def default_config() -> dict[str, Any]:
 # tuned for (not a configuration key). "paper-tuned" is the pick of the design study in
 # reports/paper/report.md (sblf sweep, nn.gamma x gains.K2_scale, 100 s, sblf-nn printed): among the
 # points with max_i |z1_i|/Nb_i <= 0.9, the one with the smallest peak |tau| (report.TUNING_RULE).
+_HIGH_GAIN = {
+    "_variant": "printed",
+    "_sweep_point": {"nn.gamma": 10.0, "gains.K2_scale": 3.0},
+    "nn": {"gamma": [10.0, 10.0, 10.0]},  # Gamma_i = 10 I (paper: 0.01 I)
+    "gains": {"K2": [[3300.0, 0.0, 0.0], [0.0, 4800.0, 0.0], [0.0, 0.0, 330.0]]},  # 3 x the paper's K2
+}
+# "paper-high-gain" keeps the constraints by high gain, not by learning: its 512 width-50 nodes stay within
+# [0.75, 0.92] over the whole run, so W^T S acts as a leaky integral of z2 (a PI loop); see
+# reports/paper/learning.json. "paper-tuned" is its former name, kept as an alias.
 SCENARIOS: dict[str, dict] = {
     "paper": {"_variant": "printed"},
-    "paper-tuned": {
-        "_variant": "printed",
-        "_sweep_point": {"nn.gamma": 10.0, "gains.K2_scale": 3.0},
-        "nn": {"gamma": [10.0, 10.0, 10.0]},  # Gamma_i = 10 I (paper: 0.01 I)
-        "gains": {"K2": [[3300.0, 0.0, 0.0], [0.0, 4800.0, 0.0], [0.0, 0.0, 330.0]]},  # 3 x the paper's K2
-    },
+    "paper-high-gain": _HIGH_GAIN,
+    "paper-tuned": _HIGH_GAIN,
 }
 
 

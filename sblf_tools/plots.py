@@ -28,6 +28,10 @@ __all__ = [
     "plot_tau",
     "plot_lyapunov",
     "plot_nn_fit",
+    "plot_overlay",
+    "plot_approach",
+    "plot_dt_study",
+    "plot_actuator_study",
     "save_figure",
     "FIGURES",
 ]
@@ -77,13 +81,29 @@ def _three_axes(title: str, ylabel: str):
     return fig, axes
 
 
+    @property
+    def Nc1(self) -> np.ndarray:
+        return np.asarray(self.record["config"]["constraints"]["Nc1"], float)
+
+
+def _stop_label(run: SavedRun) -> str:
+    v = run.record.get("verdict", {})
+    status = run.record.get("status")
+    if status == "barrier":
+        art = v.get("fixed_step_artefact")
+        what = {True: "artefact: the reference solution does not cross", False: "confirmed by the reference solution",
+                None: "not re-checked / undecided"}[art]
+        return f"fixed-step barrier stop ({what}); verdict {v.get('class', '?')}"
+    return f"run stopped: {status}; verdict {v.get('class', '?')}"
+
+
 def _mark_stop(ax, run: SavedRun) -> None:
     if run.record.get("status") != "completed":
-        ax.axvline(run.arrays["t"][-1], color="k", lw=0.8, ls=":")
+        ax.axvline(run.arrays["t"][-1], color="k", lw=0.8, ls=":", label=_stop_label(run))
 
 
 def _plot_components(run: SavedRun, key: str, title: str, ylabel: str, units, reference: str | None = None,
-                     barrier: bool = False):
+                     barrier: bool = False, constraint: bool = False):
     """One panel per axis of the N x 3 array ``key`` (optionally against ``reference`` and the barrier)."""
     t, y = run.arrays["t"], run.arrays[key]
     fig, axes = _three_axes(f"{title}: {run.title}", "")
@@ -94,17 +114,21 @@ def _plot_components(run: SavedRun, key: str, title: str, ylabel: str, units, re
             ax.plot(t, run.arrays[reference][:, i], color="k", lw=0.9, ls="--", label=reference)
         if barrier:
             for sign in (1, -1):
-                ax.axhline(sign * run.Nb[i], color="k", ls="--", lw=0.9)
+                ax.axhline(sign * run.Nb[i], color="k", ls="--", lw=0.9, label=r"barrier $\pm N_{b1}$" if sign > 0 else None)
+        if constraint:
+            for sign in (1, -1):
+                ax.axhline(sign * run.Nc1[i], color="0.4", ls="-.", lw=0.9,
+                           label=r"output constraint $\pm N_{c1}$" if sign > 0 else None)
         ax.set_ylabel(f"{ylabel} {st['label']} [{units[i]}]")
         _mark_stop(ax, run)
-    if reference is not None:
-        axes[0].legend(loc="upper right", fontsize=8)
+    if reference is not None or barrier or constraint or run.record.get("status") != "completed":
+        axes[0].legend(loc="upper right", fontsize=7)
     return fig
 
 
 def plot_eta(run: SavedRun):
     """eta (solid) against eta_d (dashed), Figs. 2 and 6."""
-    return _plot_components(run, "eta", "eta vs eta_d", "eta", UNITS_POS, reference="eta_d")
+    return _plot_components(run, "eta", "eta vs eta_d", "eta", UNITS_POS, reference="eta_d", constraint=True)
 
 
 def plot_z1(run: SavedRun):
@@ -141,6 +165,82 @@ def plot_lyapunov(run: SavedRun):
 def plot_nn_fit(run: SavedRun):
     """The NN output W_hat^T S(Z) against f = Cv + Dv + g - d + M alpha1_dot it should approximate, eq. (22)."""
     return _plot_components(run, "nn_out", "NN output vs f of eq. (22)", "W^T S", UNITS_TAU, reference="f_model")
+
+
+def plot_overlay(runs: dict[str, SavedRun]):
+    """max_i |z1_i|/Nb_i(t) of several runs on one axis (1 = barrier), one line per run."""
+    fig, axes = _three_axes("|z1_i| / Nb_i of the designs side by side (1 = barrier)", "")
+    for name, run in runs.items():
+        ratio = np.abs(run.arrays["z1"]) / run.Nb
+        v = run.record.get("verdict", {}).get("class", "?")
+        for i, ax in enumerate(axes):
+            ax.plot(run.arrays["t"], ratio[:, i], lw=1.0, label=f"{name} ({v})")
+    for i, ax in enumerate(axes):
+        ax.axhline(1.0, color="k", ls="--", lw=0.9, label="barrier" if i == 0 else None)
+        ax.set_ylabel(f"|z1 {AXIS_STYLE[i]['label']}| / Nb")
+        ax.set_ylim(0, 1.3)
+    axes[0].legend(fontsize=6, loc="upper right", ncol=2)
+    return fig
+
+
+def plot_approach(series: dict[str, dict], windows=((0.80, 0.95), (1.40, 1.54))):
+    """The approach of the printed law to the psi barrier (left) and the y barrier (right): gap 1 - |z1_i|/Nb_i on a
+    log scale, the reference solution against fixed-step RK4; a gap <= 0 (crossed) is drawn at the bottom."""
+    fig, axes = plt.subplots(1, 2, figsize=(8.0, 3.4), constrained_layout=True)
+    floor = 1e-14
+    for (lo, hi), axis, ax in zip(windows, (2, 1), axes):
+        for name, s in series.items():
+            t, g = s["t"], s["gap"][:, axis]
+            sel = (t >= lo) & (t <= hi)
+            if sel.any():
+                ax.semilogy(t[sel], np.maximum(g[sel], floor), lw=1.0, marker="." if "reference" in name else None,
+                            ms=2, label=name)
+        ax.axhline(floor, color="k", lw=0.6, ls=":", label="gap <= 0 (crossed) drawn here")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(f"1 - |z1 {AXIS_STYLE[axis]['label']}| / Nb")
+        ax.set_title(f"approach to the {AXIS_STYLE[axis]['label']} barrier", fontsize=9)
+    axes[0].legend(fontsize=6)
+    return fig
+
+
+def plot_dt_study(study: dict):
+    """Closest approach and peak torque of fixed-step RK4 against dt, with the reference solution's values."""
+    fixed = study["fixed_step"]
+    dts = np.array([r["dt"] for r in fixed])
+    fig, axes = plt.subplots(1, 2, figsize=(8.0, 3.2), constrained_layout=True)
+    axes[0].loglog(dts, [max(r["closest_gap_psi_before_stop"], 1e-16) for r in fixed], "o-", label="RK4: closest gap before its stop")
+    axes[1].loglog(dts, [r["peak_abs_tau_before_stop"][2] for r in fixed], "o-", label="RK4: peak |tau_psi| before its stop")
+    for r in study["reference_to_graze"]:
+        lab = f"reference {r['method']} rtol {r['rtol']:g}"
+        axes[0].axhline(r["min_gap"][2], ls="--", lw=0.9, label=lab)
+        axes[1].axhline(r["peak_abs_tau"][2], ls="--", lw=0.9, label=lab)
+    axes[0].set_ylabel("closest 1 - |z1_psi|/Nb_psi")
+    axes[1].set_ylabel("peak |tau_psi| [N m]")
+    for ax in axes:
+        ax.set_xlabel("RK4 step dt [s]")
+        ax.legend(fontsize=6)
+    fig.suptitle(f"printed adaptive law, paper scenario, t <= {study['graze_horizon_s']:g} s", fontsize=9)
+    return fig
+
+
+def plot_actuator_study(study: dict):
+    """Closest gap over the horizon against the actuator limit (multiples of the 1 g ceiling tau_c)."""
+    fig, ax = plt.subplots(figsize=(6.0, 3.2), constrained_layout=True)
+    groups: dict[str, list] = {}
+    for r in study["rows"]:
+        groups.setdefault(f"{r['law']} {r['variant']}, {r['scenario']}", []).append(r)
+    for name, rows in groups.items():
+        s = [r["scale"] for r in rows]
+        g = [r["closest_gap"] if r["closest_gap"] is not None else np.nan for r in rows]
+        ax.semilogx(s, g, "o-", label=name)
+        for r in rows:
+            ax.annotate(r["class"], (r["scale"], r["closest_gap"] if r["closest_gap"] is not None else 0), fontsize=6)
+    ax.axhline(0.0, color="k", ls="--", lw=0.9, label="barrier (gap 0)")
+    ax.set_xlabel(r"actuator limit / $\tau_c$ ($\tau_c$ = diag(M) g)")
+    ax.set_ylabel(r"closest gap $\min_{i,t} 1 - |z_{1i}|/N_{b1,i}$")
+    ax.set_title(f"reference integrator, {study['horizon_s']:g} s", fontsize=9)
+    ax.legend(fontsize=7)
+    return fig
 
 
 FIGURES = {

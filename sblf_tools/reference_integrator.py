@@ -146,13 +146,20 @@ class _CasadiEvaluator(RhsEvaluator):
         super().__init__()
         self.extra = [p_value] if loop.is_parametric else []
         self.rhs_fn = loop.rhs
-        self.mon_fn = loop.monitor
+        d = loop.design
+        ins = [d.t, loop.x] + ([d.p] if loop.is_parametric else [])
+        # one graph for the three outputs (CSE), as the compiled library's monitor
+        self.mon_fn = ca.Function("sblf_closed_loop_monitor_vm", ins, [loop.x_dot, ca.fabs(d.z1) / d.Nb_expr, d.tau],
+                                  {"cse": True})
+
+    def rhs(self, t, x):  # the solver's stage evaluations need x_dot only
+        self.n_eval += 1
+        return np.asarray(self.rhs_fn(t, x, *self.extra)).ravel()
 
     def monitor(self, t, x):
         self.n_eval += 1
-        x_dot = np.asarray(self.rhs_fn(t, x, *self.extra)).ravel()
-        ratio, tau = self.mon_fn(t, x, *self.extra)
-        return x_dot, np.asarray(ratio).ravel(), np.asarray(tau).ravel()
+        x_dot, ratio, tau = self.mon_fn(t, x, *self.extra)
+        return np.asarray(x_dot).ravel(), np.asarray(ratio).ravel(), np.asarray(tau).ravel()
 
 
 def compiled_evaluator(loop: ClosedLoop, library, p_value=None) -> RhsEvaluator:

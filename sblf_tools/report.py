@@ -9,8 +9,6 @@ report is written from the saved runs, the sweep table and ``verification/verifi
 from __future__ import annotations
 
 import json
-import os
-import re
 import shutil
 import sys
 import time
@@ -20,6 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from .config import SCENARIOS, ConfigError, dump_toml, resolve, scenario_overlay
+from .jsonio import write_json_atomic
+from .report_tables import fmt, setup_table, sweep_table, verification_sections
 from .simulate import source_hash
 
 __all__ = ["RunSpec", "default_runs", "reproduce", "source_hash", "register_cli", "SWEEP_GRID"]
@@ -42,6 +42,8 @@ def default_runs() -> list[RunSpec]:
     return [
         RunSpec("sblf-nn_printed", "sblf-nn", "printed", role="Figs. 2-5: adaptive SBLF law (20)-(21) as printed",
                 figures=("eta", "z1", "z2", "tau", "lyapunov", "nn_fit")),
+        RunSpec("sblf-nn_minimal", "sblf-nn", "minimal",
+                role="Figs. 2-5, minimal correction (printed alpha1, coupling J^T Lambda^-1 z1)", figures=("z1",)),
         RunSpec("sblf-nn_corrected", "sblf-nn", "corrected", role="Figs. 2-5 with the corrected laws",
                 figures=("eta", "z1", "z2", "tau", "nn_fit")),
         RunSpec("quad-nn_printed", "quad-nn", "printed", role="Figs. 6-9: the same adaptive design without constraints",
@@ -52,24 +54,47 @@ def default_runs() -> list[RunSpec]:
                 figures=("z1",)),
         RunSpec("quad-ideal_printed", "quad-ideal", "printed", role="reference: model-based law, quadratic V1",
                 figures=("z1",)),
-        RunSpec("paper-tuned_sblf-nn", "sblf-nn", SCENARIOS["paper-tuned"]["_variant"], scenario="paper-tuned",
-                role="the paper-tuned scenario found by the sweep", figures=("eta", "z1", "z2", "tau", "nn_fit")),
+        RunSpec("paper-high-gain_sblf-nn", "sblf-nn", SCENARIOS["paper-high-gain"]["_variant"],
+                scenario="paper-high-gain", role="Gamma_i = 10 I, K2 x 3 (the sweep's pick; formerly `paper-tuned`)",
+                figures=("eta", "z1", "z2", "tau", "nn_fit")),
+        RunSpec("paper-high-gain_no-nn", "sblf-nn", SCENARIOS["paper-high-gain"]["_variant"],
+                scenario="paper-high-gain", role="the same gains with the network frozen at W = 0 (nn.adapt = false)",
+                figures=("z1",), extra={"nn": {"adapt": False}}),
     ]
 
 
-# The design study shown in the report (and used to pick paper-tuned): NN rate x feedback gain.
+# Runs whose network the learning diagnostics examine (learning.json), with the baseline run of the same gains.
+ADAPTIVE_RUNS = ("sblf-nn_printed", "sblf-nn_minimal", "sblf-nn_corrected", "paper-high-gain_sblf-nn")
+OVERLAY_RUNS = ("sblf-nn_printed", "sblf-nn_minimal", "sblf-nn_corrected", "paper-high-gain_sblf-nn",
+                "paper-high-gain_no-nn")
+
+
+# The design study shown in the report (and used to pick paper-high-gain): NN rate x feedback gain.
 SWEEP_GRID = [("nn.gamma", [0.01, 1.0, 10.0]), ("gains.K2_scale", [1.0, 3.0, 10.0])]
 
 
-TUNING_RULE = "max_i |z1_i|/Nb_i <= 0.9 over the 100 s, then the smallest peak max_i max_t |tau_i|"
+TUNING_RULE = ("verdict `kept` over the 100 s (re-checked by the reference integrator) with max_i |z1_i|/Nb_i <= 0.9, "
+               "then the smallest peak max_i max_t |tau_i|")
 
 
 def tuned_pick(rows: list[dict]) -> dict | None:
-    """The sweep point TUNING_RULE selects (None if no point keeps max ratio <= 0.9)."""
-    ok = [r for r in rows if r["status"] == "completed" and r.get("max_ratio") is not None and r["max_ratio"] <= 0.9]
+    """The sweep point TUNING_RULE selects (None if no point is kept with max ratio <= 0.9)."""
+    ok = [r for r in rows if r.get("verdict", "kept" if r["status"] == "completed" else None) == "kept"
+          and r["status"] == "completed" and r.get("max_ratio") is not None and r["max_ratio"] <= 0.9]
     if not ok:
         return None
     return min(ok, key=lambda r: max(r["max_abs_tau"]))
+
+
+def spec_config(spec: RunSpec) -> dict:
+    from .config import _merge
+
+    cfg = scenario_overlay(spec.scenario)
+    if spec.extra:
+        cfg = _merge(_merge(resolve()[0], cfg), spec.extra)
+    cfg.setdefault("sim", {})
+    cfg["sim"] = {**cfg["sim"], "store_every": REPORT_STORE_EVERY}
+    return cfg
 
 
 def _run_all(specs: list[RunSpec], out: Path, backend: str, quiet: bool) -> dict:
@@ -77,57 +102,35 @@ def _run_all(specs: list[RunSpec], out: Path, backend: str, quiet: bool) -> dict
 
     timings = {}
     for spec in specs:
-        cfg = scenario_overlay(spec.scenario)
-        cfg.setdefault("sim", {})
-        cfg["sim"] = {**cfg["sim"], "store_every": REPORT_STORE_EVERY}
-        prep = prepare(cfg, spec.law, spec.variant)
+        prep = prepare(spec_config(spec), spec.law, spec.variant)
         t0 = time.perf_counter()
         result, _ = run(prep, backend=backend, out_dir=str(out / "runs" / spec.name), quiet=True)
         timings[spec.name] = time.perf_counter() - t0
         if not quiet:
-            print(f"  run {spec.name:24s} {result.status:9s} t_end = {result.arrays['t'][-1]:7.3f} s, "
-                  f"max ratio {max(result.metrics['max_ratio']):.3f}, {timings[spec.name]:.1f} s", file=sys.stderr)
+            v = result.extra["verdict"]
+            print(f"  run {spec.name:26s} {result.status:9s} verdict {v['class']:10s} t_end = "
+                  f"{result.arrays['t'][-1]:7.3f} s, {timings[spec.name]:.1f} s", file=sys.stderr)
     return timings
 
 
-BARRIER_STUDY_DT = (1e-3, 5e-4, 2.5e-4, 1.25e-4)
+def _learning(specs: list[RunSpec], out: Path, backend: str) -> list[dict]:
+    """learning.json: what the network of every adaptive run contributes (sblf_tools.learning)."""
+    from .learning import diagnose_run
+
+    by_name = {s.name: s for s in specs}
+    entries = []
+    for name in ADAPTIVE_RUNS + tuple(s.name for s in specs if s.role.startswith("NN learns")):
+        if name not in by_name or name in [e["run"] for e in entries]:
+            continue
+        spec = by_name[name]
+        entries.append(diagnose_run(spec_config(spec), spec.law, spec.variant, str(out / "runs" / name), name,
+                                    backend=backend))
+    return entries
 
 
-def _barrier_study(out: Path, backend: str) -> list[dict]:
-    """sblf-nn as printed, refined in dt: does the psi crossing converge, and what torque does it take?"""
-    from .run import prepare, run
-
-    rows = []
-    for dt in BARRIER_STUDY_DT:
-        prep = prepare({"sim": {"t_final": 1.0, "dt": dt, "store_every": 1}}, "sblf-nn", "printed")
-        result, _ = run(prep, backend=backend, quiet=True)
-        m = result.metrics
-        ratio = np.abs(result.arrays["z1"]) / prep.scenario.Nb
-        before = ratio[:-1].max(axis=1) if result.status == "barrier" else ratio.max(axis=1)
-        rows.append({
-            "dt": dt,
-            "status": result.status,
-            "first_crossing_t": m["first_violation_t"],
-            "closest_gap_before": float(1.0 - before.max()),
-            "max_abs_tau": m["max_abs_tau"],
-        })
-    _write_json(out / "barrier_study.json", rows)
-    return rows
-
-
-def _barrier_study_table(rows: list[dict]) -> str:
-    if not rows:
-        return ""
-    lines = ["| dt [s] | status | first crossing [s] | closest 1 - \\|z1_i\\|/Nb_i before it | max \\|tau\\| (x, y, psi) |",
-             "|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['dt']:g} | {r['status']} | {_fmt(r['first_crossing_t'], 6)} | {r['closest_gap_before']:.3g} | "
-                     f"{_fmt(r['max_abs_tau'], 3)} |")
-    return "\n".join(lines)
-
-
-def _draw(specs: list[RunSpec], out: Path) -> dict[str, list[str]]:
-    from .plots import FIGURES, load_run, save_figure
+def _draw(specs: list[RunSpec], out: Path, study: dict | None = None, series: dict | None = None,
+          actuator: dict | None = None) -> dict[str, list[str]]:
+    from .plots import FIGURES, load_run, plot_actuator_study, plot_approach, plot_dt_study, plot_overlay, save_figure
 
     figs: dict[str, list[str]] = {}
     (out / "figures").mkdir(parents=True, exist_ok=True)
@@ -137,6 +140,18 @@ def _draw(specs: list[RunSpec], out: Path) -> dict[str, list[str]]:
             stem = out / "figures" / f"{spec.name}_{fig_name}"
             save_figure(FIGURES[fig_name](saved), str(stem))
             figs.setdefault(spec.name, []).append(f"figures/{spec.name}_{fig_name}.png")
+    names = [n for n in OVERLAY_RUNS if n in {s.name for s in specs}]
+    save_figure(plot_overlay({n: load_run(str(out / "runs" / n)) for n in names}), str(out / "figures" / "overlay_z1"))
+    figs["_overlay"] = ["figures/overlay_z1.png"]
+    if series:
+        save_figure(plot_approach(series), str(out / "figures" / "approach_zoom"))
+        figs["_approach"] = ["figures/approach_zoom.png"]
+    if study:
+        save_figure(plot_dt_study(study), str(out / "figures" / "dt_study"))
+        figs["_dt_study"] = ["figures/dt_study.png"]
+    if actuator:
+        save_figure(plot_actuator_study(actuator), str(out / "figures" / "actuator_study"))
+        figs["_actuator"] = ["figures/actuator_study.png"]
     return figs
 
 
@@ -167,8 +182,11 @@ def _metrics_json(specs, out: Path, sweep_rows, verification) -> dict:
     for spec in specs:
         run, _ = _load(out, spec.name)
         runs[spec.name] = {"law": spec.law, "variant": spec.variant, "scenario": spec.scenario,
-                           "status": run["status"], "message": run["message"], "metrics": run["metrics"]}
-    sweep = [{"params": r["params"], "status": r["status"], "constraint_kept": r.get("constraint_kept"),
+                           "status": run["status"], "message": run["message"], "metrics": run["metrics"],
+                           "verdict": {k: run["verdict"].get(k) for k in ("class", "axis", "t", "min_gap",
+                                                                         "fixed_step_artefact")}}
+    sweep = [{"params": r["params"], "status": r["status"], "verdict": r.get("verdict"),
+              "fixed_step_artefact": r.get("fixed_step_artefact"), "constraint_kept": r.get("constraint_kept"),
               "max_ratio": r.get("max_ratio"), "first_crossing_t": r.get("first_crossing_t"),
               "max_abs_tau": r.get("max_abs_tau")} for r in sweep_rows]
     ver = None
@@ -177,7 +195,7 @@ def _metrics_json(specs, out: Path, sweep_rows, verification) -> dict:
     pick = tuned_pick(sweep_rows) if sweep_rows else None
     return {"source_hash": source_hash(), "runs": runs, "sweep": sweep, "verification": ver,
             "tuned_pick": None if pick is None else pick["params"],
-            "paper_tuned": SCENARIOS["paper-tuned"].get("_sweep_point")}
+            "paper_high_gain": SCENARIOS["paper-high-gain"].get("_sweep_point")}
 
 
 def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool = False,
@@ -185,15 +203,17 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
     """Run everything, draw every figure, write ``report.md`` and ``metrics.json`` under ``out``.
 
     ``redraw_only=True`` simulates nothing: figures and report are redrawn from the saved runs,
-    ``sweep/results.json`` and ``verification/verification.json`` (restyling without recomputing).
+    ``sweep/results.json``, ``verification/verification.json``, ``barrier_study.json``,
+    ``actuator_study.json`` and ``learning.json`` (restyling without recomputing).
     """
+    from .studies import actuator_study, barrier_study
     from .sweep import run_sweep
 
     out_path = Path(out)
     out_path.mkdir(parents=True, exist_ok=True)
     specs = default_runs()
     t_all = time.perf_counter()
-    sweep_rows, sweep_wall, verification, timings, study = [], 0.0, None, {}, []
+    sweep_rows, sweep_wall, verification, timings, study, series, actuator, learning = [], 0.0, None, {}, {}, {}, {}, []
     if redraw_only:
         missing = [s.name for s in specs if not (out_path / "runs" / s.name / "run.json").exists()]
         if missing:
@@ -204,252 +224,126 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
             sweep_wall = sum(r["wall_s"] for r in sweep_rows)
         if (out_path / "verification" / "verification.json").exists():
             verification = json.loads((out_path / "verification" / "verification.json").read_text())
-        if (out_path / "barrier_study.json").exists():
-            study = json.loads((out_path / "barrier_study.json").read_text())
+        for name, target in (("barrier_study.json", "study"), ("actuator_study.json", "actuator"),
+                             ("learning.json", "learning")):
+            if (out_path / name).exists():
+                data = json.loads((out_path / name).read_text())
+                if target == "study":
+                    study = data
+                elif target == "actuator":
+                    actuator = data
+                else:
+                    learning = data["runs"]
     else:
         timings = _run_all(specs, out_path, backend, quiet)
-        study = _barrier_study(out_path, backend)
+        study, series = barrier_study(backend)
+        _write_json(out_path / "barrier_study.json", study)
+        actuator = actuator_study(backend)
+        _write_json(out_path / "actuator_study.json", actuator)
+        learning = _learning(specs, out_path, backend)
+        _write_json(out_path / "learning.json", {"runs": learning})
         if with_sweep:
             t0 = time.perf_counter()
             # the main job recomputes the design study (resume is for interrupted sweeps)
             shutil.rmtree(out_path / "sweep", ignore_errors=True)
             base = {"sim": {"store_every": REPORT_STORE_EVERY}}
-            sweep_rows = run_sweep(SWEEP_GRID, base, "sblf-nn", SCENARIOS["paper-tuned"]["_variant"],
+            sweep_rows = run_sweep(SWEEP_GRID, base, "sblf-nn", SCENARIOS["paper-high-gain"]["_variant"],
                                    str(out_path / "sweep"), backend=backend, quiet=quiet, keep_trajectories=False)
             sweep_wall = time.perf_counter() - t0
         verification = _verification(out_path, quiet) if with_verification else None
-    figs = _draw(specs, out_path)
+    figs = _draw(specs, out_path, study, series, actuator)
     metrics = _metrics_json(specs, out_path, sweep_rows, verification)
     metrics["barrier_study"] = study
     _write_json(out_path / "metrics.json", metrics)
     text = _report_markdown(specs, out_path, figs, sweep_rows, verification, timings, sweep_wall,
-                            time.perf_counter() - t_all, backend, study)
+                            time.perf_counter() - t_all, backend, study, actuator, learning)
     (out_path / "report.md").write_text(text)
     return out_path
 
 
 def _write_json(path: Path, payload) -> None:
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(payload, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    write_json_atomic(path, payload)
 
 
 # --- Markdown ------------------------------------------------------------------------------------
 
-def _fmt(x, digits=4):
-    if x is None:
-        return "-"
-    if isinstance(x, (list, tuple)):
-        return "[" + ", ".join(_fmt(v, digits) for v in x) + "]"
-    if isinstance(x, bool):
-        return "yes" if x else "no"
-    if isinstance(x, float):
-        return f"{x:.{digits}g}"
-    return str(x)
-
-
-def _setup_table(cfg: dict) -> str:
-    c = cfg
-    Nb = np.asarray(c["constraints"]["Nc1"]) - np.asarray(c["constraints"]["A0"])
-    rows = [
-        ("vessel", f"Cybership II, parameter set `{c['vessel']['parameter_set']}`", "Sec. IV, Skjetne et al. 2005"),
-        ("reference", "eta_xd = 0.5 sin 0.5t, eta_yd = 10 cos 1.1t, eta_psid = (pi/2) sin t", "eq. (35)"),
-        ("constraints", f"Nc1 = {_fmt(c['constraints']['Nc1'])}, A0 = {_fmt(c['constraints']['A0'])}, Nb1 = {_fmt(Nb.tolist())}", "Sec. IV"),
-        ("initial state", f"eta(0) = {_fmt(c['initial']['eta0'])}, v(0) = {_fmt(c['initial']['v0'])}", "Sec. IV"),
-        ("K1, K2", f"diag {_fmt(np.diag(c['gains']['K1']).tolist())}, diag {_fmt(np.diag(c['gains']['K2']).tolist())}", "Sec. IV"),
-        ("NN", f"{c['nn']['nodes']} nodes, centres `{c['nn']['centres']}`, width {c['nn']['width']}, Gamma_i = {c['nn']['gamma'][0]} I, varsigma_i = {c['nn']['sigma'][0]}, W(0) = {c['nn']['W0']}", "Sec. IV, eqs. (5), (21)"),
-        ("(z2^T)^dagger", f"{c['pinv']['mode']} (delta = {c['pinv']['delta']})", "eq. (20), our choice"),
-        ("integration", f"{c['sim']['method']}, dt = {c['sim']['dt']} s, {c['sim']['t_final']} s", "our choice (the paper gives none)"),
-        ("disturbance", c["disturbance"]["model"], "none printed"),
-    ]
-    lines = ["| item | value | source |", "|---|---|---|"]
-    lines += [f"| {a} | {b} | {s} |" for a, b, s in rows]
-    return "\n".join(lines)
-
-
 def _metrics_table(specs, out: Path) -> str:
-    lines = ["| run | role | status | max \\|z1_i\\|/Nb_i (x, y, psi) | constraint kept | first crossing [s] | "
-             "rms z1, last 10% | max \\|tau\\| [N, N, N m] |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| run | role | fixed-step run ends | verdict (re-checked) | fixed-step stop an artefact? | closest gap "
+             r"1 - \|z1_i\|/Nb_i (x, y, psi) | max \|eta_i\|/Nc1_i | rms z1, last 10% | peak \|tau\| [N, N, N m] |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for spec in specs:
         run, _ = _load(out, spec.name)
-        m = run["metrics"]
+        m, v = run["metrics"], run["verdict"]
+        ends = run["status"] if run["status"] != "barrier" else f"barrier stop at {run['verdict'].get('fixed_step', {}).get('t', '?')} s"
         lines.append(
-            f"| `{spec.name}` | {spec.role} | {run['status']} | {_fmt(m['max_ratio'], 3)} | "
-            f"{_fmt(not m['constraint_violated'])} | {_fmt(m['first_violation_t'])} | {_fmt(m['rms_z1_tail'], 3)} | "
-            f"{_fmt(m['max_abs_tau'], 3)} |"
+            f"| `{spec.name}` | {spec.role} | {ends} | **{v['class']}**"
+            f"{'' if v.get('t') is None else ' at %.6g s' % v['t']}{'' if not v.get('axis') else ' (' + v['axis'] + ')'} | "
+            f"{fmt(v.get('fixed_step_artefact'))} | {fmt(v['min_gap'], 3)} | {fmt(m.get('max_eta_ratio'), 3)} | "
+            f"{fmt(m['rms_z1_tail'], 3)} | {fmt(v['peak_abs_tau'], 3)} |"
         )
     return "\n".join(lines)
 
 
-def _evidence(out: Path) -> str:
-    """Why the printed parameters do not reproduce the paper's claims: numbers from the saved runs."""
+def _evidence(out: Path, study: dict) -> str:
+    """What the printed design does, from the saved runs and the reference solution (two methods)."""
     run, a = _load(out, "sblf-nn_printed")
-    Nb = np.asarray(run["config"]["constraints"]["Nc1"]) - np.asarray(run["config"]["constraints"]["A0"])
-    t = a["t"]
-    lines = []
-    if run["status"] == "completed":
-        lines.append("With the printed parameters the adaptive SBLF run completed: " + run["message"])
-        return "\n".join(lines)
-    k = len(t) - 1
-    ratio = np.abs(a["z1"]) / Nb
-    axis = int(np.argmax(ratio[k]))
+    v = run["verdict"]
+    fx = v.get("fixed_step", {})
+    rc = run.get("recheck", {})
+    stop = rc.get("stop", {})
+    lines = [
+        f"- **Fixed step.** {fx.get('reason', run['message'])}.",
+        f"- **Reference solution** ({v['integrator']}): {rc.get('message', '-')}. The psi error does not cross: it "
+        f"grazes the barrier with a closest gap of {v['min_gap'][2]:.3g} at t = {v['min_gap_t'][2]:.6g} s; then the y "
+        f"error is driven to a gap of {fmt(v['min_gap'][1], 3)} and the integration breaks down at t = "
+        f"{fmt(stop.get('t'), 7)} s (step {fmt(rc.get('integrator', {}).get('smallest_step'), 3)} s, the spacing of "
+        f"doubles), with a torque of {fmt([abs(x) for x in (stop.get('tau_at_stop') or [])] or None, 3)} (N, N, N m). "
+        f"Verdict: **{v['class']}**: in double precision nobody can say whether the exact solution crosses; the "
+        f"fixed-step crossing at 0.875 s is an artefact of the step (`fixed_step_artefact` = "
+        f"{fmt(v.get('fixed_step_artefact'))}).",
+    ]
+    if study:
+        bd = study.get("reference_to_breakdown", [])
+        if len(bd) >= 2:
+            lines.append(f"- **Second method.** {bd[1]['method']} (implicit, exact sparse Jacobian, rtol "
+                         f"{bd[1]['rtol']:g}) ends {bd[1]['class']} at t = {fmt(bd[1]['stop_t'], 8)} s on {bd[1]['stop_axis']}; "
+                         f"{bd[0]['method']} rtol {bd[0]['rtol']:g} at {fmt(bd[0]['stop_t'], 8)} s. The psi graze: "
+                         + ", ".join(f"{r['method']} rtol {r['rtol']:g}: gap {r['min_gap'][2]:.3g} at {r['min_gap_t'][2]:.6f} s"
+                                     for r in study.get("reference_to_graze", [])) + ".")
     from .reference import paper_reference_closed_form
 
     eta_d_dot_max = np.abs(paper_reference_closed_form(np.linspace(0.0, 100.0, 100001))[1]).max(axis=1)
-    nn_err = np.abs(a["f_model"][: k + 1] - a["nn_out"][: k + 1]).max(axis=0)
-    f_max = np.abs(a["f_model"][: k + 1]).max(axis=0)
-    nn_max = np.abs(a["nn_out"][: k + 1]).max(axis=0)
-    V1 = a["V1"]
     lines += [
-        f"- **When and where.** {run['message']}.",
-        f"- **V(t).** V1 rises from {V1[0]:.3g} at t = 0 to {V1[k - 1]:.3g} at t = {t[k - 1]:.3f} s "
-        f"(last finite sample) and is infinite at the crossing; the bound 0 <= V2(t) <= beta/alpha + V2(0) of "
-        f"Theorem 3.2 therefore cannot hold with any constant beta (figure `sblf-nn_printed_lyapunov`).",
-        f"- **The NN does not learn in time.** Over the run the unknown function of eq. (22) reaches "
-        f"|f| = {_fmt(f_max.tolist(), 3)} (x, y, psi) while the NN output stays at |W^T S| <= {_fmt(nn_max.tolist(), 3)}; "
-        f"the approximation error is up to {_fmt(nn_err.tolist(), 3)} (figure `sblf-nn_printed_nn_fit`). "
-        f"With Gamma_i = 0.01 and width 50 every node is ~1, so the NN is a slow integrator of z2 "
-        f"(rate Gamma * l = {0.01 * 512:.3g} 1/s), not an approximator that can follow f within a second.",
-        f"- **Why the error grows.** The reference asks Cybership II (a 1.255 m model ship) for |eta_d_dot| up to "
-        f"{_fmt(eta_d_dot_max.tolist(), 3)} (m/s, m/s, rad/s): 11 m/s in y is ~20 times its service speed, and "
-        f"quadratic damping Y|v|v = -36.47 kg/m alone then demands ~4.4 kN. "
-        + _decomposition(run, a, k - 1, axis),
-        "- **Why the proof does not prevent it.** The BLF argument needs the NN approximation (6) with a bound "
-        "eps_bar valid on the whole compact set the state visits and the printed derivation to be right; the "
-        "verification below shows which printed steps fail, and the closed-loop claims (Theorem 3.2) are "
-        "checked along this trajectory.",
-        f"- **Control effort.** max |tau| = {_fmt(run['metrics']['max_abs_tau'], 3)} (N, N, N m) before the crossing.",
+        f"- **Why.** The reference asks Cybership II (a 1.255 m model ship) for |eta_d_dot| up to "
+        f"{fmt(eta_d_dot_max.tolist(), 3)} (m/s, m/s, rad/s): 11 m/s in y is ~20 times its service speed. With "
+        f"Gamma_i = 0.01 and width 50 every node is ~1 and the network is a slow integrator of z2; the barrier terms "
+        f"(coupling and (z2^T)^dagger) then hold z1 inside by a torque that grows like 1/gap: "
+        f"{fmt(v['peak_abs_tau'], 3)} (N, N, N m) up to the breakdown, on a 23.8 kg model.",
+        "- **What it means for Theorem 3.2.** The barrier is kept only as long as the input is unbounded: the actuator "
+        "study below shows what happens with any finite limit. `thm3.2` is decided from these verdict classes.",
     ]
     return "\n".join(lines)
 
 
-def _decomposition(run: dict, a: dict, k: int, axis: int) -> str:
-    """The parts of f = C v + D v + M alpha1_dot (eq. (22)) on ``axis`` at sample k, from the saved state."""
-    import casadi as ca
-
-    from .vessel import build_cybership
-
-    vs = build_cybership(run["config"]["vessel"]["parameter_set"])
-    parts = ca.Function("parts", [vs.v], [vs.C @ vs.v, vs.D @ vs.v])
-    v = a["v"][k]
-    Cv, Dv = (np.asarray(x).ravel() for x in parts(v))
-    Ma = vs.M @ a["alpha1_dot"][k]
-    names = ("x", "y", "psi")
-    u, vv = v[0], v[1]
-    munk = (vs.M[1, 1] - vs.M[0, 0]) * u * vv
-    text = (
-        f"At t = {a['t'][k]:.3f} s (last sample before the crossing) the {names[axis]} component of f splits into "
-        f"C(v)v = {Cv[axis]:.4g}, D(v)v = {Dv[axis]:.4g} and M alpha1_dot = {Ma[axis]:.4g}, against an NN output of "
-        f"{a['nn_out'][k][axis]:.4g}"
-    )
-    if axis == 2:
-        text += (f"; the Munk moment (m22 - m11) u v = {munk:.4g} N m (u = {u:.3g} m/s, v = {vv:.3g} m/s) is "
-                 f"the part the feedback K2 = {np.diag(run['config']['gains']['K2'])[2]:g} must absorb as error z2")
-    return text + "."
-
-
-_STEP_OF = [
-    (8, 13, "Step 1 (eqs. 8-13)"),
-    (14, 19, "Step 2 (eqs. 14-19)"),
-    (20, 24, "Adaptive law (eqs. 20-24)"),
-    (25, 34, "Bounds (eqs. 25-34) and Lemma 3.1"),
-]
-
-
-def _step_name(claim_id: str) -> str:
-    if claim_id.startswith("lemma"):
-        return "Bounds (eqs. 25-34) and Lemma 3.1"
-    if claim_id.startswith("thm") or claim_id.startswith("theorem"):
-        return "Theorem 3.2"
-    m = re.match(r"eq(\d+)", claim_id)
-    if m:
-        n = int(m.group(1))
-        for lo, hi, name in _STEP_OF:
-            if lo <= n <= hi:
-                return name
-    return "Other claims"
-
-
-def _short(x, digits=3):
-    if x is None:
-        return "-"
-    if isinstance(x, float):
-        return f"{x:.{digits}g}"
-    return str(x)
-
-
-def _verification_sections(ver: dict | None) -> tuple[str, str]:
-    if ver is None:
-        msg = "_Verification was not run (or failed); run `sblf verify --out DIR`._"
-        return msg, msg
-    claims = ver["claims"]
-    table = ["| claim | variant | kind | verdict | worst violation | decided by | samples | optimiser starts |",
-             "|---|---|---|---|---|---|---|---|"]
-    for c in claims:
-        methods = c.get("methods")
-        if isinstance(methods, dict):
-            decided = methods.get("decided_by") or ", ".join(methods)
-        elif isinstance(methods, list):
-            decided = ", ".join(str(m) if not isinstance(m, dict) else m.get("name", "?") for m in methods)
-        else:
-            decided = str(methods)
-        table.append(f"| `{c['id']}` | {c['variant']} | {c['kind']} | **{c['verdict']}** | "
-                     f"{_short(c.get('worst_violation'))} | {decided} | {c.get('samples')} | {c.get('optimizer_starts')} |")
-    failed_printed = [c for c in claims if c["variant"] == "printed" and c["verdict"] == "fails"]
-    corrected = {c["id"]: c for c in claims if c["variant"] == "corrected"}
-    errata = ["", "**Errata found** (printed claims that fail, and their corrections):", ""]
-    for c in failed_printed:
-        corr = corrected.get(c["id"])
-        fix = f"corrected: {corr['verdict']}" if corr else "no corrected variant"
-        errata.append(f"- `{c['id']}`: fails (worst violation {_short(c.get('worst_violation'))}); {fix}.")
-    summary = "\n".join(table + errata)
-    # derivation section, grouped by step
-    groups: dict[str, list] = {}
-    for c in claims:
-        groups.setdefault(_step_name(c["id"]), []).append(c)
-    parts = []
-    for name in [n for _, _, n in _STEP_OF] + ["Theorem 3.2", "Other claims"]:
-        if name not in groups:
-            continue
-        parts.append(f"### {name}\n")
-        for c in groups[name]:
-            parts.append(f"**`{c['id']}` ({c['variant']}, {c['kind']}): {c['verdict']}**\n")
-            parts.append(f"$$\n{c['statement']}\n$$\n")
-            if c["verdict"] == "fails" and c.get("counterexample"):
-                ce = c["counterexample"]
-                parts.append("Counterexample: `" + json.dumps(ce, default=str)[:600] + "`\n")
-            else:
-                parts.append(f"Worst margin: {_short(c.get('worst_violation'))}.\n")
-    return summary, "\n".join(parts)
-
-
-def _sweep_table(rows) -> str:
-    if not rows:
-        return "_No sweep was run._"
-    keys = list(rows[0]["params"])
-    lines = ["| " + " | ".join(keys) + " | status | constraint kept | max ratio | first crossing [s] | max \\|tau\\| |",
-             "|" + "---|" * (len(keys) + 5)]
-    for r in rows:
-        lines.append("| " + " | ".join(str(r["params"][k]) for k in keys) +
-                     f" | {r['status']} | {_fmt(r.get('constraint_kept'))} | {_fmt(r.get('max_ratio'), 3)} | "
-                     f"{_fmt(r.get('first_crossing_t'))} | {_fmt(r.get('max_abs_tau'), 3)} |")
-    return "\n".join(lines)
-
-
 def _report_markdown(specs, out: Path, figs, sweep_rows, verification, timings, sweep_wall, wall_all, backend,
-                     study=()) -> str:
+                     study=None, actuator=None, learning=()) -> str:
+    from .report_tables import actuator_study_table, barrier_study_table, breakdown_table, learning_table
     from .simulate import versions
 
     paper_cfg = resolve(scenario_overlay("paper"))[0]
-    tuned_cfg = resolve(scenario_overlay("paper-tuned"))[0]
+    tuned_cfg = resolve(scenario_overlay("paper-high-gain"))[0]
     run0, _ = _load(out, specs[0].name)
-    ver_summary, derivation = _verification_sections(verification)
+    ver_summary, derivation = verification_sections(verification)
     L = []
     L.append("# Reproduction of Zhao, He, Ge (2014), Section IV, with verification\n")
     L.append("Generated by `sblf reproduce`. Every run below is saved under `runs/<name>/` exactly as "
-             "`sblf simulate` saves it; figures are drawn from those files (`sblf_tools.plots`).\n")
+             "`sblf simulate` saves it; figures are drawn from those files (`sblf_tools.plots`). Every closed-loop "
+             "statement carries a **verdict class** (`kept`, `crossed`, `unresolved`, `diverged`, `nonfinite`): a "
+             "fixed-step run that stops is re-examined by an error-controlled reference integrator "
+             "(`sblf_tools.reference_integrator`, scipy DOP853 at rtol 1e-10 over the compiled right-hand side), "
+             "and the verdict is the reference's.\n")
     L.append("## Setup\n")
-    L.append(_setup_table(paper_cfg) + "\n")
+    L.append(setup_table(paper_cfg) + "\n")
     L.append("### Interpretation decisions\n")
     L.append(
         "- **M**: coefficient-derived m23 = m xg - Y_rdot = 1.0948 (`skjetne2005`); the widely printed 1.0115 is "
@@ -460,50 +354,80 @@ def _report_markdown(specs, out: Path, figs, sweep_rows, verification, timings, 
         "- **Typo in (20)**: the second term's denominator N_b1^T I_psi N_b1 - z1^T I_y z1 is read with I_y.\n"
         "- **Laws without constraints (Figs. 6-9)**: alpha1 = J^T(-K1 z1 + eta_d_dot), coupling J^T z1, the same NN "
         "and update law, no (z2^T)^dagger terms (they come from the barrier).\n"
-        "- **Variant `corrected`**: alpha1 with Lambda = diag(Nb_i^2 - z1_i^2) and coupling J^T Lambda^-1 z1 (see "
-        "the derivation section). Note the corrected alpha1's x-gain is K1 Nb_x^2 = 0.04 K1, far weaker than the "
-        "printed scalar factor |Nb|^2 - |z1|^2 ~ 1.4.\n"
-        "- **Integration**: fixed-step RK4, dt = 1e-3 s; stored every "
-        f"{REPORT_STORE_EVERY} steps; metrics over every step.\n"
+        "- **Variant `minimal`**: the printed alpha1 (12) (stabilising for diagonal K1) with the coupling term "
+        "J^T Lambda^-1 z1; **`corrected`**: alpha1 with Lambda = diag(Nb_i^2 - z1_i^2) and the same coupling. "
+        "The corrected alpha1's x-gain is K1 Nb_x^2 = 0.04 K1, far weaker than the printed factor |Nb|^2 - |z1|^2 ~ 1.4.\n"
+        f"- **Integration**: fixed-step RK4, dt = 1e-3 s, stored every {REPORT_STORE_EVERY} steps (metrics over every "
+        "step); re-check by the reference integrator from t = 0 whenever a run does not end `kept`.\n"
     )
     L.append("## Results\n")
     L.append(_metrics_table(specs, out) + "\n")
+    L.append("`closest gap` and `peak |tau|` are those of the solution that decides the verdict (the reference "
+             "solution for re-checked runs). `max |eta_i|/Nc1_i` is the output constraint itself (|eta| < Nc1).\n")
+    if "_overlay" in figs:
+        L.append("![overlay](figures/overlay_z1.png)\n")
     L.append("### Does the printed design reproduce the paper's claims?\n")
     L.append("The paper states that the vessel tracks with high precision and that the constraints are never "
              "violated (Figs. 2-3). With the printed parameters:\n")
-    L.append(_evidence(out) + "\n")
+    L.append(_evidence(out, study) + "\n")
     if study:
-        L.append("**Is the crossing a discretisation artefact?** The same run, refined in dt (1 s horizon, every step "
-                 "checked):\n")
-        L.append(_barrier_study_table(study) + "\n")
-        L.append("The crossing time converges as dt shrinks while the torque just before it grows: the exact solution "
-                 "reaches the barrier's neighbourhood at the same instant, and only an unbounded control (the coupling "
-                 "and (z2^T)^dagger terms grow like 1/(Nb_i^2 - z1_i^2)) could hold it inside. The verification's "
-                 "`thm3.2` records the same finding (V2 stays finite up to the crossing, so in exact arithmetic the "
-                 "state would be held within ~1e-35 of the barrier by a torque that no actuator or double-precision "
-                 "implementation delivers). Either way the printed parameters do not give the constraint-keeping, "
-                 "high-precision tracking of Figs. 2-3 with a bounded input.\n")
+        L.append("**Fixed step against the reference solution.** The printed law from the paper's initial state, "
+                 f"t <= {study['graze_horizon_s']:g} s, every step checked (the closest gap of a fixed-step run is "
+                 "taken over its steps *before* it stops, the torque likewise):\n")
+        L.append(barrier_study_table(study) + "\n")
+        L.append("Every RK4 run steps across the psi barrier near t = 0.8746 s, where the reference solution only "
+                 "grazes it: the fixed-step crossing times agree with each other because they all mark the same "
+                 "graze, not because the solution crosses. The closest gap an RK4 run resolves before its stop stays "
+                 "orders of magnitude above the reference's, and the torque it applies stays far below the reference's "
+                 "peak: RK4 at these dt cannot represent a solution held off the barrier by ~1e8 N m.\n")
+        L.append("To the breakdown (two independent reference methods):\n")
+        L.append(breakdown_table(study) + "\n")
+        for key in ("_dt_study", "_approach"):
+            if key in figs:
+                L.append(" ".join(f"![{Path(f).stem}]({f})" for f in figs[key]) + "\n")
+    if actuator:
+        L.append("### With an actuator limit\n")
+        L.append(f"No thruster capacity of Cybership II is given in the paper; the scale is a generous ceiling from the "
+                 f"cited inertia, tau_c = {actuator['tau_c_rule']} = {fmt(actuator['tau_c'], 3)} (N, N, N m), and "
+                 f"the limit is swept over decades around it (reference integrator, {actuator['horizon_s']:g} s, "
+                 f"saturation between the law and the plant; the NN update sees the commanded torque):\n")
+        L.append(actuator_study_table(actuator) + "\n")
+        if "_actuator" in figs:
+            L.append("![actuator](figures/actuator_study.png)\n")
+    L.append("### What the network contributes\n")
+    L.append(learning_table(list(learning)) + "\n")
+    if learning:
+        rule = learning[0].get("rule", "")
+        L.append(f"Rule: {rule}\n")
+        learns = [e["run"] for e in learning if e.get("verdict") == "learns"]
+        L.append("Plainly: " + (f"the network learns in {', '.join(learns)}." if learns else
+                                "in none of these runs does the network learn the unknown function; where the "
+                                "constraints are kept, it is by feedback gain (the no-NN baseline shows what the "
+                                "gains do alone).") + "\n")
     for spec in specs:
         if spec.name not in figs:
             continue
         L.append(f"### `{spec.name}`: {spec.role}\n")
         L.append(" ".join(f"![{Path(f).stem}]({f})" for f in figs[spec.name]) + "\n")
-    L.append("## Design study: `sblf sweep` and the `paper-tuned` scenario\n")
+    L.append("## Design study: `sblf sweep` and the `paper-high-gain` scenario\n")
     L.append("Grid: " + ", ".join(f"`{k}` = {v}" for k, v in SWEEP_GRID) +
-             f" on `sblf-nn` ({SCENARIOS['paper-tuned']['_variant']}), 100 s on the paper's trajectory.\n")
-    L.append(_sweep_table(sweep_rows) + "\n")
+             f" on `sblf-nn` ({SCENARIOS['paper-high-gain']['_variant']}), 100 s on the paper's trajectory; every "
+             "point's verdict re-checked as above.\n")
+    L.append(sweep_table(sweep_rows) + "\n")
     if sweep_rows:
         L.append("![max ratio](sweep/heatmap_max_ratio.png) ![rms](sweep/heatmap_rms_z1.png) "
                  "![tau](sweep/heatmap_max_tau.png)\n")
     pick = tuned_pick(sweep_rows) if sweep_rows else None
-    shipped = SCENARIOS["paper-tuned"].get("_sweep_point")
+    shipped = SCENARIOS["paper-high-gain"].get("_sweep_point")
     if pick is not None:
         agree = "is" if pick["params"] == shipped else "is **not**"
         L.append(f"Selection rule: {TUNING_RULE}. The sweep picks {pick['params']} (max ratio "
-                 f"{pick['max_ratio']:.3g}, peak |tau| {max(pick['max_abs_tau']):.4g}); the shipped `paper-tuned` "
-                 f"scenario {agree} this point.\n")
-    L.append("The shipped `paper-tuned` scenario (`sblf simulate --scenario paper-tuned`) changes only:\n")
-    L.append("```toml\n" + dump_toml(scenario_overlay("paper-tuned"), comments=False).strip() + "\n```\n")
+                 f"{pick['max_ratio']:.3g}, peak |tau| {max(pick['max_abs_tau']):.4g}); the shipped `paper-high-gain` "
+                 f"scenario {agree} this point. It is named after what it is: it keeps the constraints by gain, see "
+                 "the learning diagnostics.\n")
+    L.append("The shipped `paper-high-gain` scenario (`sblf simulate --scenario paper-high-gain`; `paper-tuned` is its "
+             "former name) changes only:\n")
+    L.append("```toml\n" + dump_toml(scenario_overlay("paper-high-gain"), comments=False).strip() + "\n```\n")
     L.append("## Verification of the derivation\n")
     L.append(ver_summary + "\n")
     L.append("## Derivation, step by step\n")
@@ -521,7 +445,7 @@ def _report_markdown(specs, out: Path, figs, sweep_rows, verification, timings, 
     L.append("```json\n" + json.dumps(versions(), indent=2) + "\n```\n")
     L.append(f"Seed: {paper_cfg['seed']}. Source hash: `{source_hash()}`.\n")
     L.append("Paper scenario configuration:\n\n```toml\n" + dump_toml(paper_cfg, comments=False) + "```\n")
-    L.append("paper-tuned configuration:\n\n```toml\n" + dump_toml(tuned_cfg, comments=False) + "```\n")
+    L.append("paper-high-gain configuration:\n\n```toml\n" + dump_toml(tuned_cfg, comments=False) + "```\n")
     return "\n".join(L)
 
 

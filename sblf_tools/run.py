@@ -7,7 +7,13 @@ from dataclasses import dataclass
 from .backstepping import build_design
 from .closed_loop import ClosedLoop, build_closed_loop
 from .config import Scenario, resolve
-from .reference_integrator import ReferenceOptions, RhsEvaluator, casadi_evaluator, compiled_evaluator, integrate_reference
+from .reference_integrator import (
+    ReferenceOptions,
+    RhsEvaluator,
+    casadi_evaluator,
+    compiled_evaluator,
+    integrate_reference,
+)
 from .simulate import CasadiBackend, SimulationResult, progress_printer, simulate, versions, write_run
 from .verdict import apply_verdict, classify, combine_with_recheck
 
@@ -89,13 +95,14 @@ def run_reference(prep: Prepared, backend="casadi", options: ReferenceOptions | 
 
 def run(prep: Prepared, backend="casadi", out_dir: str | None = None, quiet: bool = True,
         integrator: str = "fixed", recheck: bool = True,
-        reference_options: ReferenceOptions | None = None) -> tuple[SimulationResult, dict]:
+        reference_options: ReferenceOptions | None = None, recheck_backend=None) -> tuple[SimulationResult, dict]:
     """Simulate ``prep`` and give the run its verdict; optionally write ``out_dir``.
 
     ``integrator="fixed"`` (default) runs the fixed-step simulator on ``backend`` (a name or a Backend
     object); a run that does not end ``kept`` is then re-examined by the reference integrator unless
-    ``recheck=False`` (see :mod:`sblf_tools.verdict`). ``integrator="reference"`` runs the
-    error-controlled reference integrator only.
+    ``recheck=False`` (see :mod:`sblf_tools.verdict`); its right-hand side comes from ``recheck_backend``
+    (default: ``backend``'s compiled library if it has one, else the CasADi VM). ``integrator="reference"``
+    runs the error-controlled reference integrator only.
     """
     if integrator not in INTEGRATORS:
         raise ValueError(f"integrator {integrator!r}; valid: {', '.join(INTEGRATORS)}")
@@ -131,7 +138,7 @@ def run(prep: Prepared, backend="casadi", out_dir: str | None = None, quiet: boo
                                       "steps": int(round(result.arrays["t"][-1] / sc.dt))}
         verdict = classify(result, fixed_label(prep, be.name), reference_options.near_gap)
         if recheck and verdict["class"] != "kept":
-            ref = run_reference(prep, be, reference_options, quiet=True)
+            ref = run_reference(prep, be if recheck_backend is None else recheck_backend, reference_options, quiet=True)
             ref_end = ref.extra["stop"]["t"] if ref.status != "completed" else sc.t_final
             verdict = combine_with_recheck(verdict, ref.extra["verdict"], ref_end)
             result.extra["recheck"] = {"status": ref.status, "message": ref.message, "metrics": ref.metrics,

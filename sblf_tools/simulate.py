@@ -8,7 +8,6 @@ becomes non-finite, exceeds the divergence limit, or (for barrier laws) |z1_i| >
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import platform
 import subprocess

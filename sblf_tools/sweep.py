@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from .config import ConfigError, default_config, resolve
+from .jsonio import write_json_atomic
 
 __all__ = ["parse_param", "grid_points", "apply_point", "run_sweep", "register_cli", "RUNTIME_KEYS"]
 
@@ -162,7 +163,8 @@ def _worker_run(point: dict, base: dict, out_dir: str) -> dict:
             json.dump({"params": point, "fingerprint": _fingerprint(point, base, prep.law, prep.variant)}, fh,
                       sort_keys=True)
         os.replace(tmp, os.path.join(out_dir, "points", row["id"], "point.json"))
-        row.update(_row_from_run(result.status, result.message, result.metrics, result.wall_s))
+        row.update(_row_from_run(result.status, result.message, result.metrics, result.wall_s,
+                                 result.extra.get("verdict")))
     except ConfigError as exc:
         row.update({"status": "failed", "message": f"invalid point: {exc}", "wall_s": time.perf_counter() - t0})
     except Exception as exc:  # one failing point never loses the others
@@ -170,12 +172,19 @@ def _worker_run(point: dict, base: dict, out_dir: str) -> dict:
     return row
 
 
-def _row_from_run(status: str, message: str, metrics: dict, wall_s: float) -> dict:
+def _row_from_run(status: str, message: str, metrics: dict, wall_s: float, verdict: dict | None) -> dict:
+    """One results row. ``verdict`` (run.json's) decides: ``constraint_kept`` is True only for class
+    ``kept``, False for crossed / diverged / nonfinite, None for unresolved (or a run without verdict)."""
+    cls = verdict["class"] if verdict else None
+    kept = {"kept": True, "crossed": False, "diverged": False, "nonfinite": False}.get(cls)
     return {
         "status": status,
         "message": message,
-        "constraint_kept": not metrics["constraint_violated"],
-        "max_ratio": max(metrics["max_ratio"]),
+        "verdict": cls,
+        "fixed_step_artefact": verdict.get("fixed_step_artefact") if verdict else None,
+        "min_gap": verdict.get("min_gap") if verdict else None,
+        "constraint_kept": kept,
+        "max_ratio": _maxnone(metrics["max_ratio"]),
         "max_ratio_axes": metrics["max_ratio"],
         "first_crossing_t": metrics["first_violation_t"],
         "rms_z1_tail": metrics["rms_z1_tail"],
@@ -196,7 +205,7 @@ def _finished(out_dir: str, point: dict, fingerprint: str) -> dict | None:
     except (FileNotFoundError, json.JSONDecodeError):
         return None
     row = {"id": point_id(point), "params": point}
-    row.update(_row_from_run(rec["status"], rec["message"], rec["metrics"], rec["wall_s"]))
+    row.update(_row_from_run(rec["status"], rec["message"], rec["metrics"], rec["wall_s"], rec.get("verdict")))
     row["resumed"] = True
     return row
 
@@ -254,36 +263,42 @@ def _write_results(out_dir: str, params, rows: list[dict], law: str, variant: st
     keys = [k for k, _ in params]
     payload = {"law": law, "variant": variant, "params": {k: v for k, v in params}, "base_config": base,
                "versions": versions(), "points": rows}
-    tmp = os.path.join(out_dir, ".results.json.tmp")
-    with open(tmp, "w") as fh:
-        json.dump(payload, fh, indent=2, default=_json_default)
-        fh.write("\n")
-    os.replace(tmp, os.path.join(out_dir, "results.json"))
+    payload["counts"] = verdict_counts(rows)
+    write_json_atomic(os.path.join(out_dir, "results.json"), payload)
     tmp = os.path.join(out_dir, ".results.csv.tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["id", *keys, "status", "constraint_kept", "max_ratio", "first_crossing_t",
+        w.writerow(["id", *keys, "status", "verdict", "fixed_step_artefact", "constraint_kept", "max_ratio",
+                    "first_crossing_t",
                     "rms_z1_x", "rms_z1_y", "rms_z1_psi", "max_tau_x", "max_tau_y", "max_tau_psi", "wall_s", "message"])
         for r in rows:
             rms = r.get("rms_z1_tail") or [None] * 3
             tau = r.get("max_abs_tau") or [None] * 3
-            w.writerow([r["id"], *[r["params"][k] for k in keys], r["status"], r.get("constraint_kept"),
+            w.writerow([r["id"], *[r["params"][k] for k in keys], r["status"], r.get("verdict"),
+                        r.get("fixed_step_artefact"), r.get("constraint_kept"),
                         r.get("max_ratio"), r.get("first_crossing_t"), *rms, *tau, round(r["wall_s"], 3), r["message"]])
     os.replace(tmp, os.path.join(out_dir, "results.csv"))
     if len(keys) >= 1:
         heatmaps(out_dir, params, rows)
 
 
-def _json_default(obj):
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    raise TypeError(f"cannot serialise {obj!r}")
+def verdict_counts(rows: list[dict]) -> dict[str, int]:
+    """How many points ended in each verdict class (and how many failed to run at all)."""
+    from .verdict import CLASSES
+
+    counts = {c: 0 for c in CLASSES}
+    counts["failed"] = 0
+    for r in rows:
+        key = "failed" if r["status"] == "failed" else (r.get("verdict") or "failed")
+        counts[key] = counts.get(key, 0) + 1
+    return counts
 
 
 def heatmaps(out_dir: str, params, rows: list[dict]) -> list[str]:
     """Heatmaps of max ratio, tracking error and control effort over the first two parameters.
 
-    Where more parameters were swept, each cell shows the best value over the others.
+    Where more parameters were swept, each cell shows the best value over the others. The numbers are the
+    fixed-step run's; a cell whose verdict is not ``kept`` is labelled with its class (re-checked).
     """
     from .plots import plt, save_figure
 
@@ -296,6 +311,13 @@ def heatmaps(out_dir: str, params, rows: list[dict]) -> list[str]:
         "max_tau": ("max_i max_t |tau_i|", lambda r: _maxnone(r.get("max_abs_tau"))),
     }
     written = []
+    classes: dict[tuple[int, int], str] = {}
+    for r in rows:  # the verdict of each cell (several: the worst one, in CLASSES order reversed)
+        i = ys.index(r["params"][keys[1]]) if len(keys) > 1 else 0
+        j = xs.index(r["params"][keys[0]])
+        c = r.get("verdict") or "failed"
+        if classes.get((i, j), "kept") == "kept":
+            classes[(i, j)] = c
     for qname, (label, get) in quantities.items():
         grid = np.full((len(ys), len(xs)), np.nan)
         for r in rows:
@@ -317,6 +339,8 @@ def heatmaps(out_dir: str, params, rows: list[dict]) -> list[str]:
         for i in range(len(ys)):
             for j in range(len(xs)):
                 text = "fail" if np.isnan(grid[i, j]) else f"{grid[i, j]:.3g}"
+                if classes.get((i, j), "kept") != "kept":
+                    text += f"\n{classes[(i, j)]}"
                 ax.text(j, i, text, ha="center", va="center", color="w", fontsize=7)
         fig.colorbar(im, ax=ax, label=label)
         ax.set_title(label, fontsize=9)
@@ -343,9 +367,12 @@ def _cmd_sweep(args) -> int:
                      quiet=args.quiet)
     failed = [r for r in rows if r["status"] == "failed"]
     if not args.quiet:
-        kept = sum(1 for r in rows if r.get("constraint_kept"))
-        print(f"  {len(rows)} points: {kept} kept the constraints, {len(failed)} failed; wrote {args.out}/results.csv, "
-              f"results.json and heatmap_*.png/svg", file=sys.stderr)
+        counts = verdict_counts(rows)
+        text = ", ".join(f"{n} {c}" for c, n in counts.items() if n)
+        artefacts = sum(1 for r in rows if r.get("fixed_step_artefact"))
+        art = f" ({artefacts} fixed-step stops were artefacts of the step, re-checked)" if artefacts else ""
+        print(f"  {len(rows)} points: {text}{art}; wrote {args.out}/results.csv, results.json and heatmap_*.png/svg",
+              file=sys.stderr)
         for r in failed:
             print(f"  failed {r['params']}: {r['message']}", file=sys.stderr)
     return 0

@@ -560,31 +560,40 @@ def _safe(s: str) -> str:
 
 
 def barrier_measure(result, prep) -> dict:
-    """Trajectory measure for a constraint claim: max over t and i of |z1_i(t)|/Nb_i (claim: < 1)."""
-    z1 = result.arrays["z1"]
-    Nb = prep.loop.design.Nb
-    ratio = np.abs(z1) / Nb
-    finite = np.isfinite(ratio).all(axis=1)
-    worst = max(float(np.nanmax(ratio[finite])) if finite.any() else np.inf, float(max(result.metrics["max_ratio"])))
-    k = int(np.nanargmax(np.where(finite[:, None], ratio, -1).max(axis=1))) if finite.any() else 0
+    """Trajectory measure for a constraint claim: max over t and i of |z1_i(t)|/Nb_i (claim: < 1).
+
+    Decided by the run's verdict (sblf_tools.verdict), never by a fixed-step crossing alone: a fixed-step
+    stop is re-examined by the reference integrator, and ``lhs`` is the closest approach of the solution
+    that decides (1 - min gap). ``info["class"]`` is the verdict class; ``unresolved`` runs decide nothing.
+    """
+    verdict = result.extra.get("verdict", {})
+    gaps = [g for g in verdict.get("min_gap", []) if g is not None]
+    worst = 1.0 - min(gaps) if gaps else float("inf")
+    cls = verdict.get("class")
+    if cls in ("diverged", "nonfinite"):
+        worst = float("inf")
     info = {
+        "class": cls,
+        "fixed_step_artefact": verdict.get("fixed_step_artefact"),
+        "axis": verdict.get("axis"),
+        "t": verdict.get("t"),
+        "min_gap": verdict.get("min_gap"),
+        "min_gap_t": verdict.get("min_gap_t"),
+        "peak_abs_tau": verdict.get("peak_abs_tau"),
+        "integrator": verdict.get("integrator"),
         "status": result.status,
         "message": result.message,
-        "first_violation_t": result.metrics.get("first_violation_t"),
+        "first_violation_t": verdict.get("t") if cls == "crossed" else None,
         "max_ratio": result.metrics.get("max_ratio"),
-        "t_worst_stored": float(result.arrays["t"][k]),
         "max_abs_tau": result.metrics.get("max_abs_tau"),
     }
-    if "V2" in result.arrays:
-        V2 = result.arrays["V2"]
-        V1 = result.arrays["V1"]
-        ok = np.isfinite(V2)
-        if ok.any():
-            info["max_V2_inside"] = float(np.max(V2[ok]))
-            info["V2_0"] = float(V2[0])
-            info["V1_last_inside"] = float(V1[ok][-1])
-            info["V2_last_inside"] = float(V2[ok][-1])
-    return {"lhs": worst, "rhs": 1.0, "info": info}
+    if "fixed_step" in verdict:
+        info["fixed_step"] = {k: verdict["fixed_step"].get(k) for k in ("class", "axis", "t")}
+    recheck = result.extra.get("recheck")
+    if recheck:
+        info["reference_stop"] = recheck.get("stop")
+        info["reference_message"] = recheck.get("message")
+    return {"lhs": worst, "rhs": 1.0, "info": info, "class": cls}
 
 
 class TrajectoryClaim:
@@ -615,8 +624,12 @@ class TrajectoryClaim:
         notes: str = "",
         source: str = "",
         strict: bool = True,
+        integrator: str = "fixed",
     ):
         label = f"claim '{id}' ({variant})"
+        if integrator not in ("fixed", "reference"):
+            raise ClaimError(f"{label}: integrator must be 'fixed' or 'reference', got {integrator!r}")
+        self.integrator = integrator
         if variant not in VARIANTS:
             raise ClaimError(f"{label}: variant must be one of {', '.join(VARIANTS)}")
         if not isinstance(initial, Domain) or not initial.variables:
@@ -1078,8 +1091,16 @@ class _RecordingBackend:
         return ch
 
 
+def _fast_backend() -> str:
+    """The right-hand side for the reference integrator: compiled C where a compiler exists (~40x the VM)."""
+    from .codegen import compiler_available
+
+    return "c" if compiler_available() else "casadi"
+
+
 def simulate_design(design, scenario: Scenario, horizon: float, eta0=None, v0=None, dt: float | None = None,
-                    config: dict | None = None, cache: dict | None = None, store_all: bool = True):
+                    config: dict | None = None, cache: dict | None = None, store_all: bool = True,
+                    integrator: str = "fixed"):
     """Simulate ``design``'s closed loop with the package's simulator (``run.run``, CasADi backend).
 
     Returns (result, prep, t, X) with every stored full state ``X`` (rows) at times ``t``.
@@ -1090,7 +1111,7 @@ def simulate_design(design, scenario: Scenario, horizon: float, eta0=None, v0=No
 
     dt = scenario.dt if dt is None else dt
     key = (id(design), float(horizon), float(dt), None if eta0 is None else tuple(np.round(eta0, 15)),
-           None if v0 is None else tuple(np.round(v0, 15)))
+           None if v0 is None else tuple(np.round(v0, 15)), integrator)
     if cache is not None and key in cache:
         return cache[key]
     eta0 = scenario.eta0 if eta0 is None else np.asarray(eta0, float)
@@ -1098,8 +1119,16 @@ def simulate_design(design, scenario: Scenario, horizon: float, eta0=None, v0=No
     sc = dataclasses.replace(scenario, t_final=float(horizon), dt=float(dt), store_every=1, eta0=eta0, v0=v0)
     loop = build_closed_loop(design)
     prep = Prepared(config or {}, sc, design.law, design.variant, loop)
+    if integrator == "reference":  # error-controlled solution; rows on the store grid, no full record
+        sc = dataclasses.replace(sc, store_every=max(1, int(round(0.01 / sc.dt))))
+        prep = Prepared(config or {}, sc, design.law, design.variant, loop)
+        result, _ = run(prep, backend=_fast_backend(), integrator="reference")
+        out = (result, prep, result.arrays["t"], None)
+        if cache is not None:
+            cache[key] = out
+        return out
     backend = _RecordingBackend(CasadiBackend(loop, sc.method))
-    result, _ = run(prep, backend=backend)
+    result, _ = run(prep, backend=backend, recheck_backend=_fast_backend())
     x0 = prep.x0()
     ks = np.concatenate([np.array([0])] + [k for k in backend.k if len(k)])
     X = np.vstack([x0[None, :]] + [x for x in backend.x if len(x)])
@@ -1458,11 +1487,15 @@ def _verify_trajectory_claim(claim: TrajectoryClaim, ctx: Context, settings: Set
         eta0, v0 = claim.initial_state(pt)
         t0 = time.perf_counter()
         result, prep, _, _ = simulate_design(claim.design, claim.scenario, claim.horizon, eta0=eta0, v0=v0,
-                                             config=ctx.config, cache=ctx.trajectories)
+                                             config=ctx.config, cache=ctx.trajectories, integrator=claim.integrator)
         meas = claim.measure(result, prep)
         viol = meas["lhs"] - meas["rhs"]
-        failed = viol >= 0 if claim.strict else viol > 0
-        rec = {"group": gname, "initial": {k: [float(a) for a in np.ravel(v)] for k, v in pt.items()},
+        cls = meas.get("class")
+        if cls is not None:  # decided by the verdict class (re-checked), not by a fixed-step number
+            failed = cls in ("crossed", "diverged", "nonfinite")
+        else:
+            failed = viol >= 0 if claim.strict else viol > 0
+        rec = {"group": gname, "class": cls, "initial": {k: [float(a) for a in np.ravel(v)] for k, v in pt.items()},
                "eta0": [float(a) for a in eta0], "v0": [float(a) for a in v0], "lhs": _f(meas["lhs"]),
                "rhs": _f(meas["rhs"]), "violation": _f(viol), "fails": bool(failed), "info": meas.get("info", {}),
                "seconds": round(time.perf_counter() - t0, 3)}
@@ -1484,17 +1517,19 @@ def _verify_trajectory_claim(claim: TrajectoryClaim, ctx: Context, settings: Set
             refine.append({"dt_s": dt, "lhs": _f(meas["lhs"]), "first_violation_t": meas["info"].get("first_violation_t"),
                            "info": meas.get("info", {}), "seconds": round(time.perf_counter() - t0, 3)})
     n_fail = sum(r["fails"] for r in runs)
+    n_unresolved = sum(r.get("class") == "unresolved" for r in runs)
     if n_fail:
         ts = [r["info"].get("first_violation_t") for r in runs if r["fails"]]
         ts = [t for t in ts if t is not None]
     methods = [
         {"method": "sampling:sobol", "what": "initial conditions (Sobol over the domain, shells, pins); one simulation each",
-         "points": len(runs), "violations": n_fail, "runs": runs,
+         "points": len(runs), "violations": n_fail, "unresolved": n_unresolved, "runs": runs,
          "earliest_crossing_t": (min(ts) if n_fail and ts else None)},
         {"method": "optimizer", "ran": False,
          "reason": "maximising over initial conditions needs a derivative through a full closed-loop simulation "
                    "(1542 states for the NN law); out of the time budget -- the worst sampled run is reported instead"},
-        {"method": "trajectory", "what": "package simulator (sblf_tools.run, CasADi backend, fixed step)",
+        {"method": "trajectory", "what": "package simulator (sblf_tools.run, CasADi backend, fixed step; every run "
+                                         "that stops re-checked by the error-controlled reference integrator)",
          "horizon_s": claim.horizon, "dt_s": claim.scenario.dt, "refinement": refine},
     ]
     if worst is not None and worst["fails"]:
@@ -1504,6 +1539,10 @@ def _verify_trajectory_claim(claim: TrajectoryClaim, ctx: Context, settings: Set
                "violation": worst["violation"], "method": "trajectory", "group": worst["group"], "info": worst["info"],
                "refinement": refine}
         decided = "trajectory"
+    elif n_unresolved:
+        verdict, cex = "undecided", None
+        decided = (f"trajectory: {n_unresolved} of {len(runs)} runs end in an integration breakdown (unresolved), "
+                   f"none crosses")
     else:
         verdict, cex, decided = "holds", None, "trajectory (all sampled initial conditions)"
     margin = None
@@ -1522,10 +1561,12 @@ def _trajectory_notes(claim, worst, refine) -> list:
     if worst is None or not worst["fails"]:
         return []
     info = worst["info"]
-    notes = [f"the decisive run (first failing; pinned initial conditions first) reaches the barrier: {info.get('message', '')}"]
-    ts = [info.get("first_violation_t")] + [r.get("first_violation_t") for r in refine]
-    dts = [claim.scenario.dt] + [r["dt_s"] for r in refine]
-    notes.append("crossing time vs step: " + ", ".join(f"dt = {d:g} s: t = {t}" for d, t in zip(dts, ts)))
+    notes = [f"the decisive run (first failing; pinned initial conditions first) ends {info.get('class')}: "
+             f"{info.get('reference_message') or info.get('message', '')}"]
+    if refine:
+        ts = [info.get("first_violation_t")] + [r.get("first_violation_t") for r in refine]
+        dts = [claim.scenario.dt] + [r["dt_s"] for r in refine]
+        notes.append("crossing time vs step: " + ", ".join(f"dt = {d:g} s: t = {t}" for d, t in zip(dts, ts)))
     if "max_V2_inside" in info:
         v2max = info["max_V2_inside"]
         gap = float(np.min(claim.design.Nb)) * math.exp(-2 * v2max) / 2

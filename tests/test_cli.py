@@ -75,8 +75,13 @@ def test_simulate_writes_schema(tmp_path):
     assert run["config"]["sim"]["t_final"] == 2.0 and run["config"]["gains"]["K2"][1][1] == 1600.0
     assert set(run["versions"]) >= {"python", "casadi", "numpy", "sblf_tools", "git_commit"}
     m = run["metrics"]
-    assert set(m) == {"max_ratio", "constraint_violated", "first_violation_t", "rms_z1_tail", "max_abs_tau"}
+    assert set(m) == {"max_ratio", "min_gap", "min_gap_t", "constraint_violated", "first_violation_t", "rms_z1_tail",
+                      "rms_z1_windows", "max_abs_tau", "max_eta_ratio"}
     assert len(m["max_ratio"]) == 3 and len(m["rms_z1_tail"]) == 3 and len(m["max_abs_tau"]) == 3
+    assert run["verdict"]["class"] == "kept" and m["constraint_violated"] is False
+    assert np.allclose(np.array(m["min_gap"]), 1.0 - np.array(m["max_ratio"]), rtol=0, atol=1e-15)
+    # windowed rms per 10 s: one window of 2 s here, equal to the rms over all stored rows
+    assert m["rms_z1_windows"]["rms"][0] == pytest.approx(np.sqrt(np.mean(traj["z1"] ** 2, axis=0)), rel=1e-12)
     ratio = np.abs(traj["z1"]) / (np.array(run["config"]["constraints"]["Nc1"]) - np.array(run["config"]["constraints"]["A0"]))
     assert np.all(ratio.max(axis=0) <= np.array(m["max_ratio"]) + 1e-15)
     assert np.abs(traj["tau"]).max(axis=0) == pytest.approx(np.array(m["max_abs_tau"]), rel=0.2)

@@ -207,11 +207,11 @@ def _assert_chunks_equal(a, b, atol=0.0):
 @pytest.mark.needs_cc
 @pytest.mark.slow
 def test_c_backend_equals_casadi_backend_on_sblf_nn_over_2s(cache_dir):
-    """2 s of sblf-nn under the paper-tuned scenario (within its barriers throughout), one parametric library."""
+    """2 s of sblf-nn under the paper-high-gain scenario (within its barriers throughout), one parametric library."""
     _need_cc()
     from sblf_tools.config import scenario_overlay
 
-    prep = prepare(scenario_overlay("paper-tuned"), "sblf-nn", "printed", parametric=True)
+    prep = prepare(scenario_overlay("paper-high-gain"), "sblf-nn", "printed", parametric=True)
     loop, x0 = prep.loop, prep.x0()
     c = codegen.CBackend(loop, "rk4", cache=BuildCache(cache_dir))
     vm = CasadiBackend(loop, "rk4")

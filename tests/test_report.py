@@ -26,10 +26,12 @@ def test_source_hash_tracks_the_sources(tmp_path):
 
 def test_tuned_pick_rule():
     rows = [
-        {"params": {"a": 1}, "status": "completed", "max_ratio": 0.95, "max_abs_tau": [1, 1, 1]},
-        {"params": {"a": 2}, "status": "completed", "max_ratio": 0.5, "max_abs_tau": [9, 1, 1]},
-        {"params": {"a": 3}, "status": "completed", "max_ratio": 0.8, "max_abs_tau": [5, 6, 1]},
-        {"params": {"a": 4}, "status": "barrier", "max_ratio": 1.0, "max_abs_tau": [1, 1, 1]},
+        {"params": {"a": 1}, "status": "completed", "verdict": "kept", "max_ratio": 0.95, "max_abs_tau": [1, 1, 1]},
+        {"params": {"a": 2}, "status": "completed", "verdict": "kept", "max_ratio": 0.5, "max_abs_tau": [9, 1, 1]},
+        {"params": {"a": 3}, "status": "completed", "verdict": "kept", "max_ratio": 0.8, "max_abs_tau": [5, 6, 1]},
+        {"params": {"a": 4}, "status": "barrier", "verdict": "unresolved", "max_ratio": 1.0, "max_abs_tau": [1, 1, 1]},
+        # completed with a small peak torque, but its verdict is not `kept`: never picked
+        {"params": {"a": 5}, "status": "completed", "verdict": "crossed", "max_ratio": 0.7, "max_abs_tau": [1, 1, 1]},
     ]
     assert tuned_pick(rows)["params"] == {"a": 3}
     assert tuned_pick(rows[:1]) is None
@@ -52,18 +54,35 @@ def test_committed_report_is_current(committed):
 
 def test_committed_report_is_complete_and_consistent(committed):
     runs = committed["runs"]
-    assert set(runs) >= {"sblf-nn_printed", "sblf-nn_corrected", "quad-nn_printed", "sblf-ideal_printed",
-                         "paper-tuned_sblf-nn"}
+    assert set(runs) >= {"sblf-nn_printed", "sblf-nn_minimal", "sblf-nn_corrected", "quad-nn_printed",
+                         "sblf-ideal_printed", "paper-high-gain_sblf-nn", "paper-high-gain_no-nn"}
     for name in runs:
         run = json.loads((PAPER / "runs" / name / "run.json").read_text())
         assert run["metrics"] == runs[name]["metrics"]
         assert (PAPER / "runs" / name / "trajectory.npz").exists()
-    tuned = runs["paper-tuned_sblf-nn"]
-    assert tuned["status"] == "completed" and max(tuned["metrics"]["max_ratio"]) <= 0.9
-    assert committed["tuned_pick"] == SCENARIOS["paper-tuned"]["_sweep_point"] == committed["paper_tuned"]
+        v = run["verdict"]
+        # no fixed-step artefact is presented as a crossing; constraint_violated follows the class
+        assert not (v["fixed_step_artefact"] is True and v["class"] == "crossed"), name
+        expected = {"kept": False, "crossed": True, "diverged": True, "nonfinite": True, "unresolved": None}[v["class"]]
+        assert run["metrics"]["constraint_violated"] is expected, name
+    assert runs["sblf-nn_printed"]["verdict"]["class"] in ("kept", "unresolved")
+    assert runs["sblf-nn_printed"]["verdict"]["fixed_step_artefact"] is True
+    assert runs["quad-nn_printed"]["verdict"]["class"] == "crossed"
+    assert runs["quad-nn_printed"]["verdict"]["fixed_step_artefact"] is False
+    tuned = runs["paper-high-gain_sblf-nn"]
+    assert tuned["verdict"]["class"] == "kept" and max(tuned["metrics"]["max_ratio"]) <= 0.9
+    assert committed["tuned_pick"] == SCENARIOS["paper-high-gain"]["_sweep_point"] == committed["paper_high_gain"]
     verdicts = {(c["id"], c["variant"]): c["verdict"] for c in committed["verification"]}
     assert verdicts[("eq13", "printed")] == "fails" and verdicts[("eq13", "corrected")] == "holds"
     assert verdicts[("eq19", "corrected")] == "holds"
+    assert verdicts[("thm3.2", "printed")] != "fails"  # the fixed-step crossing is an artefact
+    learning = json.loads((PAPER / "learning.json").read_text())
+    assert {e["run"] for e in learning["runs"]} >= {"sblf-nn_printed", "paper-high-gain_sblf-nn"}
+    for e in learning["runs"]:
+        assert e["verdict"] in ("learns", "does-not-learn") and len(e["frozen_weight_rel_error"]) == 3
     text = (PAPER / "report.md").read_text()
-    for fig in ("sblf-nn_printed_z1", "quad-nn_printed_z1", "paper-tuned_sblf-nn_tau"):
+    for fig in ("sblf-nn_printed_z1", "quad-nn_printed_z1", "paper-high-gain_sblf-nn_tau", "overlay_z1",
+                "approach_zoom", "dt_study", "actuator_study"):
         assert f"figures/{fig}.png" in text and (PAPER / "figures" / f"{fig}.svg").exists()
+    for path in PAPER.rglob("*.json"):  # strict JSON: no NaN / Infinity tokens anywhere
+        json.loads(path.read_text(), parse_constant=lambda c: pytest.fail(f"{path}: non-strict JSON token {c}"))

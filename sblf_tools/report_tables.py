@@ -1,0 +1,183 @@
+"""Markdown tables of the reproduction report (report.py): setup, verification, sweep, studies."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+
+__all__ = ["fmt", "setup_table", "verification_sections", "sweep_table", "barrier_study_table", "breakdown_table",
+           "actuator_study_table", "learning_table"]
+
+
+def fmt(x, digits=4):
+    if x is None:
+        return "-"
+    if isinstance(x, (list, tuple)):
+        return "[" + ", ".join(fmt(v, digits) for v in x) + "]"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float):
+        return f"{x:.{digits}g}"
+    return str(x)
+
+
+def setup_table(cfg: dict) -> str:
+    c = cfg
+    Nb = np.asarray(c["constraints"]["Nc1"]) - np.asarray(c["constraints"]["A0"])
+    rows = [
+        ("vessel", f"Cybership II, parameter set `{c['vessel']['parameter_set']}`", "Sec. IV, Skjetne et al. 2005"),
+        ("reference", "eta_xd = 0.5 sin 0.5t, eta_yd = 10 cos 1.1t, eta_psid = (pi/2) sin t", "eq. (35)"),
+        ("constraints", f"Nc1 = {fmt(c['constraints']['Nc1'])}, A0 = {fmt(c['constraints']['A0'])}, Nb1 = {fmt(Nb.tolist())}", "Sec. IV"),
+        ("initial state", f"eta(0) = {fmt(c['initial']['eta0'])}, v(0) = {fmt(c['initial']['v0'])}", "Sec. IV"),
+        ("K1, K2", f"diag {fmt(np.diag(c['gains']['K1']).tolist())}, diag {fmt(np.diag(c['gains']['K2']).tolist())}", "Sec. IV"),
+        ("NN", f"{c['nn']['nodes']} nodes, centres `{c['nn']['centres']}`, width {c['nn']['width']}, Gamma_i = {c['nn']['gamma'][0]} I, varsigma_i = {c['nn']['sigma'][0]}, W(0) = {c['nn']['W0']}", "Sec. IV, eqs. (5), (21)"),
+        ("(z2^T)^dagger", f"{c['pinv']['mode']} (delta = {c['pinv']['delta']})", "eq. (20), our choice"),
+        ("integration", f"{c['sim']['method']}, dt = {c['sim']['dt']} s, {c['sim']['t_final']} s; every run that stops re-checked by the reference integrator (DOP853, rtol 1e-10)", "our choice (the paper gives none)"),
+        ("actuator", "no limit (the paper states none); see the actuator study", "-"),
+        ("disturbance", c["disturbance"]["model"], "none printed"),
+    ]
+    lines = ["| item | value | source |", "|---|---|---|"]
+    lines += [f"| {a} | {b} | {s} |" for a, b, s in rows]
+    return "\n".join(lines)
+
+
+_STEP_OF = [
+    (8, 13, "Step 1 (eqs. 8-13)"),
+    (14, 19, "Step 2 (eqs. 14-19)"),
+    (20, 24, "Adaptive law (eqs. 20-24)"),
+    (25, 34, "Bounds (eqs. 25-34) and Lemma 3.1"),
+]
+
+
+def _step_name(claim_id: str) -> str:
+    if claim_id.startswith("lemma"):
+        return "Bounds (eqs. 25-34) and Lemma 3.1"
+    if claim_id.startswith("thm") or claim_id.startswith("theorem"):
+        return "Theorem 3.2"
+    m = re.match(r"eq(\d+)", claim_id)
+    if m:
+        n = int(m.group(1))
+        for lo, hi, name in _STEP_OF:
+            if lo <= n <= hi:
+                return name
+    return "Other claims"
+
+
+def _short(x, digits=3):
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return f"{x:.{digits}g}"
+    return str(x)
+
+
+def verification_sections(ver: dict | None) -> tuple[str, str]:
+    if ver is None:
+        msg = "_Verification was not run (or failed); run `sblf verify --out DIR`._"
+        return msg, msg
+    claims = ver["claims"]
+    table = ["| claim | variant | kind | verdict | worst violation | decided by | samples | optimiser starts |",
+             "|---|---|---|---|---|---|---|---|"]
+    for c in claims:
+        methods = c.get("methods")
+        if isinstance(methods, dict):
+            decided = methods.get("decided_by") or ", ".join(methods)
+        elif isinstance(methods, list):
+            decided = ", ".join(str(m) if not isinstance(m, dict) else m.get("name", "?") for m in methods)
+        else:
+            decided = str(methods)
+        table.append(f"| `{c['id']}` | {c['variant']} | {c['kind']} | **{c['verdict']}** | "
+                     f"{_short(c.get('worst_violation'))} | {decided} | {c.get('samples')} | {c.get('optimizer_starts')} |")
+    failed_printed = [c for c in claims if c["variant"] == "printed" and c["verdict"] == "fails"]
+    corrected = {c["id"]: c for c in claims if c["variant"] == "corrected"}
+    errata = ["", "**Errata found** (printed claims that fail, and their corrections):", ""]
+    for c in failed_printed:
+        corr = corrected.get(c["id"])
+        fix = f"corrected: {corr['verdict']}" if corr else "no corrected variant"
+        errata.append(f"- `{c['id']}`: fails (worst violation {_short(c.get('worst_violation'))}); {fix}.")
+    summary = "\n".join(table + errata)
+    # derivation section, grouped by step
+    groups: dict[str, list] = {}
+    for c in claims:
+        groups.setdefault(_step_name(c["id"]), []).append(c)
+    parts = []
+    for name in [n for _, _, n in _STEP_OF] + ["Theorem 3.2", "Other claims"]:
+        if name not in groups:
+            continue
+        parts.append(f"### {name}\n")
+        for c in groups[name]:
+            parts.append(f"**`{c['id']}` ({c['variant']}, {c['kind']}): {c['verdict']}**\n")
+            parts.append(f"$$\n{c['statement']}\n$$\n")
+            if c["verdict"] == "fails" and c.get("counterexample"):
+                ce = c["counterexample"]
+                parts.append("Counterexample: `" + json.dumps(ce, default=str)[:600] + "`\n")
+            else:
+                parts.append(f"Worst margin: {_short(c.get('worst_violation'))}.\n")
+    return summary, "\n".join(parts)
+
+
+def sweep_table(rows) -> str:
+    if not rows:
+        return "_No sweep was run._"
+    keys = list(rows[0]["params"])
+    lines = ["| " + " | ".join(keys) + " | fixed-step run | verdict | fixed-step stop an artefact? | max ratio "
+             "(fixed step) | max \\|tau\\| |", "|" + "---|" * (len(keys) + 5)]
+    for r in rows:
+        lines.append("| " + " | ".join(str(r["params"][k]) for k in keys) +
+                     f" | {r['status']} | **{r.get('verdict')}** | {fmt(r.get('fixed_step_artefact'))} | "
+                     f"{fmt(r.get('max_ratio'), 3)} | {fmt(r.get('max_abs_tau'), 3)} |")
+    return "\n".join(lines)
+
+
+def barrier_study_table(study: dict) -> str:
+    """Fixed-step RK4 at several dt against the reference solution (printed adaptive law, paper scenario)."""
+    if not study:
+        return ""
+    lines = ["| integrator | ends | stop [s] | closest 1 - \\|z1_psi\\|/Nb_psi (at t [s]) | peak \\|tau\\| [N, N, N m] |",
+             "|---|---|---|---|---|"]
+    for r in study["fixed_step"]:
+        lines.append(f"| RK4 dt = {r['dt']:g} s | {r['status']} (gap {fmt(r['gap_psi_at_stop'], 3)} at the stop) | "
+                     f"{fmt(r['stop_t'], 6)} | {r['closest_gap_psi_before_stop']:.3g} before the stop "
+                     f"({r['closest_gap_psi_t']:.4f}) | {fmt(r['peak_abs_tau_before_stop'], 3)} before the stop |")
+    for r in study["reference_to_graze"]:
+        lines.append(f"| reference {r['method']} rtol {r['rtol']:g} | {r['class']} to {r['t_final']:g} s | - | "
+                     f"{r['min_gap'][2]:.3g} ({r['min_gap_t'][2]:.5f}) | {fmt(r['peak_abs_tau'], 3)} |")
+    return "\n".join(lines)
+
+
+def breakdown_table(study: dict) -> str:
+    lines = ["| reference | class | stop [s] | axis | closest gaps (x, y, psi) | peak \\|tau\\| | accepted steps | "
+             "smallest step [s] |", "|---|---|---|---|---|---|---|---|"]
+    for r in study.get("reference_to_breakdown", []):
+        lines.append(f"| {r['method']} rtol {r['rtol']:g} | {r['class']} | {fmt(r['stop_t'], 8)} | {r['stop_axis']} | "
+                     f"{fmt(r['min_gap'], 3)} | {fmt(r['peak_abs_tau'], 3)} | {r['accepted_steps']} | "
+                     f"{fmt(r['smallest_step'], 3)} |")
+    return "\n".join(lines)
+
+
+def actuator_study_table(study: dict) -> str:
+    if not study:
+        return ""
+    lines = ["| design | limit / tau_c | tau_max [N, N, N m] | verdict | when [s] | axis | closest gaps (x, y, psi) | "
+             "peak commanded \\|tau\\| |", "|---|---|---|---|---|---|---|---|"]
+    for r in study["rows"]:
+        lines.append(f"| {r['law']} {r['variant']}, {r['scenario']} | {r['scale']:g} | {fmt(r['tau_max'], 3)} | "
+                     f"**{r['class']}** | {fmt(r['t'], 5)} | {r['axis'] or '-'} | {fmt(r['min_gap'], 3)} | "
+                     f"{fmt(r['peak_abs_tau_commanded'], 3)} |")
+    return "\n".join(lines)
+
+
+def learning_table(entries: list[dict]) -> str:
+    if not entries:
+        return "_No learning diagnostics._"
+    lines = ["| run | NN rel. error (x, y, psi) | frozen-weight rel. error | basis spread | no-NN baseline | verdict |",
+             "|---|---|---|---|---|---|"]
+    for e in entries:
+        b = e.get("no_nn_baseline") or {}
+        base = (f"{b.get('verdict')}, max ratio {fmt(b.get('max_ratio'), 3)}, tail rms {fmt(b.get('rms_z1_tail'), 3)}"
+                if b else "-")
+        lines.append(f"| `{e['run']}` | {fmt(e.get('nn_rel_error'), 3)} | {fmt(e.get('frozen_weight_rel_error'), 3)} | "
+                     f"{fmt(e.get('basis_spread'), 3)} | {base} | **{e.get('verdict')}** |")
+    return "\n".join(lines)
