@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import ctypes
 import time
+from collections import deque
 from dataclasses import asdict, dataclass
 from typing import Callable
 
@@ -62,6 +63,11 @@ class ReferenceOptions:
     max_steps : breakdown after this many accepted steps (a budget, never silently truncated).
     max_near_rows : at most this many extra near-contact rows are stored (the events are always kept).
     samples : dense-output sample points per step for the gap search (besides the step's ends).
+    stiff_switch, switch_window, switch_mean_step : an explicit method whose last ``switch_window`` accepted
+        steps average below ``switch_mean_step`` s is stability-limited (measured: the corrected adaptive law
+        from near-barrier initial states, DOP853 at h ~ 6e-9 s for 3e5 steps); the integration then continues
+        from the current state with Radau and the exact sparse Jacobian (recorded as an event).
+    max_wall_s : wall-clock budget; exhausting it ends the run ``unresolved`` with that reason.
     """
 
     method: str = "DOP853"
@@ -71,14 +77,18 @@ class ReferenceOptions:
     min_step: float = 1e-14
     stall_steps: int = 20000
     stall_span: float = 1e-9
-    max_steps: int = 5_000_000
+    max_steps: int = 2_000_000
     max_near_rows: int = 5000
     samples: int = 6
+    stiff_switch: bool = True
+    switch_window: int = 2000
+    switch_mean_step: float = 1e-7
+    max_wall_s: float = 900.0
 
     def __post_init__(self):
         if self.method not in METHODS:
             raise ValueError(f"reference method {self.method!r}; valid: {', '.join(METHODS)}")
-        for name in ("rtol", "atol", "near_gap", "stall_span"):
+        for name in ("rtol", "atol", "near_gap", "stall_span", "switch_mean_step", "max_wall_s"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
                 raise ValueError(f"reference option {name} = {value!r} is out of range; valid: a finite number > 0")
@@ -87,7 +97,7 @@ class ReferenceOptions:
         if self.rtol < 1e-13:
             raise ValueError(f"reference option rtol = {self.rtol!r} is out of range; valid: rtol >= 1e-13 "
                              f"(below it the error estimate is round-off)")
-        for name in ("stall_steps", "max_steps", "max_near_rows", "samples"):
+        for name in ("stall_steps", "max_steps", "max_near_rows", "samples", "switch_window"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"reference option {name} = {value!r} is out of range; valid: an integer >= 1")
@@ -267,11 +277,15 @@ def integrate_reference(
     def gaps_at(ts: np.ndarray, etas: np.ndarray) -> np.ndarray:
         return 1.0 - np.abs(etas - eta_d(ts)) / Nb
 
-    kwargs = {}
-    if options.method in IMPLICIT:
-        kwargs["jac"] = _jacobian(loop, p_value, dense=options.method == "LSODA")
-    solver_cls = METHODS[options.method]
-    solver = solver_cls(evaluator.rhs, 0.0, x0, t_final, rtol=options.rtol, atol=options.atol, **kwargs)
+    def make_solver(method: str, t0: float, y0: np.ndarray):
+        kwargs = {}
+        if method in IMPLICIT:
+            kwargs["jac"] = _jacobian(loop, p_value, dense=method == "LSODA")
+        return METHODS[method](evaluator.rhs, t0, y0, t_final, rtol=options.rtol, atol=options.atol, **kwargs)
+
+    method = options.method
+    solver = make_solver(method, 0.0, x0)
+    counts = {"nfev": 0, "njev": 0, "nlu": 0}
 
     t_wall = time.perf_counter()
     _, ratio0, tau0 = evaluator.monitor(0.0, x0)
@@ -283,7 +297,7 @@ def integrate_reference(
     n_accepted = 0
     h_min = np.inf
     h_min_t = None
-    recent: list[float] = []  # times of the last stall_steps accepted steps (ring by slicing)
+    recent: deque = deque(maxlen=options.stall_steps + 1)  # times of the last accepted steps
     status, reason, stop_t, stop_axis, stop_state = "completed", "", t_final, None, None
     events: list[dict] = []
     x_last, t_last = x0, 0.0
@@ -291,7 +305,7 @@ def integrate_reference(
     while True:
         message = solver.step()
         if solver.status == "failed":
-            status, reason = "unresolved", f"the {options.method} solver failed: {message}"
+            status, reason = "unresolved", f"the {method} solver failed: {message}"
             break
         t_old, t_new = solver.t_old, solver.t
         h = t_new - t_old
@@ -384,13 +398,25 @@ def integrate_reference(
                       f"{options.min_step:.3g} x max(1, t)")
             break
         recent.append(t_new)
-        if len(recent) > options.stall_steps:
-            recent = recent[-options.stall_steps:]
-            if recent[-1] - recent[0] < options.stall_span:
-                status, stop_t = "unresolved", t_new
-                reason = (f"integration breakdown: stiffness stall, {options.stall_steps} accepted steps advanced t "
-                          f"by {recent[-1] - recent[0]:.3g} s < {options.stall_span:.3g} s")
-                break
+        if len(recent) > options.stall_steps and recent[-1] - recent[0] < options.stall_span:
+            status, stop_t = "unresolved", t_new
+            reason = (f"integration breakdown: stiffness stall, {options.stall_steps} accepted steps advanced t "
+                      f"by {recent[-1] - recent[0]:.3g} s < {options.stall_span:.3g} s")
+            break
+        if (options.stiff_switch and method not in IMPLICIT and len(recent) > options.switch_window
+                and recent[-1] - recent[-1 - options.switch_window] < options.switch_window * options.switch_mean_step
+                and solver.status == "running"):
+            for key in counts:
+                counts[key] += int(getattr(solver, key, 0))
+            events.append({"kind": f"{method} stability-limited (mean step < {options.switch_mean_step:g} s over "
+                                   f"{options.switch_window} steps): continued with Radau", "t": t_new, "axis": None})
+            method = "Radau"
+            solver = make_solver(method, t_new, x_new)
+            recent.clear()
+        if time.perf_counter() - t_wall > options.max_wall_s and solver.status == "running":
+            status, stop_t = "unresolved", t_new
+            reason = f"integration budget exhausted: {options.max_wall_s:g} s of wall time reached at t = {t_new:.9g} s"
+            break
         if n_accepted >= options.max_steps and solver.status == "running":
             status, stop_t = "unresolved", t_new
             reason = f"integration budget exhausted: {options.max_steps} accepted steps reached at t = {t_new:.9g} s"
@@ -427,11 +453,12 @@ def integrate_reference(
         "method": options.method,
         "options": options.record(),
         "rhs": evaluator.name,
+        "final_method": method,
         "accepted_steps": n_accepted,
-        "rhs_evaluations": int(getattr(solver, "nfev", 0)),
+        "rhs_evaluations": counts["nfev"] + int(getattr(solver, "nfev", 0)),
         "monitor_evaluations": evaluator.n_eval,
-        "jacobian_evaluations": int(getattr(solver, "njev", 0)),
-        "lu_decompositions": int(getattr(solver, "nlu", 0)),
+        "jacobian_evaluations": counts["njev"] + int(getattr(solver, "njev", 0)),
+        "lu_decompositions": counts["nlu"] + int(getattr(solver, "nlu", 0)),
         "smallest_step": finite_or_none(h_min),
         "smallest_step_t": h_min_t,
         "near_contact_rows": n_near,

@@ -40,7 +40,13 @@ def test_printed_nn_law_stops_at_the_psi_barrier_with_a_message():
     result, _ = run(prep, backend="casadi")
     assert result.status == "barrier"
     assert "psi" in result.message and "t = 0.875" in result.message
-    assert result.metrics["constraint_violated"] and result.metrics["first_violation_t"] == pytest.approx(0.875)
+    assert result.metrics["first_violation_t"] == pytest.approx(0.875)
+    # ... but the fixed-step stop is an artefact: the reference solution grazes psi and breaks down later
+    v = result.extra["verdict"]
+    assert v["fixed_step_artefact"] is True and v["class"] == "unresolved"
+    assert v["fixed_step"]["class"] == "crossed" and v["fixed_step"]["axis"] == "psi"
+    assert 0.0 < v["min_gap"][2] < 1e-6 and v["min_gap_t"][2] == pytest.approx(0.8746, abs=1e-3)
+    assert result.metrics["constraint_violated"] is None and "unresolved" in result.metrics["constraint_violated_reason"]
     # partial trajectory kept, ending at the crossing
     assert result.arrays["t"][-1] == pytest.approx(0.875)
     assert np.abs(result.arrays["z1"][-1, 2]) >= prep.scenario.Nb[2]
