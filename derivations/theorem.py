@@ -14,7 +14,8 @@ integration breaks down (``unresolved``) decides nothing, and the claim is then 
                    precision no one can say whether the exact solution crosses; no physical actuator
                    delivers that torque (see the report's actuator study).
 - thm3.2-ideal     the model-based law (18), printed and corrected.
-- thm3.2-tracking  the tracking statement, eta(t) -> eta_d(t), decided by the reference integrator over
+- thm3.2-tracking  (and -high-gain: the paper-high-gain scenario)
+                   the tracking statement, eta(t) -> eta_d(t), decided by the reference integrator over
                    ``TRACKING_HORIZON`` s: windowed rms of z1 (per 10 s). The measure is the last window's
                    max_i rms z1_i / Nb_i; a run whose windows decay below 1e-6 of the barrier is consistent
                    with asymptotic tracking, one that settles on a plateau is an ultimate bound, not
@@ -29,36 +30,48 @@ from sblf_tools.reference import paper_reference_closed_form
 from sblf_tools.verify import Domain, Pin, Shell, TrajectoryClaim, Var, barrier_measure, near_bound
 
 TRACKING_HORIZON = 60.0  # s: six windows of 10 s, long against the slowest reference period (4 pi s)
-TRACKING_TOL = 1e-6  # last-window rms / Nb below which the decay counts as asymptotic tracking
+TRACKING_TOL = 1e-6  # last-window rms / Nb below which an axis counts as converged
+DECAY_WINDOWS = 3  # windows of 10 s whose successive rms ratios decide decay vs plateau
+DECAY_FACTOR = 0.9  # a window's rms at most this times the previous one: decaying
 
 
 def tracking_measure(result, prep) -> dict:
-    """lhs = max_i rms_{last window} z1_i / Nb_i; rhs = TRACKING_TOL (claim: lhs < rhs, strict).
+    """lhs = max_i rms_{last window} z1_i / Nb_i for a plateau, 0 for a decaying error; rhs = TRACKING_TOL.
 
-    A run that does not reach the horizon (crossed, unresolved, diverged) carries its class: the
-    tracking statement presupposes a solution that exists for all t.
+    Per axis, over the last ``DECAY_WINDOWS`` windows of 10 s: the error *decays* if each window's rms is at
+    most ``DECAY_FACTOR`` times the previous one (exponential convergence, however slow: the corrected
+    alpha1's x-gain K1 Nb_x^2 = 0.04 1/s gives a factor ~0.6 per window) or is already below TRACKING_TOL;
+    otherwise it has settled on an ultimate bound, and the claim fails with that bound as its number. A run
+    that does not reach the horizon (crossed, unresolved, diverged) carries its class: the tracking statement
+    presupposes a solution that exists for all t.
     """
     base = barrier_measure(result, prep)
     windows = result.metrics.get("rms_z1_windows", {})
     rms = np.asarray(windows.get("rms") or [[np.inf] * 3], dtype=float)
     Nb = np.asarray(prep.loop.design.Nb, dtype=float)
     rel = rms / Nb
-    last = float(rel[-1].max())
+    tail = rel[-(DECAY_WINDOWS + 1):]
+    factors = tail[1:] / np.maximum(tail[:-1], 1e-300) if len(tail) > 1 else np.ones((1, 3))
+    decaying = (tail[-1] < TRACKING_TOL) | (factors.max(axis=0) <= DECAY_FACTOR)
+    plateau = float(np.max(np.where(decaying, 0.0, tail[-1])))
     info = dict(base["info"])
     info.update({
         "window_s": windows.get("window_s"),
         "rms_over_Nb_per_window": [[float(v) for v in row] for row in rel],
-        "ultimate_bound_rms_over_Nb": last,
-        "decay_first_to_last": float(rel[-1].max() / max(rel[0].max(), 1e-300)),
+        "decay_factor_per_window_max": [float(v) for v in factors.max(axis=0)],
+        "decaying_axes": [bool(d) for d in decaying],
         "reached_t": float(result.arrays["t"][-1]),
     })
     cls = base["class"]
     if cls == "kept":
-        cls = "kept" if last < TRACKING_TOL else "crossed"  # "crossed" here: the tracking claim is violated
-        info["tracking"] = "asymptotic (numerically)" if last < TRACKING_TOL else (
-            f"ultimate bound, not asymptotic: last-window rms z1 / Nb = {last:.3g} (decay first -> last window "
-            f"{info['decay_first_to_last']:.3g})")
-    return {"lhs": last, "rhs": TRACKING_TOL, "info": info, "class": cls}
+        if decaying.all():
+            info["tracking"] = ("asymptotic (numerically): every axis decays, last-window rms z1 / Nb = "
+                                + ", ".join(f"{v:.3g}" for v in tail[-1]))
+        else:
+            cls = "crossed"  # here: the tracking claim is violated
+            info["tracking"] = (f"ultimate bound, not asymptotic: rms z1 / Nb settles at {plateau:.3g} "
+                                f"(per-window factors {', '.join(f'{v:.3g}' for v in factors.max(axis=0))})")
+    return {"lhs": plateau, "rhs": TRACKING_TOL, "info": info, "class": cls}
 
 
 def claims(ctx):
@@ -95,15 +108,19 @@ def claims(ctx):
             d, ctx.design_scenario(d), dom, initial_state, variant=variant, horizon=max(10.0, ctx.settings.horizon),
             refine=(), title="the constraint claim for the model-based law (18)",
         ))
-    for law, variant in (("sblf-nn", "printed"), ("sblf-ideal", "corrected")):
-        d = ctx.design(law, variant)
+    # paper-high-gain (config.SCENARIOS); tuples, as ctx.design keys its cache by the changes
+    high_gain = {"gamma": (10.0, 10.0, 10.0), "K2": tuple(map(tuple, 3.0 * np.asarray(sc.K2, dtype=float)))}
+    for cid, law, variant, changes in (("thm3.2-tracking", "sblf-nn", "printed", {}),
+                                       ("thm3.2-tracking", "sblf-ideal", "corrected", {}),
+                                       ("thm3.2-tracking-high-gain", "sblf-nn", "printed", high_gain)):
+        d = ctx.design(law, variant, **changes)
         out.append(TrajectoryClaim(
-            "thm3.2-tracking",
+            cid,
             r"\eta(t) \to \eta_d(t)\ (t \to \infty)\ \text{under " + ("(20)-(21)" if law == "sblf-nn" else "(18)") + "}",
             d, ctx.design_scenario(d), paper_only, initial_state, variant=variant, horizon=TRACKING_HORIZON,
-            measure=tracking_measure, refine=(), integrator="reference",
+            measure=tracking_measure, refine=(), integrator="reference", samples=1,
             title="Theorem 3.2: asymptotic tracking (reference integrator, windowed rms of z1)",
-            notes=f"decided from the paper's initial condition over {TRACKING_HORIZON:g} s; last-window rms z1 / Nb "
-                  f"below {TRACKING_TOL:g} counts as asymptotic",
+            notes=f"decided over {TRACKING_HORIZON:g} s from the paper's eta(0) and sampled ones: decay vs plateau of the "
+                  f"10-s windowed rms of z1" + (" (scenario paper-high-gain: Gamma_i = 10 I, K2 x 3)" if changes else ""),
         ))
     return out

@@ -300,7 +300,8 @@ def build_design(
         tau = f_model - K2 @ z2 - coupling
         W_dot = ca.SX(0, 1)
     else:
-        rbf = build_rbf(scenario.nodes, scenario.width, scenario.centres, scenario.seed, n_inputs=Z.shape[0])
+        rbf = build_rbf(scenario.nodes, scenario.width, scenario.centres, scenario.seed, n_inputs=Z.shape[0],
+                        box=scenario.centre_box)
         W, blocks = _nn_weights(rbf)
         S = gaussian_basis(rbf, Z, width=prm["width"])
         S_j = [S[:n] for n in rbf.nodes]

@@ -86,6 +86,10 @@ def default_config() -> dict[str, Any]:
             # "random-pm1": each element +-1 drawn with the scenario seed; "corners-pm1": the
             # first l corners of {-1, 1}^12 in binary order.
             "centres": "random-pm1",
+            # "random-box" (not the paper's): element j uniform in [-centre_box_j, centre_box_j]. Default
+            # half-ranges: the range of Z = [eta; v; alpha1; alpha1_dot] along the paper's reference
+            # (measured on the paper-high-gain run, rounded up).
+            "centre_box": [0.5, 10.0, 1.6, 11.0, 11.0, 2.2, 11.0, 11.0, 1.6, 17.0, 14.0, 2.2],
             "width": 50.0,  # sigma_k, Sec. IV: "all 50"
             "gamma": [0.01, 0.01, 0.01],  # Gamma_i = gamma_i * I, Sec. IV: Gamma_i = 0.01
             "sigma": [0.1, 0.1, 0.1],  # sigma-modification varsigma_i, eq. (21), Sec. IV: 0.1
@@ -134,10 +138,20 @@ _HIGH_GAIN = {
 # "paper-high-gain" keeps the constraints by high gain, not by learning: its 512 width-50 nodes stay within
 # [0.75, 0.92] over the whole run, so W^T S acts as a leaky integral of z2 (a PI loop); see
 # reports/paper/learning.json. "paper-tuned" is its former name, kept as an alias.
+# "nn-box": a setting in which the network measurably learns (reports/paper/learning.json): 64 nodes per
+# output with centres spread over the input range (random-box), width 20, K2 = 10 x the paper's,
+# Gamma_i = 2 K2_i / lambda_1 (lambda_1 the largest eigenvalue of the basis Gram matrix along the
+# trajectory, so that the network's fastest mode adapts at ~2 1/s per unit gain), varsigma ~ 0.
 SCENARIOS: dict[str, dict] = {
     "paper": {"_variant": "printed"},
     "paper-high-gain": _HIGH_GAIN,
     "paper-tuned": _HIGH_GAIN,
+    "nn-box": {
+        "_variant": "printed",
+        "nn": {"nodes": [64, 64, 64], "centres": "random-box", "width": 20.0,
+               "gamma": [5480.0, 7980.0, 548.0], "sigma": [1e-8, 1e-8, 1e-8]},
+        "gains": {"K2": [[11000.0, 0.0, 0.0], [0.0, 16000.0, 0.0], [0.0, 0.0, 1100.0]]},  # 10 x the paper's K2
+    },
 }
 
 
@@ -152,7 +166,7 @@ _CHOICES = {
     ("vessel", "parameter_set"): ("skjetne2005", "m23-1.0115"),
     ("disturbance", "model"): ("none", "sinusoid"),
     ("reference", "kind"): ("paper-eq35",),
-    ("nn", "centres"): ("random-pm1", "corners-pm1"),
+    ("nn", "centres"): ("random-pm1", "corners-pm1", "random-box"),
     ("pinv", "mode"): ("regularised", "exact"),
     ("sim", "method"): ("rk4", "euler"),
     ("interpretation", "eq20_y_denominator"): ("y", "psi"),
@@ -258,6 +272,7 @@ class Scenario:
     K2: np.ndarray
     nodes: tuple[int, int, int]
     centres: str
+    centre_box: np.ndarray  # half-ranges of the random-box centres (12)
     width: float
     gamma: np.ndarray
     sigma: np.ndarray
@@ -276,6 +291,13 @@ class Scenario:
     @property
     def n_steps(self) -> int:
         return int(round(self.t_final / self.dt))
+
+
+def _positive_vector(cfg: dict, section: str, key: str, n: int) -> np.ndarray:
+    arr = _vector(cfg, section, key, n)
+    if np.any(arr <= 0.0):
+        raise ConfigError(f"'{section}.{key}' = {arr.tolist()} is out of range; valid: {n} numbers > 0")
+    return arr
 
 
 def _tau_max(cfg: dict) -> np.ndarray | None:
@@ -316,8 +338,8 @@ def scenario_from_config(cfg: dict) -> Scenario:
             )
         if Nb[i] <= 0.0:
             raise ConfigError(
-                f"Nb1[{axis}] = constraints.Nc1[{i}] - constraints.A0[{i}] = {Nb[i]:.6g} is out of range; "
-                f"valid: Nb1 > 0 (Nc1 > A0)"
+                f"Nb1[{axis}] = constraints.Nc1[{i}] - constraints.A0[{i}] = {Nc1[i]:.6g} - {A0[i]:.6g} = {Nb[i]:.6g} "
+                f"is out of range; valid: Nb1 > 0 (Nc1 > A0)"
             )
     nodes = cfg["nn"]["nodes"]
     if isinstance(nodes, int) and not isinstance(nodes, bool):
@@ -355,6 +377,7 @@ def scenario_from_config(cfg: dict) -> Scenario:
         K2=_spd(cfg, "K2"),
         nodes=tuple(int(n) for n in nodes),
         centres=_choice(cfg, "nn", "centres"),
+        centre_box=_positive_vector(cfg, "nn", "centre_box", 12),
         width=_scalar(cfg, "nn", "width", 0.0),
         gamma=gamma,
         sigma=sigma,

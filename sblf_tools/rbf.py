@@ -31,12 +31,20 @@ class RBFLayer:
         return int(sum(self.nodes))
 
 
-def make_centres(kind: str, n_nodes: int, n_inputs: int, seed: int) -> np.ndarray:
-    """Centres with elements +-1 (Sec. IV: "12 x 512 matrices, whose elements are 1 and -1").
+def make_centres(kind: str, n_nodes: int, n_inputs: int, seed: int, box=None) -> np.ndarray:
+    """Centres with elements +-1 (Sec. IV: "12 x 512 matrices, whose elements are 1 and -1"), or spread.
 
     ``random-pm1``: each element +-1 drawn from numpy's PCG64 seeded with ``seed``.
     ``corners-pm1``: centre k is corner k of {-1, 1}^q in binary order (element j = +1 iff bit j of k).
+    ``random-box`` (not the paper's): element j uniform in [-box_j, box_j] (PCG64, ``seed``), i.e. centres
+    spread over the range of the inputs. With +-1 centres every node sits at distance ~10 from Z and the
+    basis is rank one to within 1 % along the paper's trajectory (reports/paper/learning.json).
     """
+    if kind == "random-box":
+        if box is None or np.shape(box) != (n_inputs,):
+            raise ValueError(f"random-box centres need {n_inputs} half-ranges, got {box!r}")
+        rng = np.random.default_rng(seed)
+        return np.asarray(box, dtype=float) * (2.0 * rng.random((n_nodes, n_inputs)) - 1.0)
     if kind == "random-pm1":
         rng = np.random.default_rng(seed)
         return np.where(rng.random((n_nodes, n_inputs)) < 0.5, -1.0, 1.0)
@@ -46,13 +54,13 @@ def make_centres(kind: str, n_nodes: int, n_inputs: int, seed: int) -> np.ndarra
         k = np.arange(n_nodes)[:, None]
         bits = (k >> np.arange(n_inputs)[None, :]) & 1
         return np.where(bits == 1, 1.0, -1.0)
-    raise ValueError(f"centre kind {kind!r}; valid: random-pm1, corners-pm1")
+    raise ValueError(f"centre kind {kind!r}; valid: random-pm1, corners-pm1, random-box")
 
 
-def build_rbf(nodes, width: float, centres: str, seed: int, n_inputs: int = 12) -> RBFLayer:
+def build_rbf(nodes, width: float, centres: str, seed: int, n_inputs: int = 12, box=None) -> RBFLayer:
     nodes = tuple(int(n) for n in nodes)
     n_max = max(nodes)
-    return RBFLayer(make_centres(centres, n_max, n_inputs, seed), np.full(n_max, float(width)), nodes)
+    return RBFLayer(make_centres(centres, n_max, n_inputs, seed, box), np.full(n_max, float(width)), nodes)
 
 
 def gaussian_basis(layer: RBFLayer, Z: ca.SX, width=None) -> ca.SX:

@@ -6,10 +6,11 @@ the system, not about the integrator, needs a solution whose local error is cont
 
 How (measured on the paper's 1542-state adaptive loop, 2-core VM; benchmarks/bench_reference.py):
 scipy's OdeSolver classes are stepped one accepted step at a time, over the closed loop's right-hand
-side evaluated by the compiled library (``sblf_eval_monitor``, ~13 us per evaluation) or, without a C
-compiler, by the CasADi VM. DOP853 (explicit, order 8, rtol 1e-10) is the default: it reaches the
-printed law's breakdown at t = 1.5315 s in ~0.3 s of wall time; Radau and BDF (given the exact sparse
-CasADi Jacobian, 13k non-zeros) reach the same point to 8 digits and are available as cross-checks.
+side evaluated by the compiled library (``sblf_eval_monitor``, ~30 us per call from Python) or, without a
+C compiler, by the CasADi VM (~0.5 ms). DOP853 (explicit, order 8, rtol 1e-10) is the default: it reaches
+the printed law's psi graze (t = 0.8746 s) in ~0.4 s and its breakdown at t = 1.5315 s in ~1.9 s of wall
+time (1159 steps, 21.6k evaluations); Radau (~65 s) and BDF (~10 s), given the exact sparse CasADi
+Jacobian (13k non-zeros), reach the same breakdown time to 2.5e-9 relative and serve as cross-checks.
 CVODES with a dense Jacobian did not reach 1.6 s within 5 minutes (CASADI-NOTES), so it is not used.
 
 What it decides, at every accepted step [t_old, t_new] (gap_i = 1 - |z1_i|/Nb_i, z1 = eta - eta_d):
@@ -303,7 +304,13 @@ def integrate_reference(
     x_last, t_last = x0, 0.0
 
     while True:
-        message = solver.step()
+        try:
+            message = solver.step()
+        except (RuntimeError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            # e.g. BDF's sparse LU of a Jacobian evaluated at a predicted state outside the model's domain
+            status, reason = "unresolved", f"the {method} solver failed: {type(exc).__name__}: {exc}"
+            stop_t = t_last
+            break
         if solver.status == "failed":
             status, reason = "unresolved", f"the {method} solver failed: {message}"
             break
@@ -348,6 +355,13 @@ def integrate_reference(
             tr.min_gap[crossed_axis] = min(tr.min_gap[crossed_axis], 0.0)
             if tr.min_gap[crossed_axis] == 0.0:
                 tr.min_gap_t[crossed_axis] = t_hit
+            if barrier_law:  # terminal: nothing past the contact counts (extrema, rows, torque)
+                before = ts < t_hit
+                x_hit = np.asarray(dense(t_hit), dtype=float)
+                ts = np.append(ts[before], t_hit)
+                g = np.vstack([g[before], gaps_at(np.array([t_hit]), x_hit[None, :3])])
+                g[-1, crossed_axis] = 0.0
+                t_new, x_new = t_hit, x_hit
         tr.update_gap(ts, g)
         # refine the closest approach between samples (the gap of a graze can be 1e-9 or less)
         for i in range(3):
@@ -361,8 +375,9 @@ def integrate_reference(
                                                options={"xatol": max(1e-16, 1e-6 * (ts[j + 1] - ts[j - 1]))})
                 if res.fun < tr.min_gap[i]:
                     tr.min_gap[i], tr.min_gap_t[i] = float(res.fun), float(res.x)
-        _, ratio_new, tau_new = evaluator.monitor(t_new, x_new)
-        tr.update_tau(t_new, tau_new)
+        if not (crossed_axis is not None and barrier_law):  # at the contact itself the law is singular
+            _, ratio_new, tau_new = evaluator.monitor(t_new, x_new)
+            tr.update_tau(t_new, tau_new)
         # rows: the grid, then every accepted step near a barrier
         while grid_next * store_dt < t_new - 1e-12 * max(1.0, t_new):
             tg = grid_next * store_dt
@@ -380,10 +395,10 @@ def integrate_reference(
             stop_t, stop_axis = tr.first_cross_t, AXIS_KEYS[tr.first_cross_axis]
             reason = (f"the reference solution reaches the barrier on axis {stop_axis} at t = {stop_t:.9g} s "
                       f"(event located on the dense output)")
-            x_hit = np.asarray(dense(stop_t), dtype=float)
-            store_t.append(stop_t)
-            store_x.append(x_hit)
-            x_last, t_last = x_hit, stop_t
+            if store_t[-1] != stop_t:
+                store_t.append(stop_t)
+                store_x.append(x_new)
+            x_last, t_last = x_new, stop_t
             break
         big = np.abs(x_new).max()
         if big > divergence_limit:

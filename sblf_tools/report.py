@@ -58,15 +58,24 @@ def default_runs() -> list[RunSpec]:
                 scenario="paper-high-gain", role="Gamma_i = 10 I, K2 x 3 (the sweep's pick; formerly `paper-tuned`)",
                 figures=("eta", "z1", "z2", "tau", "nn_fit")),
         RunSpec("paper-high-gain_no-nn", "sblf-nn", SCENARIOS["paper-high-gain"]["_variant"],
-                scenario="paper-high-gain", role="the same gains with the network frozen at W = 0 (nn.adapt = false)",
-                figures=("z1",), extra={"nn": {"adapt": False}}),
+                scenario="paper-high-gain", role="the same gains with no network (nn.adapt = false, W = 0)",
+                figures=("z1",), extra=NO_NN),
+        RunSpec("nn-box_sblf-nn", "sblf-nn", SCENARIOS["nn-box"]["_variant"], scenario="nn-box",
+                role="a network that learns: 64 nodes, centres spread over the input range, K2 x 10",
+                figures=("eta", "z1", "tau", "nn_fit")),
+        RunSpec("nn-box_no-nn", "sblf-nn", SCENARIOS["nn-box"]["_variant"], scenario="nn-box",
+                role="the same gains with no network (nn.adapt = false, W = 0)", figures=("z1",), extra=NO_NN),
     ]
 
 
-# Runs whose network the learning diagnostics examine (learning.json), with the baseline run of the same gains.
-ADAPTIVE_RUNS = ("sblf-nn_printed", "sblf-nn_minimal", "sblf-nn_corrected", "paper-high-gain_sblf-nn")
+# The no-NN baseline: W_hat frozen at 0, so W^T S(Z) = 0 for any basis; 4 nodes per output give the same
+# closed loop as 512 with a 18-state (not 1542-state) system for the reference integrator to re-check.
+NO_NN = {"nn": {"adapt": False, "W0": 0.0, "nodes": [4, 4, 4]}}
+# Runs whose network the learning diagnostics examine (learning.json), and their saved no-NN baselines.
+ADAPTIVE_RUNS = ("sblf-nn_printed", "sblf-nn_minimal", "sblf-nn_corrected", "paper-high-gain_sblf-nn", "nn-box_sblf-nn")
+BASELINE_RUNS = {"paper-high-gain_sblf-nn": "paper-high-gain_no-nn", "nn-box_sblf-nn": "nn-box_no-nn"}
 OVERLAY_RUNS = ("sblf-nn_printed", "sblf-nn_minimal", "sblf-nn_corrected", "paper-high-gain_sblf-nn",
-                "paper-high-gain_no-nn")
+                "paper-high-gain_no-nn", "nn-box_sblf-nn", "nn-box_no-nn")
 
 
 # The design study shown in the report (and used to pick paper-high-gain): NN rate x feedback gain.
@@ -115,16 +124,20 @@ def _run_all(specs: list[RunSpec], out: Path, backend: str, quiet: bool) -> dict
 
 def _learning(specs: list[RunSpec], out: Path, backend: str) -> list[dict]:
     """learning.json: what the network of every adaptive run contributes (sblf_tools.learning)."""
-    from .learning import diagnose_run
+    from .config import _merge
+    from .learning import _summary_from_record, diagnose_run, no_nn_baseline
 
     by_name = {s.name: s for s in specs}
     entries = []
-    for name in ADAPTIVE_RUNS + tuple(s.name for s in specs if s.role.startswith("NN learns")):
-        if name not in by_name or name in [e["run"] for e in entries]:
-            continue
+    for name in ADAPTIVE_RUNS:
         spec = by_name[name]
+        if name in BASELINE_RUNS:
+            baseline = _summary_from_record(_load(out, BASELINE_RUNS[name])[0])
+        else:
+            cfg = _merge(_merge(resolve()[0], spec_config(spec)), NO_NN)
+            baseline = no_nn_baseline(cfg, spec.law, spec.variant, backend)
         entries.append(diagnose_run(spec_config(spec), spec.law, spec.variant, str(out / "runs" / name), name,
-                                    backend=backend))
+                                    backend=backend, baseline=baseline))
     return entries
 
 

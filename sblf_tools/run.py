@@ -140,7 +140,7 @@ def run(prep: Prepared, backend="casadi", out_dir: str | None = None, quiet: boo
         if recheck and verdict["class"] != "kept":
             ref = run_reference(prep, be if recheck_backend is None else recheck_backend, reference_options, quiet=True)
             ref_end = ref.extra["stop"]["t"] if ref.status != "completed" else sc.t_final
-            verdict = combine_with_recheck(verdict, ref.extra["verdict"], ref_end)
+            verdict = combine_with_recheck(verdict, ref.extra["verdict"], ref_end, sc.dt)
             result.extra["recheck"] = {"status": ref.status, "message": ref.message, "metrics": ref.metrics,
                                        "integrator": ref.extra["integrator"], "stop": ref.extra["stop"],
                                        "events": ref.extra["events"]}

@@ -220,7 +220,7 @@ def _stop_message(flag: int, index: int, t: float, loop: ClosedLoop, x: np.ndarr
         )
     label = loop.labels[index] if index < len(loop.labels) else f"x[{index}]"
     if flag == FLAG_NONFINITE:
-        return f"non-finite state at t = {t:.6g} s: {label} = {x[index]!r}; run stopped (partial trajectory kept)"
+        return f"non-finite state at t = {t:.6g} s: {label} = {float(x[index])!r}; run stopped (partial trajectory kept)"
     if flag == FLAG_DIVERGED:
         return (
             f"divergence at t = {t:.6g} s: |{label}| = {abs(x[index]):.6g} exceeds sim.divergence_limit; "

@@ -60,19 +60,27 @@ def classify(result: SimulationResult, integrator: str, near_gap: float = 1e-3) 
     return verdict
 
 
-def combine_with_recheck(fixed: dict, reference: dict, reference_t_end: float) -> dict:
+FAILURES = ("crossed", "diverged", "nonfinite")
+
+
+def combine_with_recheck(fixed: dict, reference: dict, reference_t_end: float, dt: float = 0.0) -> dict:
     """The verdict of a fixed-step run that did not end ``kept``, given the reference's verdict.
 
-    ``reference_t_end`` is where the reference solution ended (its stop time or the horizon).
+    ``reference_t_end`` is where the reference solution ended (its stop time or the horizon); ``dt`` the
+    fixed step (a fixed-step run detects an event up to a step late). ``fixed_step_artefact`` is
+
+    - false when the reference solution fails (crossed, diverged, nonfinite) no later than the fixed-step
+      stop + 2 dt: the failure is real, even where its mode, axis or time differ (the class is the
+      reference's; e.g. RK4 diverges at 1.15 s where the solution crosses at 0.86 s);
+    - null when the reference broke down (``unresolved``) before the fixed-step stop: no one can say;
+    - true otherwise: the reference solution passes the fixed-step stop without that event.
     """
     t_fixed = fixed["t"] if fixed["t"] is not None else float("inf")
-    same = reference["class"] == fixed["class"]
-    if same:
+    t_ref = reference["t"] if reference["t"] is not None else float("inf")
+    if reference["class"] in FAILURES and t_ref <= t_fixed + 2.0 * dt:
         artefact = False
-    elif reference["class"] in ("unresolved",) and reference_t_end < t_fixed:
-        artefact = None  # the reference broke down before the fixed-step event: no one can say
-    elif reference["class"] in ("crossed", "diverged", "nonfinite") and (reference["t"] or 0.0) <= t_fixed:
-        artefact = False  # another failure, no later than the fixed-step one: the failure is real
+    elif reference["class"] == "unresolved" and reference_t_end < t_fixed:
+        artefact = None
     else:
         artefact = True
     out = dict(reference)

@@ -1931,7 +1931,9 @@ def _cmd_verify(args) -> int:
     payload, results = run_verify(args.out, args.config, args.claims, args.claims_file, settings, log)
     n_fail = sum(r.verdict == "fails" for r in results)
     if not args.quiet:
-        print(f"{len(results)} claims: {len(results) - n_fail} hold, {n_fail} fail; wrote {args.out}/verification.json "
+        n_und = sum(r.verdict == "undecided" for r in results)
+        print(f"{len(results)} claims: {len(results) - n_fail - n_und} hold, {n_fail} fail, {n_und} undecided; "
+              f"wrote {args.out}/verification.json "
               f"and {args.out}/verification.md ({payload['config']['total_seconds']:.1f} s)", file=sys.stderr)
     return 1 if (args.strict and n_fail) else 0
 
