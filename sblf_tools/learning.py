@@ -176,8 +176,9 @@ def nn_diagnostics(loop, arrays: dict) -> dict:
 
 
 def _summary(result) -> dict:
-    """The four numbers of a run that the learning rule compares (strict JSON)."""
-    m = result.metrics
+    """The four numbers of a run that the learning rule compares (strict JSON): those of the solution that
+    decides its verdict (the reference solution of a re-checked run, not the partial fixed-step one)."""
+    m = result.extra["recheck"]["metrics"] if "recheck" in result.extra else result.metrics
     return strict({
         "verdict": result.extra["verdict"]["class"],
         "max_ratio": m["max_ratio"],
@@ -187,7 +188,7 @@ def _summary(result) -> dict:
 
 
 def _summary_from_record(record: dict) -> dict:
-    m = record["metrics"]
+    m = record["recheck"]["metrics"] if "recheck" in record else record["metrics"]
     return strict({
         "verdict": record["verdict"]["class"],
         "max_ratio": m["max_ratio"],

@@ -61,6 +61,10 @@ class SavedRun:
         return np.asarray(c["Nc1"], float) - np.asarray(c["A0"], float)
 
     @property
+    def Nc1(self) -> np.ndarray:
+        return np.asarray(self.record["config"]["constraints"]["Nc1"], float)
+
+    @property
     def title(self) -> str:
         name = os.path.basename(os.path.normpath(self.path))
         return f"{self.record['law']} ({self.record['variant']}), run '{name}'"
@@ -79,11 +83,6 @@ def _three_axes(title: str, ylabel: str):
     fig.suptitle(title)
     axes[-1].set_xlabel("t [s]")
     return fig, axes
-
-
-    @property
-    def Nc1(self) -> np.ndarray:
-        return np.asarray(self.record["config"]["constraints"]["Nc1"], float)
 
 
 def _stop_label(run: SavedRun) -> str:

@@ -65,8 +65,9 @@ class ReferenceOptions:
     max_near_rows : at most this many extra near-contact rows are stored (the events are always kept).
     samples : dense-output sample points per step for the gap search (besides the step's ends).
     stiff_switch, switch_window, switch_mean_step : an explicit method whose last ``switch_window`` accepted
-        steps average below ``switch_mean_step`` s is stability-limited (measured: the corrected adaptive law
-        from near-barrier initial states, DOP853 at h ~ 6e-9 s for 3e5 steps); the integration then continues
+        steps average below ``switch_mean_step`` s (2000 steps for 0.02 s) is stability-limited (measured: the corrected adaptive law
+        from near-barrier initial states, DOP853 at h ~ 6e-9 s for 3e5 steps; the high-gain law without network,
+        h ~ 1e-4 s for 5e5 steps at ~0.3 ms of Python per step); the integration then continues
         from the current state with Radau and the exact sparse Jacobian (recorded as an event).
     max_wall_s : wall-clock budget; exhausting it ends the run ``unresolved`` with that reason.
     """
@@ -83,7 +84,7 @@ class ReferenceOptions:
     samples: int = 6
     stiff_switch: bool = True
     switch_window: int = 2000
-    switch_mean_step: float = 1e-7
+    switch_mean_step: float = 1e-5
     max_wall_s: float = 900.0
 
     def __post_init__(self):

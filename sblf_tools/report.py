@@ -132,7 +132,8 @@ def _learning(specs: list[RunSpec], out: Path, backend: str) -> list[dict]:
     for name in ADAPTIVE_RUNS:
         spec = by_name[name]
         if name in BASELINE_RUNS:
-            baseline = _summary_from_record(_load(out, BASELINE_RUNS[name])[0])
+            rec = _load(out, BASELINE_RUNS[name])[0]
+            baseline = _summary_from_record(rec)
         else:
             cfg = _merge(_merge(resolve()[0], spec_config(spec)), NO_NN)
             baseline = no_nn_baseline(cfg, spec.law, spec.variant, backend)
@@ -280,13 +281,19 @@ def _write_json(path: Path, payload) -> None:
 
 # --- Markdown ------------------------------------------------------------------------------------
 
+def decisive_metrics(run: dict) -> dict:
+    """The metrics of the solution that decides the verdict: the reference solution's for a re-checked run
+    (a fixed-step run that stopped early has metrics over its partial horizon only)."""
+    return run["recheck"]["metrics"] if "recheck" in run else run["metrics"]
+
+
 def _metrics_table(specs, out: Path) -> str:
     lines = ["| run | role | fixed-step run ends | verdict (re-checked) | fixed-step stop an artefact? | closest gap "
              r"1 - \|z1_i\|/Nb_i (x, y, psi) | max \|eta_i\|/Nc1_i | rms z1, last 10% | peak \|tau\| [N, N, N m] |",
              "|---|---|---|---|---|---|---|---|---|"]
     for spec in specs:
         run, _ = _load(out, spec.name)
-        m, v = run["metrics"], run["verdict"]
+        m, v = decisive_metrics(run), run["verdict"]
         ends = run["status"] if run["status"] != "barrier" else f"barrier stop at {run['verdict'].get('fixed_step', {}).get('t', '?')} s"
         lines.append(
             f"| `{spec.name}` | {spec.role} | {ends} | **{v['class']}**"
@@ -375,8 +382,9 @@ def _report_markdown(specs, out: Path, figs, sweep_rows, verification, timings, 
     )
     L.append("## Results\n")
     L.append(_metrics_table(specs, out) + "\n")
-    L.append("`closest gap` and `peak |tau|` are those of the solution that decides the verdict (the reference "
-             "solution for re-checked runs). `max |eta_i|/Nc1_i` is the output constraint itself (|eta| < Nc1).\n")
+    L.append("Closest gap, max |eta_i|/Nc1_i, tail rms and peak |tau| are those of the solution that decides the "
+             "verdict: the reference solution for re-checked runs (the fixed-step run's own numbers are in its "
+             "run.json `metrics`). `max |eta_i|/Nc1_i` is the output constraint itself (|eta| < Nc1).\n")
     if "_overlay" in figs:
         L.append("![overlay](figures/overlay_z1.png)\n")
     L.append("### Does the printed design reproduce the paper's claims?\n")
@@ -410,8 +418,8 @@ def _report_markdown(specs, out: Path, figs, sweep_rows, verification, timings, 
     L.append("### What the network contributes\n")
     L.append(learning_table(list(learning)) + "\n")
     if learning:
-        rule = learning[0].get("rule", "")
-        L.append(f"Rule: {rule}\n")
+        L.append("How each verdict was reached (the rule of `sblf_tools.learning.learning_verdict`, with the numbers):\n")
+        L.append("\n".join(f"- `{e['run']}`: {e.get('rule', '')}" for e in learning) + "\n")
         learns = [e["run"] for e in learning if e.get("verdict") == "learns"]
         L.append("Plainly: " + (f"the network learns in {', '.join(learns)}." if learns else
                                 "in none of these runs does the network learn the unknown function; where the "

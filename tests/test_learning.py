@@ -140,9 +140,10 @@ def test_learning_verdict_classes(diag, baseline, adaptive, expected):
 
 def test_no_nn_baseline_does_not_depend_on_the_network():
     # W_hat = 0 held fixed makes W_hat^T S(Z) = 0 whatever the basis: node count and width drop out.
-    a = no_nn_baseline(SMALL, "sblf-nn", "printed", backend="casadi")
+    # (fixed-step solutions: an error-controlled re-check adapts its steps to the state dimension)
+    a = no_nn_baseline(SMALL, "sblf-nn", "printed", backend="casadi", recheck=False)
     other = {"nn": {"nodes": [2, 2, 2], "width": 3.0, "gamma": [7.0, 7.0, 7.0]}, "sim": {"t_final": 1.0}}
-    b = no_nn_baseline(other, "sblf-nn", "printed", backend="casadi")
+    b = no_nn_baseline(other, "sblf-nn", "printed", backend="casadi", recheck=False)
     assert a == b
     assert set(a) == {"verdict", "max_ratio", "rms_z1_tail", "max_abs_tau"}
     assert SMALL["nn"].get("adapt", True) is True  # the caller's configuration is not modified
