@@ -33,15 +33,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import sys
 import time
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
+from _machine import machine_info  # noqa: E402 (benchmarks/ is the script directory)
 
 from sblf_tools import codegen
 from sblf_tools.reference_integrator import ReferenceOptions, compiled_evaluator, integrate_reference
@@ -54,32 +52,6 @@ HORIZONS = (0.9, 3.0)  # s: past the first graze; to the breakdown
 DT = 1e-3  # s, the fixed step (the paper's)
 STORE_DT = 0.01  # s, rows of the reference (as a run stores them: dt * store_every)
 N_EVAL = 2000  # calls for the per-evaluation cost of sblf_eval_monitor
-
-
-def machine_info() -> dict:
-    cpu = platform.processor()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    import casadi
-    import scipy
-
-    cc = codegen.find_compiler()
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "casadi": casadi.__version__,
-        "compiler": cc.version if cc else None,
-        "load_average_at_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
-    }
 
 
 def reference_case(prep, library, method: str, t_final: float) -> dict:

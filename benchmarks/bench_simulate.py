@@ -28,7 +28,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import resource
 import shutil
 import statistics
@@ -39,6 +38,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _machine import machine_info  # noqa: E402 (benchmarks/ is the script directory)
 from scipy.integrate import solve_ivp
 
 from sblf_tools import codegen
@@ -192,32 +192,6 @@ def check_numpy_rhs(nl: NumpyClosedLoop, loop, x0: np.ndarray, rng, n: int = 20)
 # =================================================================================================
 # measurements
 # =================================================================================================
-
-
-def machine_info() -> dict:
-    cpu = platform.processor()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    import casadi
-    import scipy
-
-    cc = codegen.find_compiler()
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "casadi": casadi.__version__,
-        "compiler": cc.version if cc else None,
-        "load_average_at_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
-    }
 
 
 def cached_start_fresh_process(cache_root: Path) -> dict:

@@ -28,6 +28,7 @@ __all__ = [
     "plot_tau",
     "plot_lyapunov",
     "plot_nn_fit",
+    "decisive_arrays",
     "plot_overlay",
     "plot_approach",
     "plot_dt_study",
@@ -54,6 +55,7 @@ class SavedRun:
     path: str
     arrays: dict
     record: dict
+    recheck_arrays: dict | None = None  # the reference solution of a re-checked run
 
     @property
     def Nb(self) -> np.ndarray:
@@ -75,7 +77,17 @@ def load_run(path: str) -> SavedRun:
         arrays = {k: data[k] for k in data.files}
     with open(os.path.join(path, "run.json")) as fh:
         record = json.load(fh)
-    return SavedRun(path, arrays, record)
+    run = SavedRun(path, arrays, record)
+    recheck = os.path.join(path, "recheck_trajectory.npz")
+    if os.path.exists(recheck):
+        with np.load(recheck) as data:
+            run.recheck_arrays = {k: data[k] for k in data.files}
+    return run
+
+
+def decisive_arrays(run: SavedRun) -> dict:
+    """The trajectory that decides the run's verdict: the reference solution of a re-checked run."""
+    return run.recheck_arrays if run.recheck_arrays is not None else run.arrays
 
 
 def _three_axes(title: str, ylabel: str):
@@ -167,13 +179,16 @@ def plot_nn_fit(run: SavedRun):
 
 
 def plot_overlay(runs: dict[str, SavedRun]):
-    """max_i |z1_i|/Nb_i(t) of several runs on one axis (1 = barrier), one line per run."""
+    """|z1_i|/Nb_i(t) of several runs (1 = barrier), one line per run: the solution that decides each verdict
+    (the reference solution of a re-checked run, which may end early: unresolved)."""
     fig, axes = _three_axes("|z1_i| / Nb_i of the designs side by side (1 = barrier)", "")
     for name, run in runs.items():
-        ratio = np.abs(run.arrays["z1"]) / run.Nb
+        a = decisive_arrays(run)
+        ratio = np.abs(a["z1"]) / run.Nb
         v = run.record.get("verdict", {}).get("class", "?")
+        how = ", reference solution" if run.recheck_arrays is not None else ""
         for i, ax in enumerate(axes):
-            ax.plot(run.arrays["t"], ratio[:, i], lw=1.0, label=f"{name} ({v})")
+            ax.plot(a["t"], ratio[:, i], lw=1.0, label=f"{name} ({v}{how})")
     for i, ax in enumerate(axes):
         ax.axhline(1.0, color="k", ls="--", lw=0.9, label="barrier" if i == 0 else None)
         ax.set_ylabel(f"|z1 {AXIS_STYLE[i]['label']}| / Nb")
@@ -192,8 +207,9 @@ def plot_approach(series: dict[str, dict], windows=((0.80, 0.95), (1.40, 1.54)))
             t, g = s["t"], s["gap"][:, axis]
             sel = (t >= lo) & (t <= hi)
             if sel.any():
-                ax.semilogy(t[sel], np.maximum(g[sel], floor), lw=1.0, marker="." if "reference" in name else None,
-                            ms=2, label=name)
+                ref = "reference" in name
+                ax.semilogy(t[sel], np.maximum(g[sel], floor), lw=1.6 if ref else 0.9, marker="." if ref else "x",
+                            ms=2 if ref else 4, zorder=1 if ref else 3, label=name)
         ax.axhline(floor, color="k", lw=0.6, ls=":", label="gap <= 0 (crossed) drawn here")
         ax.set_xlabel("t [s]")
         ax.set_ylabel(f"1 - |z1 {AXIS_STYLE[axis]['label']}| / Nb")
@@ -217,6 +233,9 @@ def plot_dt_study(study: dict):
     axes[1].set_ylabel("peak |tau_psi| [N m]")
     for ax in axes:
         ax.set_xlabel("RK4 step dt [s]")
+        ax.set_xticks(dts, [f"{d:g}" for d in dts], minor=False)
+        ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
+        ax.tick_params(axis="x", labelsize=6)
         ax.legend(fontsize=6)
     fig.suptitle(f"printed adaptive law, paper scenario, t <= {study['graze_horizon_s']:g} s", fontsize=9)
     return fig

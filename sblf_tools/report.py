@@ -147,6 +147,7 @@ def _draw(specs: list[RunSpec], out: Path, study: dict | None = None, series: di
     from .plots import FIGURES, load_run, plot_actuator_study, plot_approach, plot_dt_study, plot_overlay, save_figure
 
     figs: dict[str, list[str]] = {}
+    shutil.rmtree(out / "figures", ignore_errors=True)  # no stale figure of an earlier run set stays behind
     (out / "figures").mkdir(parents=True, exist_ok=True)
     for spec in specs:
         saved = load_run(str(out / "runs" / spec.name))
@@ -249,6 +250,10 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
                 else:
                     learning = data["runs"]
     else:
+        keep = {s.name for s in specs}
+        for stale in (out_path / "runs").glob("*") if (out_path / "runs").exists() else ():
+            if stale.name not in keep:
+                shutil.rmtree(stale)
         timings = _run_all(specs, out_path, backend, quiet)
         study, series = barrier_study(backend)
         _write_json(out_path / "barrier_study.json", study)
@@ -421,10 +426,17 @@ def _report_markdown(specs, out: Path, figs, sweep_rows, verification, timings, 
         L.append("How each verdict was reached (the rule of `sblf_tools.learning.learning_verdict`, with the numbers):\n")
         L.append("\n".join(f"- `{e['run']}`: {e.get('rule', '')}" for e in learning) + "\n")
         learns = [e["run"] for e in learning if e.get("verdict") == "learns"]
-        L.append("Plainly: " + (f"the network learns in {', '.join(learns)}." if learns else
-                                "in none of these runs does the network learn the unknown function; where the "
-                                "constraints are kept, it is by feedback gain (the no-NN baseline shows what the "
-                                "gains do alone).") + "\n")
+        feedback = [e["run"] for e in learning if e.get("verdict") != "learns"
+                    and e.get("rule", "").rstrip().endswith("-> yes")]  # (B) holds, (A) does not
+        text = (f"the network learns (its frozen final weights reproduce the unknown function of eq. (22), and "
+                f"it beats the same gains without it) only in {', '.join(f'`{r}`' for r in learns)}. " if learns else
+                "in none of these runs does the network learn the unknown function. ")
+        if feedback:
+            text += (f"In {', '.join(f'`{r}`' for r in feedback)} the network improves on its no-NN baseline without "
+                     "learning f: its frozen weights explain none of f, so its live output acts as feedback on z2 "
+                     "(integral action through the update law (21)), not as the approximator of (22). ")
+        text += "In the paper's own runs it neither learns nor keeps the run from breaking down."
+        L.append("Plainly: " + text + "\n")
     for spec in specs:
         if spec.name not in figs:
             continue

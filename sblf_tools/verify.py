@@ -1670,7 +1670,7 @@ def load_claims_file(path, ctx: Context) -> list:
     for i, c in enumerate(list(items or [])):
         if not isinstance(c, (Claim, TrajectoryClaim)):
             raise ClaimsFileError(f"claims file {path}: item {i} is a {type(c).__name__}, not a verify.Claim")
-        c.source = c.source or str(path)
+        c.source = c.source or display_path(path)
         out.append(c)
     if not out:
         raise ClaimsFileError(f"claims file {path}: no claims")
@@ -1892,6 +1892,16 @@ def write_markdown(path, payload: dict, total_seconds: float | None = None) -> N
 # ----------------------------------------------------------------------------------------------------
 
 
+def display_path(path) -> str:
+    """``path`` relative to the project root when it lies inside it (committed outputs hold no absolute
+    paths), else as given."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        return Path(path).resolve().relative_to(root).as_posix()
+    except ValueError:
+        return str(path)
+
+
 def run_verify(out_dir, config_file: str | None = None, patterns: str | None = None, claims_files: Sequence | None = None,
                settings: Settings | None = None, log: Callable[[str], None] | None = None, user_config: dict | None = None):
     """Load, select, verify and write: what ``sblf verify`` does. Returns (payload, results)."""
@@ -1913,7 +1923,8 @@ def run_verify(out_dir, config_file: str | None = None, patterns: str | None = N
     results = verify_claims(selected, ctx, log)
     total = time.perf_counter() - t_start
     payload = write_json(Path(out_dir) / "verification.json", results, ctx,
-                         {"claims_files": [str(f) for f in files], "patterns": patterns, "total_seconds": round(total, 2)})
+                         {"claims_files": [display_path(f) for f in files], "patterns": patterns,
+                          "total_seconds": round(total, 2)})
     write_markdown(Path(out_dir) / "verification.md", payload, total)
     return payload, results
 
