@@ -108,12 +108,12 @@ def point_id(point: dict) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
-def _fingerprint(point: dict, base: dict, law: str, variant: str) -> str:
+def _fingerprint(point: dict, base: dict, law: str, variant: str, recheck: bool = True) -> str:
     """What a finished point was computed from: a resumed sweep reuses it only if all of this matches."""
     from .simulate import source_hash
 
     text = json.dumps({"config": resolve(apply_point(base, point))[0], "law": law, "variant": variant,
-                       "source": source_hash()}, sort_keys=True)
+                       "source": source_hash(), "recheck": recheck}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -133,8 +133,9 @@ def _structure_key(cfg: dict) -> str:
 _WORKER: dict = {}
 
 
-def _worker_init(law: str, variant: str, backend: str, keep_trajectories: bool = True) -> None:
-    _WORKER.update({"law": law, "variant": variant, "backend": backend, "loops": {}, "keep": keep_trajectories})
+def _worker_init(law: str, variant: str, backend: str, keep_trajectories: bool = True, recheck: bool = True) -> None:
+    _WORKER.update({"law": law, "variant": variant, "backend": backend, "loops": {}, "keep": keep_trajectories,
+                    "recheck": recheck})
 
 
 def _worker_run(point: dict, base: dict, out_dir: str) -> dict:
@@ -154,13 +155,15 @@ def _worker_run(point: dict, base: dict, out_dir: str) -> dict:
         prep0, backend = cache[key]
         prep = type(prep0)(config, scenario, prep0.law, prep0.variant, prep0.loop)
         backend.p_value = param_values(scenario)
-        result, record = run(prep, backend=backend, out_dir=os.path.join(out_dir, "points", row["id"]), quiet=True)
+        result, record = run(prep, backend=backend, out_dir=os.path.join(out_dir, "points", row["id"]), quiet=True,
+                             recheck=_WORKER.get("recheck", True))
         if not _WORKER.get("keep", True):
             os.remove(os.path.join(out_dir, "points", row["id"], "trajectory.npz"))
         # the point's parameters and fingerprint, for resume (written last: its presence marks "finished")
         tmp = os.path.join(out_dir, "points", row["id"], ".point.json.tmp")
         with open(tmp, "w") as fh:
-            json.dump({"params": point, "fingerprint": _fingerprint(point, base, prep.law, prep.variant)}, fh,
+            json.dump({"params": point, "fingerprint": _fingerprint(point, base, prep.law, prep.variant,
+                                                                     _WORKER.get("recheck", True))}, fh,
                       sort_keys=True)
         os.replace(tmp, os.path.join(out_dir, "points", row["id"], "point.json"))
         row.update(_row_from_run(result.status, result.message, result.metrics, result.wall_s,
@@ -222,8 +225,12 @@ def _progress(done: int, total: int, failed: int, start: float, stream=sys.stder
 
 def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str, out_dir: str,
               workers: int | None = None, backend: str = "casadi", quiet: bool = False,
-              keep_trajectories: bool = True) -> list[dict]:
-    """Run the grid (resuming finished points) and write results.csv / results.json / heatmaps."""
+              keep_trajectories: bool = True, recheck: bool = True) -> list[dict]:
+    """Run the grid (resuming finished points) and write results.csv / results.json / heatmaps.
+
+    ``recheck`` (default): every point that does not end ``kept`` is re-examined by the reference
+    integrator, and its verdict class is the reference's (sblf_tools.verdict).
+    """
     points = grid_points(params)
     for point in points:  # validate every point before any long work
         resolve(apply_point(base, point))
@@ -231,7 +238,7 @@ def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str
     rows: dict[str, dict] = {}
     todo = []
     for point in points:
-        done = _finished(out_dir, point, _fingerprint(point, base, law, variant))
+        done = _finished(out_dir, point, _fingerprint(point, base, law, variant, recheck))
         if done is not None:
             rows[done["id"]] = done
         else:
@@ -244,7 +251,7 @@ def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str
               file=sys.stderr)
     if todo:
         with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
-                                 initargs=(law, variant, backend, keep_trajectories)) as pool:
+                                 initargs=(law, variant, backend, keep_trajectories, recheck)) as pool:
             futures = [pool.submit(_worker_run, point, base, out_dir) for point in todo]
             for fut in as_completed(futures):
                 row = fut.result()
@@ -364,7 +371,7 @@ def _cmd_sweep(args) -> int:
         base.setdefault("sim", {})["t_final"] = args.t_final
     backend = _select_backend(args.backend, quiet=args.quiet)
     rows = run_sweep(params, base, args.law, args.variant, args.out, workers=args.workers, backend=backend,
-                     quiet=args.quiet)
+                     quiet=args.quiet, recheck=not args.no_recheck)
     failed = [r for r in rows if r["status"] == "failed"]
     if not args.quiet:
         counts = verdict_counts(rows)
@@ -389,6 +396,9 @@ def register_cli(sub) -> None:
     p.add_argument("--t-final", type=float, metavar="S")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--backend", choices=("c", "casadi"), default=None)
+    p.add_argument("--no-recheck", action="store_true",
+                   help="do not re-examine points that stop with the reference integrator (verdicts then rest on "
+                        "the fixed step alone)")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--out", required=True, metavar="DIR")
     p.set_defaults(func=_cmd_sweep)

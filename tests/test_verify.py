@@ -302,13 +302,19 @@ def test_adaptive_law_eq24_printed_fails_corrected_holds(ctx):
 
 
 @pytest.mark.slow
-def test_theorem_3_2_constraint_claim_fails_for_the_paper_parameters(ctx):
+def test_theorem_3_2_constraint_claim_is_undecided_not_refuted_by_a_fixed_step_crossing(ctx):
+    """Every fixed-step run of the printed adaptive law stops at the psi barrier, but each is re-examined by the
+    reference integrator: the solution grazes (gap < 1e-6) and its integration breaks down, so the claim is
+    undecided, never `fails` on the strength of a fixed-step crossing."""
     f = next(f for f in V.default_claim_files() if f.stem == "theorem")
     claims = [c for c in V.load_claims_file(f, ctx) if c.id == "thm3.2" and c.variant == "printed"]
     r = V.verify_claim(claims[0], ctx)
-    assert r.verdict == "fails" and r.decided_by == "trajectory"
-    info = r.counterexample["info"]
-    assert r.counterexample["group"].startswith("pin:")  # the paper's initial condition
-    assert info["first_violation_t"] == pytest.approx(0.875, abs=0.01)
-    refined = r.counterexample["refinement"][0]["first_violation_t"]
-    assert refined == pytest.approx(info["first_violation_t"], abs=0.005)  # not a step-size artefact in time
+    assert r.verdict == "undecided" and r.counterexample is None
+    runs = next(m for m in r.methods if m["method"] == "sampling:sobol")["runs"]
+    pin = next(run for run in runs if run["group"].startswith("pin:"))  # the paper's initial condition
+    info = pin["info"]
+    assert pin["class"] == "unresolved" and not pin["fails"]
+    assert info["fixed_step"]["class"] == "crossed" and info["fixed_step"]["t"] == pytest.approx(0.875, abs=1e-9)
+    assert info["fixed_step_artefact"] is True
+    assert 0.0 < info["min_gap"][2] < 1e-6 and info["min_gap_t"][2] == pytest.approx(0.8746, abs=1e-3)
+    assert all(run["class"] != "crossed" for run in runs)
