@@ -15,11 +15,17 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from .config import SCENARIOS, ConfigError, dump_toml, resolve, scenario_overlay
 from .jsonio import write_json_atomic
-from .report_tables import fmt, setup_table, sweep_table, verification_sections
+from .report_tables import (
+    fmt,
+    load_saved,
+    metrics_table,
+    printed_evidence,
+    setup_table,
+    sweep_table,
+    verification_sections,
+)
 from .simulate import source_hash
 
 __all__ = ["RunSpec", "default_runs", "reproduce", "source_hash", "register_cli", "SWEEP_GRID"]
@@ -106,20 +112,26 @@ def spec_config(spec: RunSpec) -> dict:
     return cfg
 
 
-def _run_all(specs: list[RunSpec], out: Path, backend: str, quiet: bool) -> dict:
+def _run_all(specs: list[RunSpec], out: Path, backend: str, quiet: bool) -> tuple[dict, dict]:
+    """Every run, and for each one that ends ``kept`` its cross-check by the reference integrator."""
     from .run import prepare, run
+    from .studies import cross_check_kept
 
-    timings = {}
+    timings, checks = {}, {}
     for spec in specs:
         prep = prepare(spec_config(spec), spec.law, spec.variant)
         t0 = time.perf_counter()
         result, _ = run(prep, backend=backend, out_dir=str(out / "runs" / spec.name), quiet=True)
         timings[spec.name] = time.perf_counter() - t0
+        v = result.extra["verdict"]
+        check = cross_check_kept(prep, v, backend) if "fixed_step" not in v else None
+        if check is not None:
+            checks[spec.name] = check
         if not quiet:
-            v = result.extra["verdict"]
+            agree = "" if check is None else f", reference {check['reference']['class']} (agree: {check['agree']})"
             print(f"  run {spec.name:26s} {result.status:9s} verdict {v['class']:10s} t_end = "
-                  f"{result.arrays['t'][-1]:7.3f} s, {timings[spec.name]:.1f} s", file=sys.stderr)
-    return timings
+                  f"{result.arrays['t'][-1]:7.3f} s{agree}, {timings[spec.name]:.1f} s", file=sys.stderr)
+    return timings, checks
 
 
 def _learning(specs: list[RunSpec], out: Path, backend: str) -> list[dict]:
@@ -132,7 +144,7 @@ def _learning(specs: list[RunSpec], out: Path, backend: str) -> list[dict]:
     for name in ADAPTIVE_RUNS:
         spec = by_name[name]
         if name in BASELINE_RUNS:
-            rec = _load(out, BASELINE_RUNS[name])[0]
+            rec = load_saved(out, BASELINE_RUNS[name])[0]
             baseline = _summary_from_record(rec)
         else:
             cfg = _merge(_merge(resolve()[0], spec_config(spec)), NO_NN)
@@ -185,17 +197,10 @@ def _verification(out: Path, quiet: bool) -> dict | None:
     return data
 
 
-def _load(out: Path, name: str) -> tuple[dict, dict]:
-    run = json.loads((out / "runs" / name / "run.json").read_text())
-    with np.load(out / "runs" / name / "trajectory.npz") as data:
-        arrays = {k: data[k] for k in data.files}
-    return run, arrays
-
-
 def _metrics_json(specs, out: Path, sweep_rows, verification) -> dict:
     runs = {}
     for spec in specs:
-        run, _ = _load(out, spec.name)
+        run, _ = load_saved(out, spec.name)
         runs[spec.name] = {"law": spec.law, "variant": spec.variant, "scenario": spec.scenario,
                            "status": run["status"], "message": run["message"], "metrics": run["metrics"],
                            "verdict": {k: run["verdict"].get(k) for k in ("class", "axis", "t", "min_gap",
@@ -229,6 +234,7 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
     specs = default_runs()
     t_all = time.perf_counter()
     sweep_rows, sweep_wall, verification, timings, study, series, actuator, learning = [], 0.0, None, {}, {}, {}, {}, []
+    checks: dict = {}
     if redraw_only:
         missing = [s.name for s in specs if not (out_path / "runs" / s.name / "run.json").exists()]
         if missing:
@@ -239,22 +245,20 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
             sweep_wall = sum(r["wall_s"] for r in sweep_rows)
         if (out_path / "verification" / "verification.json").exists():
             verification = json.loads((out_path / "verification" / "verification.json").read_text())
-        for name, target in (("barrier_study.json", "study"), ("actuator_study.json", "actuator"),
-                             ("learning.json", "learning")):
-            if (out_path / name).exists():
-                data = json.loads((out_path / name).read_text())
-                if target == "study":
-                    study = data
-                elif target == "actuator":
-                    actuator = data
-                else:
-                    learning = data["runs"]
+        loaded = {name: json.loads((out_path / name).read_text()) for name in
+                  ("barrier_study.json", "actuator_study.json", "learning.json", "cross_check.json")
+                  if (out_path / name).exists()}
+        study = loaded.get("barrier_study.json", {})
+        actuator = loaded.get("actuator_study.json", {})
+        learning = loaded.get("learning.json", {}).get("runs", [])
+        checks = loaded.get("cross_check.json", {})
     else:
         keep = {s.name for s in specs}
         for stale in (out_path / "runs").glob("*") if (out_path / "runs").exists() else ():
             if stale.name not in keep:
                 shutil.rmtree(stale)
-        timings = _run_all(specs, out_path, backend, quiet)
+        timings, checks = _run_all(specs, out_path, backend, quiet)
+        _write_json(out_path / "cross_check.json", checks)
         study, series = barrier_study(backend)
         _write_json(out_path / "barrier_study.json", study)
         actuator = actuator_study(backend)
@@ -275,7 +279,7 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
     metrics["barrier_study"] = study
     _write_json(out_path / "metrics.json", metrics)
     text = _report_markdown(specs, out_path, figs, sweep_rows, verification, timings, sweep_wall,
-                            time.perf_counter() - t_all, backend, study, actuator, learning)
+                            time.perf_counter() - t_all, backend, study, actuator, learning, checks)
     (out_path / "report.md").write_text(text)
     return out_path
 
@@ -286,78 +290,20 @@ def _write_json(path: Path, payload) -> None:
 
 # --- Markdown ------------------------------------------------------------------------------------
 
-def decisive_metrics(run: dict) -> dict:
-    """The metrics of the solution that decides the verdict: the reference solution's for a re-checked run
-    (a fixed-step run that stopped early has metrics over its partial horizon only)."""
-    return run["recheck"]["metrics"] if "recheck" in run else run["metrics"]
-
-
-def _metrics_table(specs, out: Path) -> str:
-    lines = ["| run | role | fixed-step run ends | verdict (re-checked) | fixed-step stop an artefact? | closest gap "
-             r"1 - \|z1_i\|/Nb_i (x, y, psi) | max \|eta_i\|/Nc1_i | rms z1, last 10% | peak \|tau\| [N, N, N m] |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    for spec in specs:
-        run, _ = _load(out, spec.name)
-        m, v = decisive_metrics(run), run["verdict"]
-        ends = run["status"] if run["status"] != "barrier" else f"barrier stop at {run['verdict'].get('fixed_step', {}).get('t', '?')} s"
-        lines.append(
-            f"| `{spec.name}` | {spec.role} | {ends} | **{v['class']}**"
-            f"{'' if v.get('t') is None else ' at %.6g s' % v['t']}{'' if not v.get('axis') else ' (' + v['axis'] + ')'} | "
-            f"{fmt(v.get('fixed_step_artefact'))} | {fmt(v['min_gap'], 3)} | {fmt(m.get('max_eta_ratio'), 3)} | "
-            f"{fmt(m['rms_z1_tail'], 3)} | {fmt(v['peak_abs_tau'], 3)} |"
-        )
-    return "\n".join(lines)
-
-
-def _evidence(out: Path, study: dict) -> str:
-    """What the printed design does, from the saved runs and the reference solution (two methods)."""
-    run, a = _load(out, "sblf-nn_printed")
-    v = run["verdict"]
-    fx = v.get("fixed_step", {})
-    rc = run.get("recheck", {})
-    stop = rc.get("stop", {})
-    lines = [
-        f"- **Fixed step.** {fx.get('reason', run['message'])}.",
-        f"- **Reference solution** ({v['integrator']}): {rc.get('message', '-')}. The psi error does not cross: it "
-        f"grazes the barrier with a closest gap of {v['min_gap'][2]:.3g} at t = {v['min_gap_t'][2]:.6g} s; then the y "
-        f"error is driven to a gap of {fmt(v['min_gap'][1], 3)} and the integration breaks down at t = "
-        f"{fmt(stop.get('t'), 7)} s (step {fmt(rc.get('integrator', {}).get('smallest_step'), 3)} s, the spacing of "
-        f"doubles), with a torque of {fmt([abs(x) for x in (stop.get('tau_at_stop') or [])] or None, 3)} (N, N, N m). "
-        f"Verdict: **{v['class']}**: in double precision nobody can say whether the exact solution crosses; the "
-        f"fixed-step crossing at 0.875 s is an artefact of the step (`fixed_step_artefact` = "
-        f"{fmt(v.get('fixed_step_artefact'))}).",
-    ]
-    if study:
-        bd = study.get("reference_to_breakdown", [])
-        if len(bd) >= 2:
-            lines.append(f"- **Second method.** {bd[1]['method']} (implicit, exact sparse Jacobian, rtol "
-                         f"{bd[1]['rtol']:g}) ends {bd[1]['class']} at t = {fmt(bd[1]['stop_t'], 8)} s on {bd[1]['stop_axis']}; "
-                         f"{bd[0]['method']} rtol {bd[0]['rtol']:g} at {fmt(bd[0]['stop_t'], 8)} s. The psi graze: "
-                         + ", ".join(f"{r['method']} rtol {r['rtol']:g}: gap {r['min_gap'][2]:.3g} at {r['min_gap_t'][2]:.6f} s"
-                                     for r in study.get("reference_to_graze", [])) + ".")
-    from .reference import paper_reference_closed_form
-
-    eta_d_dot_max = np.abs(paper_reference_closed_form(np.linspace(0.0, 100.0, 100001))[1]).max(axis=1)
-    lines += [
-        f"- **Why.** The reference asks Cybership II (a 1.255 m model ship) for |eta_d_dot| up to "
-        f"{fmt(eta_d_dot_max.tolist(), 3)} (m/s, m/s, rad/s): 11 m/s in y is ~20 times its service speed. With "
-        f"Gamma_i = 0.01 and width 50 every node is ~1 and the network is a slow integrator of z2; the barrier terms "
-        f"(coupling and (z2^T)^dagger) then hold z1 inside by a torque that grows like 1/gap: "
-        f"{fmt(v['peak_abs_tau'], 3)} (N, N, N m) up to the breakdown, on a 23.8 kg model.",
-        "- **What it means for Theorem 3.2.** The barrier is kept only as long as the input is unbounded: the actuator "
-        "study below shows what happens with any finite limit. `thm3.2` is decided from these verdict classes.",
-    ]
-    return "\n".join(lines)
-
-
 def _report_markdown(specs, out: Path, figs, sweep_rows, verification, timings, sweep_wall, wall_all, backend,
-                     study=None, actuator=None, learning=()) -> str:
-    from .report_tables import actuator_study_table, barrier_study_table, breakdown_table, learning_table
+                     study=None, actuator=None, learning=(), checks=None) -> str:
+    from .report_tables import (
+        actuator_study_table,
+        barrier_study_table,
+        breakdown_table,
+        cross_check_table,
+        learning_table,
+    )
     from .simulate import versions
 
     paper_cfg = resolve(scenario_overlay("paper"))[0]
     tuned_cfg = resolve(scenario_overlay("paper-high-gain"))[0]
-    run0, _ = _load(out, specs[0].name)
+    run0, _ = load_saved(out, specs[0].name)
     ver_summary, derivation = verification_sections(verification)
     L = []
     L.append("# Reproduction of Zhao, He, Ge (2014), Section IV, with verification\n")
@@ -386,16 +332,21 @@ def _report_markdown(specs, out: Path, figs, sweep_rows, verification, timings, 
         "step); re-check by the reference integrator from t = 0 whenever a run does not end `kept`.\n"
     )
     L.append("## Results\n")
-    L.append(_metrics_table(specs, out) + "\n")
+    L.append(metrics_table(specs, out) + "\n")
     L.append("Closest gap, max |eta_i|/Nc1_i, tail rms and peak |tau| are those of the solution that decides the "
              "verdict: the reference solution for re-checked runs (the fixed-step run's own numbers are in its "
              "run.json `metrics`). `max |eta_i|/Nc1_i` is the output constraint itself (|eta| < Nc1).\n")
+    if checks:
+        L.append("**Second method for every `kept`.** A fixed-step run that ends `kept` is not re-checked by the "
+                 "verdict rule, so each one is integrated again by the reference integrator over the same horizon "
+                 "(`cross_check.json`):\n")
+        L.append(cross_check_table(checks) + "\n")
     if "_overlay" in figs:
         L.append("![overlay](figures/overlay_z1.png)\n")
     L.append("### Does the printed design reproduce the paper's claims?\n")
     L.append("The paper states that the vessel tracks with high precision and that the constraints are never "
              "violated (Figs. 2-3). With the printed parameters:\n")
-    L.append(_evidence(out, study) + "\n")
+    L.append(printed_evidence(out, study) + "\n")
     if study:
         L.append("**Fixed step against the reference solution.** The printed law from the paper's initial state, "
                  f"t <= {study['graze_horizon_s']:g} s, every step checked (the closest gap of a fixed-step run is "

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 
 __all__ = ["fmt", "setup_table", "verification_sections", "sweep_table", "barrier_study_table", "breakdown_table",
-           "actuator_study_table", "learning_table"]
+           "actuator_study_table", "learning_table", "cross_check_table", "load_saved", "decisive_metrics",
+           "metrics_table", "printed_evidence"]
 
 
 def fmt(x, digits=4):
@@ -181,3 +183,87 @@ def learning_table(entries: list[dict]) -> str:
         lines.append(f"| `{e['run']}` | {fmt(e.get('nn_rel_error'), 3)} | {fmt(e.get('frozen_weight_rel_error'), 3)} | "
                      f"{fmt(e.get('basis_spread'), 3)} | {base} | **{e.get('verdict')}** |")
     return "\n".join(lines)
+
+
+def cross_check_table(checks: dict) -> str:
+    lines = ["| run | fixed step: closest gaps | reference: class, closest gaps (method, steps) | max gap difference | "
+             "agree |", "|---|---|---|---|---|"]
+    for name, c in checks.items():
+        r = c["reference"]
+        lines.append(f"| `{name}` | {fmt(c['fixed_step']['min_gap'], 3)} | {r['class']}, {fmt(r['min_gap'], 3)} "
+                     f"({r['final_method']}, {r['accepted_steps']}) | {fmt(c['max_gap_difference'], 2)} | "
+                     f"**{fmt(c['agree'])}** |")
+    return "\n".join(lines)
+
+
+def load_saved(out: Path, name: str) -> tuple[dict, dict]:
+    run = json.loads((out / "runs" / name / "run.json").read_text())
+    with np.load(out / "runs" / name / "trajectory.npz") as data:
+        arrays = {k: data[k] for k in data.files}
+    return run, arrays
+
+
+def decisive_metrics(run: dict) -> dict:
+    """The metrics of the solution that decides the verdict: the reference solution's for a re-checked run
+    (a fixed-step run that stopped early has metrics over its partial horizon only)."""
+    return run["recheck"]["metrics"] if "recheck" in run else run["metrics"]
+
+
+def metrics_table(specs, out: Path) -> str:
+    lines = ["| run | role | fixed-step run ends | verdict (re-checked) | fixed-step stop an artefact? | closest gap "
+             r"1 - \|z1_i\|/Nb_i (x, y, psi) | max \|eta_i\|/Nc1_i | rms z1, last 10% | peak \|tau\| [N, N, N m] |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for spec in specs:
+        run, _ = load_saved(out, spec.name)
+        m, v = decisive_metrics(run), run["verdict"]
+        ends = run["status"] if run["status"] != "barrier" else f"barrier stop at {run['verdict'].get('fixed_step', {}).get('t', '?')} s"
+        lines.append(
+            f"| `{spec.name}` | {spec.role} | {ends} | **{v['class']}**"
+            f"{'' if v.get('t') is None else ' at %.6g s' % v['t']}{'' if not v.get('axis') else ' (' + v['axis'] + ')'} | "
+            f"{fmt(v.get('fixed_step_artefact'))} | {fmt(v['min_gap'], 3)} | {fmt(m.get('max_eta_ratio'), 3)} | "
+            f"{fmt(m['rms_z1_tail'], 3)} | {fmt(v['peak_abs_tau'], 3)} |"
+        )
+    return "\n".join(lines)
+
+
+def printed_evidence(out: Path, study: dict) -> str:
+    """What the printed design does, from the saved runs and the reference solution (two methods)."""
+    run, a = load_saved(out, "sblf-nn_printed")
+    v = run["verdict"]
+    fx = v.get("fixed_step", {})
+    rc = run.get("recheck", {})
+    stop = rc.get("stop", {})
+    lines = [
+        f"- **Fixed step.** {fx.get('reason', run['message'])}.",
+        f"- **Reference solution** ({v['integrator']}): {rc.get('message', '-')}. The psi error does not cross: it "
+        f"grazes the barrier with a closest gap of {v['min_gap'][2]:.3g} at t = {v['min_gap_t'][2]:.6g} s; then the y "
+        f"error is driven to a gap of {fmt(v['min_gap'][1], 3)} and the integration breaks down at t = "
+        f"{fmt(stop.get('t'), 7)} s (step {fmt(rc.get('integrator', {}).get('smallest_step'), 3)} s, the spacing of "
+        f"doubles), with a torque of {fmt([abs(x) for x in (stop.get('tau_at_stop') or [])] or None, 3)} (N, N, N m). "
+        f"Verdict: **{v['class']}**: in double precision nobody can say whether the exact solution crosses; the "
+        f"fixed-step crossing at 0.875 s is an artefact of the step (`fixed_step_artefact` = "
+        f"{fmt(v.get('fixed_step_artefact'))}).",
+    ]
+    if study:
+        bd = study.get("reference_to_breakdown", [])
+        if len(bd) >= 2:
+            lines.append(f"- **Second method.** {bd[1]['method']} (implicit, exact sparse Jacobian, rtol "
+                         f"{bd[1]['rtol']:g}) ends {bd[1]['class']} at t = {fmt(bd[1]['stop_t'], 8)} s on {bd[1]['stop_axis']}; "
+                         f"{bd[0]['method']} rtol {bd[0]['rtol']:g} at {fmt(bd[0]['stop_t'], 8)} s. The psi graze: "
+                         + ", ".join(f"{r['method']} rtol {r['rtol']:g}: gap {r['min_gap'][2]:.3g} at {r['min_gap_t'][2]:.6f} s"
+                                     for r in study.get("reference_to_graze", [])) + ".")
+    from .reference import paper_reference_closed_form
+
+    eta_d_dot_max = np.abs(paper_reference_closed_form(np.linspace(0.0, 100.0, 100001))[1]).max(axis=1)
+    lines += [
+        f"- **Why.** The reference asks Cybership II (a 1.255 m model ship) for |eta_d_dot| up to "
+        f"{fmt(eta_d_dot_max.tolist(), 3)} (m/s, m/s, rad/s): 11 m/s in y is ~20 times its service speed. With "
+        f"Gamma_i = 0.01 and width 50 every node is ~1 and the network is a slow integrator of z2; the barrier terms "
+        f"(coupling and (z2^T)^dagger) then hold z1 inside by a torque that grows like 1/gap: "
+        f"{fmt(v['peak_abs_tau'], 3)} (N, N, N m) up to the breakdown, on a 23.8 kg model.",
+        "- **What it means for Theorem 3.2.** The barrier is kept only as long as the input is unbounded: the actuator "
+        "study below shows what happens with any finite limit. `thm3.2` is decided from these verdict classes.",
+    ]
+    return "\n".join(lines)
+
+

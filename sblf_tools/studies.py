@@ -13,7 +13,8 @@ import numpy as np
 
 from .reference_integrator import ReferenceOptions
 
-__all__ = ["BARRIER_STUDY_DT", "barrier_study", "actuator_limits", "actuator_study", "ACTUATOR_SCALES"]
+__all__ = ["BARRIER_STUDY_DT", "barrier_study", "actuator_limits", "actuator_study", "ACTUATOR_SCALES",
+           "cross_check_kept"]
 
 BARRIER_STUDY_DT = (2e-3, 1e-3, 5e-4, 2.5e-4, 1.25e-4)
 GRAZE_HORIZON = 1.0  # s: past the psi graze at t ~ 0.875 s, before the y breakdown at t ~ 1.53 s
@@ -149,3 +150,28 @@ def actuator_study(backend: str = "c", designs=(("sblf-nn", "printed", "paper"),
                          "closest_gap": min(gaps) if gaps else None, "peak_abs_tau_commanded": v["peak_abs_tau"]})
     return {"tau_c": [float(v) for v in base], "tau_c_rule": "diag(M) x 9.81 (1 g of the model ship)",
             "horizon_s": ACTUATOR_HORIZON, "rows": rows}
+
+
+def cross_check_kept(prep, verdict: dict, backend: str = "c") -> dict | None:
+    """A fixed-step run that ended ``kept`` (so it was not re-checked), integrated again by the reference
+    integrator over the same horizon: the second, independent method behind every ``kept`` in the report.
+
+    ``agree`` is true when the reference solution is ``kept`` too and every axis's closest gap agrees to
+    0.01 (an absolute tolerance on 1 - |z1_i|/Nb_i, far above RK4's error at dt = 1e-3 on a smooth run).
+    """
+    from .run import run_reference
+
+    if verdict["class"] != "kept":
+        return None
+    ref = run_reference(prep, backend)
+    rv = ref.extra["verdict"]
+    diffs = [abs(a - b) for a, b in zip(verdict["min_gap"], rv["min_gap"]) if a is not None and b is not None]
+    st = ref.extra["integrator"]
+    return {
+        "fixed_step": {"class": verdict["class"], "min_gap": verdict["min_gap"]},
+        "reference": {"class": rv["class"], "min_gap": rv["min_gap"], "min_gap_t": rv["min_gap_t"],
+                      "peak_abs_tau": rv["peak_abs_tau"], "final_method": st["final_method"],
+                      "accepted_steps": st["accepted_steps"], "t_end": float(ref.arrays["t"][-1])},
+        "max_gap_difference": max(diffs) if diffs else None,
+        "agree": rv["class"] == "kept" and len(diffs) == 3 and max(diffs) <= 0.01,
+    }
