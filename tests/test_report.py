@@ -80,6 +80,14 @@ def test_committed_report_is_complete_and_consistent(committed):
     assert {e["run"] for e in learning["runs"]} >= {"sblf-nn_printed", "paper-high-gain_sblf-nn"}
     for e in learning["runs"]:
         assert e["verdict"] in ("learns", "does-not-learn") and len(e["frozen_weight_rel_error"]) == 3
+    by_run = {e["run"]: e for e in learning["runs"]}
+    assert by_run["nn-box_sblf-nn"]["verdict"] == "learns"
+    assert by_run["paper-high-gain_sblf-nn"]["verdict"] == "does-not-learn"
+    assert min(by_run["paper-high-gain_sblf-nn"]["frozen_weight_rel_error"]) > 0.9  # explains none of f
+    # every kept fixed-step run has a second, independent method behind it, and they agree
+    checks = json.loads((PAPER / "cross_check.json").read_text())
+    kept = {n for n, r in runs.items() if r["verdict"]["class"] == "kept" and r["verdict"]["fixed_step_artefact"] is None}
+    assert set(checks) == kept and all(c["agree"] for c in checks.values())
     text = (PAPER / "report.md").read_text()
     for fig in ("sblf-nn_printed_z1", "quad-nn_printed_z1", "paper-high-gain_sblf-nn_tau", "overlay_z1",
                 "approach_zoom", "dt_study", "actuator_study"):
