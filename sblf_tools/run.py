@@ -52,7 +52,7 @@ def make_backend(prep: Prepared, backend: str = "casadi"):
     if backend == "casadi":
         return CasadiBackend(prep.loop, prep.scenario.method)
     if backend == "c":
-        from .codegen import CBackend  # compiled backend, see codegen.py
+        from .codegen import CBackend  # compiled backend, see codegen/backend.py
 
         return CBackend(prep.loop, prep.scenario.method)
     raise ValueError(f"backend {backend!r}; valid: {', '.join(BACKENDS)}")

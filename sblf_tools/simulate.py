@@ -186,7 +186,8 @@ def source_hash(root: Path | None = None) -> str:
     """SHA-256 over the package and derivations sources (what a result was computed with)."""
     root = root or Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
-    files = sorted((root / "sblf_tools").glob("*.py")) + sorted((root / "derivations").glob("*.py"))
+    files = sorted((root / "sblf_tools").rglob("*.py")) + sorted((root / "sblf_tools").rglob("*.in"))
+    files += sorted((root / "derivations").glob("*.py"))
     for path in files:
         h.update(path.relative_to(root).as_posix().encode())
         h.update(b"\0")

@@ -1,0 +1,149 @@
+"""The system C compiler: discovery, probing, flags (BuildOptions), errors."""
+
+from __future__ import annotations
+
+import functools
+import os
+import shlex
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["LIB_NAME", "SIM_NAME", "CompileError", "CompilerNotFound", "Compiler", "BuildOptions", "find_compiler", "compiler_available"]
+
+
+LIB_NAME = "sblf_codegen"  # sblf_codegen.c/.h; CasADi prefixes its helper symbols with "sblf_codegen_"
+
+
+SIM_NAME = "sblf_sim"
+
+
+SO_NAME = f"lib{LIB_NAME}.so"
+
+
+KEY_SCHEMA = "sblf_tools.codegen/2"  # bump when the build procedure changes in a way the texts do not show
+
+
+# -std=c99 -pedantic: the code must be portable C99 (what a user copies onto a target).
+# -ffp-contract=off: no fused multiply-add, so the C rounds exactly as the CasADi VM does (gcc in
+#   ISO mode already defaults to it; clang and gcc on FMA targets would otherwise contract).
+# -fPIC: one object serves both the shared library and the static link of sblf_sim.
+BASE_CFLAGS = ("-std=c99", "-pedantic", "-fPIC", "-ffp-contract=off")
+
+
+WARNING_CFLAGS = ("-Wall", "-Wextra", "-Werror")
+
+
+# The one warning silenced, and why: every CasADi-generated function has the uniform signature
+# f(arg, res, iw, w, mem) and most leave iw, w or mem unused, which -Wextra reports (CasADi's own
+# test suite compiles generated code with the same -Wno-unused-parameter).
+SILENCED_WARNINGS = {
+    "-Wno-unused-parameter": "CasADi-generated functions share the signature f(arg, res, iw, w, mem) "
+    "and most leave iw/w/mem unused; -Wextra would reject them (CasADi's own tests use the same flag)",
+}
+
+
+# Per-compiler tuning, and why: gcc -O2 vectorises only loops that need no runtime alias check, and
+# every vector loop of the MX step (x + h/2 k1, ...) needs one; "dynamic" allows it (measured on the
+# NN law: 31.8 -> 29.2 us per RK4 step, same results bitwise, compile time unchanged). clang -O2
+# already does this.
+TUNING_CFLAGS = {"gcc": ("-fvect-cost-model=dynamic",)}
+
+
+LDLIBS = ("-lm",)
+
+
+ERR_TAIL_LINES = 40
+
+
+class CompileError(RuntimeError):
+    """The C compiler rejected a generated file (the message carries the command and its output)."""
+
+
+class CompilerNotFound(RuntimeError):
+    """No working C compiler (``$CC``, else ``cc``)."""
+
+
+@dataclass(frozen=True)
+class Compiler:
+    """A resolved C compiler: the command, its path, version line and full identity (for the key)."""
+
+    argv: tuple[str, ...]
+    path: str
+    version: str
+    identity: str
+    family: str = "other"  # "gcc", "clang" or "other", from the predefined macros
+
+
+def _cc_command(cc: str | None) -> tuple[str, ...]:
+    text = cc if cc is not None else os.environ.get("CC") or "cc"
+    argv = tuple(shlex.split(text))
+    if not argv:
+        raise CompilerNotFound("CC is set but empty; set CC to a C compiler command, e.g. CC=gcc")
+    return argv
+
+
+@functools.lru_cache(maxsize=8)
+def _probe_compiler(argv: tuple[str, ...]) -> Compiler | None:
+    path = shutil.which(argv[0])
+    if path is None:
+        return None
+    try:
+        ver = subprocess.run([*argv, "--version"], capture_output=True, text=True, timeout=60)
+        machine = subprocess.run([*argv, "-dumpmachine"], capture_output=True, text=True, timeout=60)
+        with tempfile.TemporaryDirectory(prefix="sblf-cc-") as tmp:
+            src = Path(tmp) / "probe.c"
+            src.write_text("int main(void) { return 0; }\n")
+            probe = subprocess.run(
+                [*argv, *BASE_CFLAGS, str(src), "-o", str(Path(tmp) / "probe")],
+                capture_output=True,
+                text=True,
+                timeout=120,
+            )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if probe.returncode != 0:
+        return None
+    version = (ver.stdout or ver.stderr).strip().splitlines()[0] if (ver.stdout or ver.stderr).strip() else "unknown"
+    identity = f"path={os.path.realpath(path)}\nversion={ver.stdout}{ver.stderr}\nmachine={machine.stdout.strip()}"
+    try:
+        macros = subprocess.run([*argv, "-dM", "-E", "-"], input="", capture_output=True, text=True, timeout=60).stdout
+    except (OSError, subprocess.SubprocessError):
+        macros = ""
+    family = "clang" if "__clang__" in macros else "gcc" if "__GNUC__" in macros else "other"
+    return Compiler(argv, path, version, identity, family)
+
+
+def find_compiler(cc: str | None = None) -> Compiler | None:
+    """The C compiler ``cc`` (default ``$CC``, else ``cc``) if it compiles a C99 program, else None."""
+    try:
+        return _probe_compiler(_cc_command(cc))
+    except CompilerNotFound:
+        return None
+
+
+def compiler_available(cc: str | None = None) -> bool:
+    """True if a working C compiler is found (``$CC``, else ``cc``); the result is cached per command."""
+    return find_compiler(cc) is not None
+
+
+@dataclass(frozen=True)
+class BuildOptions:
+    """How the library is compiled (all of it enters the cache key).
+
+    opt : optimisation flag. -O2 (default): ~8 s for the NN law, ~29 us per RK4 step (2-core VM,
+        gcc 12); -O1 compiles ~20 % faster and runs ~25 % slower; -O3 compiles ~30 % slower for no
+        measurable gain (measured). Compiler-specific tuning (TUNING_CFLAGS) is added after it.
+    extra_cflags : appended to the compile command (e.g. ("-march=native",)).
+    cc : compiler command; None = ``$CC``, else ``cc``.
+    """
+
+    opt: str = "-O2"
+    extra_cflags: tuple[str, ...] = ()
+    cc: str | None = None
+
+    def cflags(self, compiler: Compiler | None = None) -> list[str]:
+        tuning = TUNING_CFLAGS.get(compiler.family, ()) if compiler is not None else ()
+        return [*BASE_CFLAGS, self.opt, *tuning, *WARNING_CFLAGS, *SILENCED_WARNINGS, *self.extra_cflags]

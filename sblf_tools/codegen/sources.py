@@ -1,0 +1,147 @@
+"""Generating the C sources: CasADi's CodeGenerator output plus the hand-written rollout, and their manifest."""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+
+from ..closed_loop import ClosedLoop
+from ..simulate import FLAG_BARRIER, FLAG_DIVERGED, FLAG_NONFINITE, FLAG_OK
+from .c_sources import ROLLOUT_C, ROLLOUT_H, SIM_C, _insert_before_extern_c_end
+from .compiler import LIB_NAME, SIM_NAME
+from .functions import library_functions
+
+__all__ = ["Sources", "generate_sources"]
+
+
+@dataclass
+class Sources:
+    """The generated texts and what the manifest says about them."""
+
+    files: dict[str, str]
+    functions: dict[str, dict]
+    model: dict
+    generate_s: float
+    method: str
+
+
+def _port_info(f: ca.Function, out: bool) -> list[dict]:
+    n = f.n_out() if out else f.n_in()
+    rows = []
+    for i in range(n):
+        sp = f.sparsity_out(i) if out else f.sparsity_in(i)
+        rows.append(
+            {
+                "name": f.name_out(i) if out else f.name_in(i),
+                "shape": [int(sp.size1()), int(sp.size2())],
+                "nnz": int(sp.nnz()),
+                "dense": bool(sp.is_dense()),
+            }
+        )
+    return rows
+
+
+FUNCTION_DOCS = {
+    "sblf_closed_loop_monitor": "closed-loop vector field and monitors (x_dot, |z1|/Nb, tau) at (t, x); "
+    "one SX graph with CSE",
+    "sblf_closed_loop_rhs": "closed-loop vector field x_dot = F(t, x), x = [eta; v; W_hat]",
+    "sblf_alpha1": "virtual control alpha1, eq. (12)",
+    "sblf_alpha1_dot": "exact time derivative of alpha1 along eta_dot = J(eta) v",
+    "sblf_tau": "control law tau, eq. (20) (NN) or (18) (ideal)",
+    "sblf_w_dot": "NN weight update law W_hat_dot, eq. (21)",
+    "sblf_vessel_rhs": "vessel model eq. (1): eta_dot = J(eta) v, v_dot = M^-1 (tau + d - C v - D v - g)",
+    "sblf_z1_ratio": "|z1_i| / Nb_i, the barrier check",
+}
+
+
+def generate_sources(loop: ClosedLoop, method: str = "rk4") -> Sources:
+    """Generate ``sblf_codegen.c/.h``, ``sblf_sim.c`` and the ``Makefile`` texts (nothing compiled)."""
+    t0 = time.perf_counter()
+    fns = library_functions(loop, method)
+    gen = ca.CodeGenerator(
+        LIB_NAME, {"with_header": True, "casadi_real": "double", "casadi_int": "long long int"}
+    )
+    for fn in fns.values():
+        gen.add(fn)
+    with tempfile.TemporaryDirectory(prefix="sblf-gen-") as tmp:
+        gen.generate(tmp + os.sep)
+        c_text = (Path(tmp) / f"{LIB_NAME}.c").read_text()
+        h_text = (Path(tmp) / f"{LIB_NAME}.h").read_text()
+    d = loop.design
+    n_p = int(d.p.shape[0]) if loop.is_parametric else 0
+    nodes = tuple(d.rbf.nodes) if d.rbf is not None else ()
+    monitor, step_k1 = "sblf_closed_loop_monitor", f"sblf_{method}_step_k1"
+    subst = {
+        "n_states": loop.n_states,
+        "n_p": n_p,
+        "is_barrier": int(d.is_barrier),
+        "method": method,
+        "law": d.law,
+        "variant": d.variant,
+        "flag_ok": FLAG_OK,
+        "flag_barrier": FLAG_BARRIER,
+        "flag_nonfinite": FLAG_NONFINITE,
+        "flag_diverged": FLAG_DIVERGED,
+        "monitor": monitor,
+        "monitor_work": f"{monitor}_work",
+        "step_k1": step_k1,
+        "step_k1_work": f"{step_k1}_work",
+        "monitor_p_arg": "ws->arg[2] = p;" if n_p else "(void) p;",
+        "step_p_arg": "ws->arg[4] = p;" if n_p else "(void) p;",
+        "nodes": ", ".join(str(n) for n in nodes) if nodes else "0",
+        "n_axes": len(nodes),
+        "lib_name": LIB_NAME,
+    }
+    c_text = _insert_before_extern_c_end(c_text, ROLLOUT_C.substitute(subst))
+    h_text = _insert_before_extern_c_end(h_text, ROLLOUT_H.substitute(subst))
+    sim_text = SIM_C.substitute(subst)
+    functions = {}
+    for name, fn in fns.items():
+        functions[name] = {
+            "kind": "casadi",
+            "doc": FUNCTION_DOCS.get(name, _step_doc(name, method)),
+            "inputs": _port_info(fn, out=False),
+            "outputs": _port_info(fn, out=True),
+            "n_instructions": int(fn.n_instructions()),
+            "symbolic": "SX" if fn.is_a("SXFunction") else "MX",
+        }
+    functions["sblf_rollout"] = {
+        "kind": "handwritten",
+        "doc": "N fixed steps in C with the stop conditions and metrics of CasadiBackend.advance",
+        "signature": _prototype("sblf_rollout"),
+    }
+    functions["sblf_eval_monitor"] = {
+        "kind": "handwritten",
+        "doc": "x_dot, |z1|/Nb and tau at (t, x) with input checks (NULL outputs are skipped)",
+        "signature": _prototype("sblf_eval_monitor"),
+    }
+    model = {
+        "law": d.law,
+        "variant": d.variant,
+        "method": method,
+        "n_states": loop.n_states,
+        "parametric": bool(loop.is_parametric),
+        "n_p": n_p,
+        "is_barrier": bool(d.is_barrier),
+        "nn_nodes": list(nodes),
+    }
+    files = {f"{LIB_NAME}.c": c_text, f"{LIB_NAME}.h": h_text, f"{SIM_NAME}.c": sim_text}
+    return Sources(files, functions, model, time.perf_counter() - t0, method)
+
+
+def _prototype(name: str) -> str:
+    """The C prototype of a hand-written function, from ROLLOUT_H (one line)."""
+    m = re.search(r"int " + name + r"\(.*?\);", ROLLOUT_H.template, re.S)
+    return " ".join(m.group(0).split()) if m else name
+
+
+def _step_doc(name: str, method: str) -> str:
+    if name.endswith("_step_k1"):
+        return f"one {method} step given k1 = f(t, x) (used by the rollout)"
+    return f"one {method} step -> (x_next, |z1|/Nb, tau at (t + dt, x_next)), as simulate.step_function"

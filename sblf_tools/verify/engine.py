@@ -1,0 +1,267 @@
+"""Verifying one claim (sampling, search, trajectory, isolation test) and a list of claims."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import zlib
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .claims import Claim, TrajectoryClaim
+from .context import Context, Settings
+from .domains import ClaimError
+from .results import ClaimResult, Worst, _f, _one_line, _point_record
+from .sampling import _unpack, sample_domain
+from .search import _build_solver, _pick_starts
+from .trajectory import _trajectory_check, _verify_trajectory_claim
+
+__all__ = ["verify_claim", "verify_claims", "preflight"]
+
+
+def _isolation(claim: Claim, w: Worst, settings: Settings, rng: np.random.Generator, k: int = 24) -> str:
+    """'open' if the violation persists at random perturbations of relative size settings.perturb, else
+    'isolated' (the violation lives on a set of measure zero, e.g. the pinned z2 = 0)."""
+    dom = claim.domain
+    lo = np.concatenate([v.closed_bounds()[0] for v in dom.variables])
+    hi = np.concatenate([v.closed_bounds()[1] for v in dom.variables])
+    width = np.maximum(hi - lo, 1e-300)
+    P = w.x[:, None] + settings.perturb * width[:, None] * rng.uniform(-1, 1, size=(w.x.size, k))
+    P = np.clip(P, lo[:, None], hi[:, None])
+    ev = claim.evaluate(P, settings.threads)
+    _, viol, tol = claim.residual(ev)
+    feas = (ev["assume"] >= 0).all(axis=0) if ev["assume"].shape[0] else np.ones(k, dtype=bool)
+    hit = ((viol / tol) > 1.0).any(axis=0) & feas
+    frac = float(hit.mean()) if feas.any() else 0.0
+    if frac == 0.0:
+        return f"isolated: no violation at {k} random points within relative {settings.perturb:g} of the counterexample (a set of measure zero)"
+    return f"open: {int(hit.sum())}/{k} random points within relative {settings.perturb:g} of the counterexample also violate it"
+
+
+def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Callable[[str], None] | None = None) -> ClaimResult:
+    """Run the three methods on ``claim`` and return its verdict."""
+    settings = settings or ctx.settings
+    if isinstance(claim, TrajectoryClaim):
+        return _verify_trajectory_claim(claim, ctx, settings, log)
+    t_start = time.perf_counter()
+    dom = claim.domain
+    big = claim.function().n_instructions() > 20000 and dom.size > settings.big_claim_vars
+    if big:
+        m = min(settings.big_samples_log2, settings.samples_log2) if claim.samples_log2 is None else claim.samples_log2
+        sset = dataclasses.replace(settings, shell_log2=min(settings.big_shell_log2, m), pin_n=settings.big_pin_n)
+    else:
+        m = settings.samples_log2 if claim.samples_log2 is None else claim.samples_log2
+        sset = dataclasses.replace(settings, shell_log2=min(settings.shell_log2, m))
+    groups = sample_domain(dom, sset, log2=m, seed_offset=zlib.crc32(claim.id.encode()) % 1000)
+    methods: list = []
+    rel_by_group, X_by_group = {}, {}
+    worst_all = Worst()
+    margin_pt = None  # (margin, x, comp, group) smallest rhs - lhs for inequalities
+    worst_sampling = {"main": Worst(), "shells": Worst(), "pinned": Worst()}
+    n_samples, n_infeasible = 0, 0
+    t0 = time.perf_counter()
+    per_group = {}
+    for gname, X in groups.items():
+        if X.shape[1] == 0:
+            continue
+        ev = claim.evaluate(X, settings.threads)
+        r, viol, tol = claim.residual(ev)
+        feas = (ev["assume"] >= 0).all(axis=0) if ev["assume"].shape[0] else np.ones(X.shape[1], dtype=bool)
+        n_infeasible += int((~feas).sum())
+        Xf = X[:, feas]
+        if gname == "main" and not feas.any():
+            raise ClaimError(f"{claim.label()}: empty domain: none of the {X.shape[1]} main samples satisfies the "
+                             f"domain's assumptions")
+        if not feas.any():
+            continue
+        lhs, rhs, viol, tol = ev["lhs"][:, feas], ev["rhs"][:, feas], viol[:, feas], tol[:, feas]
+        rel = viol / tol
+        rel_by_group[gname], X_by_group[gname] = rel, Xf
+        n_samples += Xf.shape[1]
+        cat = "main" if gname == "main" else ("shells" if gname.startswith("shell:") else "pinned")
+        worst_sampling[cat].update(rel, viol, tol, lhs, rhs, Xf, gname)
+        worst_all.update(rel, viol, tol, lhs, rhs, Xf, gname)
+        per_group[gname] = {"points": int(Xf.shape[1]), "worst_relative": _f(np.nanmax(np.where(np.isnan(rel), np.inf, rel))),
+                            "violations": int(((rel > 1.0) | ~np.isfinite(rel)).any(axis=0).sum())}
+        if claim.kind == "inequality":
+            mar = -np.where(np.isfinite(viol), viol, -np.inf)
+            k = np.unravel_index(int(np.argmin(mar)), mar.shape)
+            if margin_pt is None or mar[k] < margin_pt[0]:
+                margin_pt = (float(mar[k]), Xf[:, k[1]].copy(), int(k[0]), gname, float(tol[k]))
+    t_sampling = time.perf_counter() - t0
+    for cat in ("main", "shells", "pinned"):
+        w = worst_sampling[cat]
+        groups_cat = {g: v for g, v in per_group.items()
+                      if (g == "main") == (cat == "main") and (g.startswith("shell:") if cat == "shells" else True)
+                      and (g.startswith("pin:") if cat == "pinned" else True)}
+        methods.append({
+            "method": f"sampling:{cat}" if cat != "main" else "sampling:sobol",
+            "points": int(sum(v["points"] for v in groups_cat.values())),
+            "groups": groups_cat,
+            "worst_relative": _f(w.rel) if w.x is not None else None,
+            "worst_violation": _f(w.viol) if w.x is not None else None,
+            "found_violation": bool(w.x is not None and w.rel > 1.0),
+        })
+    methods[0]["seconds"] = round(t_sampling, 3)
+    if n_infeasible:
+        methods[0]["outside_assumptions"] = n_infeasible
+
+    # --- optimizer ---
+    n_starts = claim.starts if claim.starts is not None else (min(settings.big_starts, settings.starts) if big else settings.starts)
+    t0 = time.perf_counter()
+    worst_opt = Worst()
+    opt_fail_groups: set = set()
+    opt_info = {"method": "optimizer", "solver": "ipopt (casadi nlpsol)", "starts": 0, "improved": 0, "statuses": {}}
+    if n_starts > 0:
+        try:
+            solver, n_g = _build_solver(claim, settings, settings.max_iter if not big else 60)
+        except Exception as exc:  # noqa: BLE001 - report, do not abort the run
+            solver, n_g = None, 0
+            opt_info["error"] = f"could not build the NLP: {exc}"
+        if solver is not None:
+            lo = np.concatenate([v.closed_bounds()[0] for v in dom.variables])
+            hi = np.concatenate([v.closed_bounds()[1] for v in dom.variables])
+            starts = _pick_starts(rel_by_group, X_by_group, n_starts)
+            opt_info["hessian"] = "exact" if dom.size <= settings.exact_hessian_max_vars else "limited-memory"
+            for x0, comp, rel0, gname in starts:
+                wv = np.zeros(claim.n_out)
+                if claim.kind == "identity":
+                    ev0 = claim.evaluate(x0[:, None], 1)
+                    r0, _, _ = claim.residual(ev0)
+                    wv[comp] = 1.0 if r0[comp, 0] >= 0 else -1.0
+                else:
+                    wv[comp] = 1.0
+                try:
+                    sol = solver(x0=np.clip(x0, lo, hi), p=wv, lbx=lo, ubx=hi, lbg=np.zeros(n_g), ubg=np.full(n_g, np.inf))
+                    xs = np.clip(np.asarray(sol["x"], dtype=float).ravel(), lo, hi)
+                    status = solver.stats().get("return_status", "?")
+                except Exception as exc:  # noqa: BLE001
+                    status = f"error: {type(exc).__name__}"
+                    xs = x0
+                if not np.all(np.isfinite(xs)):
+                    xs = x0
+                opt_info["statuses"][status] = opt_info["statuses"].get(status, 0) + 1
+                opt_info["starts"] += 1
+                ev = claim.evaluate(xs[:, None], 1)
+                r, viol, tol = claim.residual(ev)
+                if ev["assume"].shape[0] and not (ev["assume"] >= -1e-12).all():
+                    continue
+                rel = viol / tol
+                relmax = np.nanmax(np.where(np.isnan(rel), np.inf, rel))
+                if relmax > rel0 * (1 + 1e-12) + 1e-12:
+                    opt_info["improved"] += 1
+                if relmax > 1.0:
+                    opt_fail_groups.add(gname)
+                worst_opt.update(rel, viol, tol, ev["lhs"], ev["rhs"], xs[:, None], f"optimizer from {gname}")
+                if claim.kind == "inequality":
+                    mar = -np.where(np.isfinite(viol), viol, -np.inf)
+                    k = np.unravel_index(int(np.argmin(mar)), mar.shape)
+                    if margin_pt is None or mar[k] < margin_pt[0]:
+                        margin_pt = (float(mar[k]), xs.copy(), int(k[0]), f"optimizer from {gname}", float(tol[k]))
+    opt_info["worst_relative"] = _f(worst_opt.rel) if worst_opt.x is not None else None
+    opt_info["worst_violation"] = _f(worst_opt.viol) if worst_opt.x is not None else None
+    opt_info["found_violation"] = bool(worst_opt.x is not None and worst_opt.rel > 1.0)
+    opt_info["seconds"] = round(time.perf_counter() - t0, 3)
+    methods.append(opt_info)
+
+    # --- trajectory ---
+    worst_traj = None
+    if claim.along is not None and settings.trajectory:
+        try:
+            tr = _trajectory_check(claim, ctx, settings)
+            methods.append(tr["info"])
+            worst_traj = tr["worst"]
+        except Exception as exc:  # noqa: BLE001
+            methods.append({"method": "trajectory", "error": f"{type(exc).__name__}: {exc}"})
+    elif claim.along is None:
+        methods.append({"method": "trajectory", "ran": False, "reason": "not a closed-loop claim (no Along given)"})
+    else:
+        methods.append({"method": "trajectory", "ran": False, "reason": "disabled (--no-trajectory)"})
+
+    # --- verdict ---
+    candidates = [("sampling:sobol", worst_sampling["main"]), ("sampling:shells", worst_sampling["shells"]),
+                  ("sampling:pinned", worst_sampling["pinned"]), ("optimizer", worst_opt)]
+    if worst_traj is not None:
+        candidates.append(("trajectory", worst_traj))
+    fails = [(name, w) for name, w in candidates if w.x is not None and w.rel > 1.0]
+    notes = []
+    traj_fd = next((mm.get("fd_claim") for mm in methods if mm.get("method") == "trajectory" and "fd_claim" in mm), None)
+    fd_chk = next((mm.get("fd_check") for mm in methods if mm.get("method") == "trajectory" and "fd_check" in mm), None)
+    if fd_chk is not None and not fd_chk["consistent"]:
+        notes.append("WARNING: along the trajectory the symbolic V_dot disagrees with the finite difference of V "
+                     f"(max error/allowance {fd_chk['max_error_over_allowance']}); the claim's lhs may be mis-built")
+    if traj_fd is not None and traj_fd["found_violation"] and not fails:
+        notes.append("the finite-difference form of the trajectory check shows a violation the symbolic evaluation "
+                     "does not (see methods)")
+    violation_set = None
+    margin = None
+    if fails:
+        # the method that decided: the first in the order sampling, shells, pins, optimizer, trajectory;
+        # its worst point is the counterexample, the largest violation found by any method is also kept
+        decided, w = fails[0]
+        name_all, w_all = max(fails, key=lambda nw: nw[1].rel)
+        verdict = "fails"
+        cex = _point_record(claim, w, decided)
+        if w_all is not w:
+            cex["largest"] = _point_record(claim, w_all, name_all)
+        violation_set = _isolation(claim, w, settings, np.random.default_rng(settings.seed + 5))
+        only_pins = all(n in ("sampling:pinned", "optimizer") for n, _ in fails) and all(
+            g.startswith("pin:") for g in opt_fail_groups)
+        if only_pins:
+            violation_set = "found at pinned points only (and optimizer runs started there); " + violation_set
+        cex["violation_set"] = violation_set
+        cex["found_by"] = [n for n, _ in fails]
+        worst_violation = w_all.viol
+    else:
+        verdict = "holds"
+        decided = "all methods (no violation)"
+        cex = None
+        best = max((w for _, w in candidates if w.x is not None), key=lambda w: w.rel, default=Worst())
+        worst_violation = best.viol if best.x is not None else None
+        if claim.kind == "inequality" and margin_pt is not None:
+            mval, mx, mc, mg, mt = margin_pt
+            margin = {"value": _f(mval), "tolerance_there": _f(mt), "component": mc, "where": _unpack(dom, mx), "group": mg}
+        elif best.x is not None:
+            margin = {"largest_abs_residual": _f(best.viol), "tolerance_there": _f(best.tol),
+                      "relative_to_tolerance": _f(best.rel), "component": best.comp,
+                      "where": _unpack(dom, best.x), "group": best.group}
+    res = ClaimResult(
+        claim=claim,
+        verdict=verdict,
+        worst_violation=worst_violation,
+        counterexample=cex,
+        samples=n_samples,
+        optimizer_starts=opt_info["starts"],
+        methods=methods,
+        seconds=time.perf_counter() - t_start,
+        decided_by=decided,
+        margin=margin,
+        violation_set=violation_set,
+        notes=notes,
+    )
+    if log:
+        log(_one_line(res))
+    return res
+
+
+def preflight(claim, settings: Settings) -> None:
+    """Refuse a claim before the long work: it must compile and its domain must contain points
+    (2**8 main samples, at least one satisfying the assumptions)."""
+    if not isinstance(claim, Claim):
+        return
+    try:
+        f = claim.function()
+    except Exception as exc:  # noqa: BLE001
+        raise ClaimError(f"{claim.label()}: cannot be compiled: {exc}") from None
+    if claim.domain.assume:
+        X = sample_domain(claim.domain.with_(shells=[], pins=[]), settings, log2=8)["main"]
+        ev = claim.evaluate(X, settings.threads)
+        if not (ev["assume"] >= 0).all(axis=0).any():
+            raise ClaimError(f"{claim.label()}: empty domain: none of {X.shape[1]} samples satisfies the domain's "
+                             f"assumptions")
+    del f
+
+
+def verify_claims(claims: Sequence, ctx: Context, log=None) -> list[ClaimResult]:
+    return [verify_claim(c, ctx, ctx.settings, log) for c in claims]

@@ -1,0 +1,109 @@
+"""Results of a claim: the worst point found, the ClaimResult record, the one-line summary."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .claims import Claim
+from .sampling import _unpack
+
+__all__ = ["ClaimResult"]
+
+
+def _f(x) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+@dataclass
+class Worst:
+    """The worst point of a method: largest violation relative to the tolerance."""
+
+    rel: float = -np.inf  # violation / tolerance
+    viol: float = -np.inf
+    x: np.ndarray | None = None
+    comp: int = 0
+    lhs: float = float("nan")
+    rhs: float = float("nan")
+    tol: float = float("nan")
+    group: str = ""
+
+    def update(self, rel, viol, tol, lhs, rhs, X, group) -> None:
+        if rel.size == 0:
+            return
+        flat = np.where(np.isnan(rel), np.inf, rel)
+        k = np.unravel_index(int(np.argmax(flat)), flat.shape)
+        if flat[k] > self.rel:
+            self.rel, self.viol = float(flat[k]), float(viol[k])
+            self.x, self.comp = X[:, k[1]].copy(), int(k[0])
+            self.lhs, self.rhs, self.tol, self.group = float(lhs[k]), float(rhs[k]), float(tol[k]), group
+
+
+@dataclass
+class ClaimResult:
+    claim: Any
+    verdict: str
+    worst_violation: float | None
+    counterexample: dict | None
+    samples: int
+    optimizer_starts: int
+    methods: list
+    seconds: float
+    decided_by: str
+    margin: dict | None = None
+    violation_set: str | None = None
+    notes: list = field(default_factory=list)
+
+    def asdict(self) -> dict:
+        c = self.claim
+        dom = getattr(c, "domain", None) or getattr(c, "initial", None)
+        return {
+            "id": c.id,
+            "variant": c.variant,
+            "kind": c.kind,
+            "statement": c.statement,
+            "verdict": self.verdict,
+            "worst_violation": _f(self.worst_violation) if self.worst_violation is not None else None,
+            "counterexample": self.counterexample,
+            "samples": int(self.samples),
+            "optimizer_starts": int(self.optimizer_starts),
+            "methods": self.methods,
+            "seconds": round(float(self.seconds), 3),
+            "decided_by": self.decided_by,
+            "title": c.title,
+            "tolerance": {"rtol": c.rtol, "atol": c.atol,
+                          "rule": "violation if residual > atol + rtol * scale; scale = "
+                          + ("|lhs| + |rhs|" if getattr(c, "raw_scale", None) is None else "the claim's magnitude expression")}
+            if isinstance(c, Claim) else {"rule": "strict: lhs < rhs along every simulated solution"},
+            "smallest_margin": self.margin,
+            "violation_set": self.violation_set,
+            "domain": dom.describe() if dom is not None else [],
+            "shape": list(c.shape),
+            "notes": ([c.notes] if c.notes else []) + self.notes,
+            "source": c.source,
+        }
+
+
+def _point_record(claim: Claim, w: Worst, method: str) -> dict:
+    return {
+        "point": _unpack(claim.domain, w.x),
+        "component": w.comp,
+        "lhs": _f(w.lhs),
+        "rhs": _f(w.rhs),
+        "violation": _f(w.viol),
+        "tolerance": _f(w.tol),
+        "relative": _f(w.rel),
+        "method": method,
+        "group": w.group,
+    }
+
+
+def _one_line(res: ClaimResult) -> str:
+    c = res.claim
+    w = res.worst_violation
+    ws = "n/a" if w is None else f"{w:.3g}"
+    return f"  {c.id:<16s} {c.variant:<9s} {res.verdict:<5s}  worst {ws:>10s}  by {res.decided_by:<24s} {res.seconds:6.2f} s"

@@ -1,0 +1,114 @@
+"""Sampling a domain: scrambled Sobol points over the main box, shells and pins."""
+
+from __future__ import annotations
+
+import math
+from typing import Mapping
+
+import numpy as np
+from scipy.stats import qmc
+
+from .context import Settings
+from .domains import Band, ClaimError, Domain, Var, _as_col
+
+__all__ = []
+
+
+def _main_values(var: Var, u: np.ndarray) -> np.ndarray:
+    lo, hi = var.typical_bounds()
+    if var.log:
+        return np.exp(np.log(lo)[:, None] + (np.log(hi) - np.log(lo))[:, None] * u)
+    return lo[:, None] + (hi - lo)[:, None] * u
+
+
+def _band_values(var: Var, band: Band, u: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    lo_c, hi_c = var.closed_bounds()
+    sign = np.where(rng.random(u.shape) < 0.5, -1.0, 1.0)
+    llo, lhi = math.log(band.lo), math.log(band.hi)
+    m = np.exp(llo + (lhi - llo) * u)
+    if band.kind == "gap":
+        c = ((var.hi + var.lo) / 2)[:, None]
+        h = ((var.hi - var.lo) / 2)[:, None]
+        vals = c + sign * h * (1 - np.maximum(m, var.gap))
+    elif band.kind == "magnitude":
+        vals = sign * m
+    else:
+        raise ClaimError(f"band kind {band.kind!r}; valid: gap, magnitude")
+    return np.clip(vals, lo_c[:, None], hi_c[:, None])
+
+
+def _axes_mask(band: Band, n_comp: int, N: int, rng: np.random.Generator) -> np.ndarray:
+    if band.axes == "all":
+        return np.ones((n_comp, N), dtype=bool)
+    if band.axes == "any":
+        mask = rng.random((n_comp, N)) < 0.5
+        none = ~mask.any(axis=0)
+        mask[rng.integers(0, n_comp, size=N)[none], np.nonzero(none)[0]] = True
+        return mask
+    mask = np.zeros((n_comp, N), dtype=bool)
+    mask[list(band.axes), :] = True
+    return mask
+
+
+def sample_domain(domain: Domain, settings: Settings, log2: int | None = None, seed_offset: int = 0) -> dict:
+    """All sample groups: {"main": X, "shell:<name>": X, "pin:<name>": X} (columns are points)."""
+    n_x = domain.size
+    groups: dict[str, np.ndarray] = {}
+    m_main = settings.samples_log2 if log2 is None else log2
+    seed = settings.seed + 7919 * seed_offset
+
+    def draw(m: int, s: int) -> np.ndarray:
+        return qmc.Sobol(n_x, scramble=True, rng=np.random.default_rng(s)).random_base2(m).T
+
+    def assemble(u: np.ndarray, bands: Mapping[str, Band], rng) -> np.ndarray:
+        rows, i = [], 0
+        for var in domain.variables:
+            ui = u[i : i + var.size]
+            vals = _main_values(var, ui)
+            if var.name in bands:
+                band = bands[var.name]
+                mask = _axes_mask(band, var.size, u.shape[1], rng)
+                vals = np.where(mask, _band_values(var, band, ui, rng), vals)
+            rows.append(vals)
+            i += var.size
+        return np.vstack(rows)
+
+    groups["main"] = assemble(draw(m_main, seed), {}, None)
+    for k, sh in enumerate(domain.shells):
+        m = sh.log2 if sh.log2 is not None else min(settings.shell_log2, m_main)
+        rng = np.random.default_rng(seed + 101 + k)
+        groups[f"shell:{sh.name}"] = assemble(draw(m, seed + 1 + k), sh.bands, rng)
+    offsets = {}
+    i = 0
+    for var in domain.variables:
+        offsets[var.name] = (i, var.size)
+        i += var.size
+    for p in domain.pins:
+        base = p.base or tuple(groups)
+        n = p.n or settings.pin_n
+        cols = []
+        for b in base:
+            key = b if b in groups else f"shell:{b}"
+            if key not in groups:
+                continue
+            cols.append(groups[key][:, :n].copy())
+        X = np.hstack(cols) if cols else np.zeros((n_x, 0))
+        for name, value in p.values.items():
+            j, sz = offsets[name]
+            X[j : j + sz, :] = _as_col(value, sz, f"pin '{p.name}' value of '{name}'")[:, None]
+        groups[f"pin:{p.name}"] = X
+    return groups
+
+
+def _unpack(domain: Domain, x: np.ndarray) -> dict:
+    out, i = {}, 0
+    for var in domain.variables:
+        vals = x[i : i + var.size]
+        out[var.name] = [float(v) for v in vals] if var.size <= 12 else _summarise(vals)
+        i += var.size
+    return out
+
+
+def _summarise(vals: np.ndarray) -> dict:
+    return {"n": int(vals.size), "norm": float(np.linalg.norm(vals)), "min": float(vals.min()), "max": float(vals.max()),
+            "first": [float(v) for v in vals[:4]]}
