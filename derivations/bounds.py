@@ -63,17 +63,18 @@ from sblf_tools.verify import (
 
 AXES = ("x", "y", "psi")
 W_MAX = 10.0
+GAP = 1e-300  # open barrier boxes are closed at gap coordinate 1 - z1_i^2/Nb_i^2 >= 1e-300 (stated domain)
 
 
 def error_domain(Nb, name="z1, z2"):
     """z1 in the open barrier box, z2 anywhere (|z2_i| <= 100), with the usual shells and pins."""
     Nb = np.asarray(Nb, dtype=float)
-    z1 = Var.new("z1", 3, -Nb, Nb, gap=1e-6, unit="m, m, rad")
+    z1 = Var.new("z1", 3, -Nb, Nb, gap=GAP, unit="m, m, rad")
     z2 = Var.new("z2", 3, -100.0, 100.0, typical=(-5.0, 5.0), unit="m/s, m/s, rad/s")
     shells = [
-        Shell("barrier", {"z1": near_bound((1e-6, 1e-2))}),
+        Shell("barrier", {"z1": near_bound((GAP, 1e-2))}),
         Shell("z2~0", {"z2": near_zero((1e-12, 1e-3))}),
-        Shell("barrier&z2~0", {"z1": near_bound((1e-6, 1e-2)), "z2": near_zero((1e-12, 1e-3))}),
+        Shell("barrier&z2~0", {"z1": near_bound((GAP, 1e-2)), "z2": near_zero((1e-12, 1e-3))}),
         Shell("large z2", {"z2": magnitude_band(5.0, 100.0)}),
     ]
     pins = [Pin("z2=0", {"z2": 0.0}), Pin("z1=0", {"z1": 0.0})]
@@ -208,10 +209,10 @@ def claims(ctx):
 
     # ---- Lemma 3.1 -------------------------------------------------------------------------------------
     b = Var.new("b", 3, 1e-2, 1e2, log=True)
-    r = Var.new("rho", 3, -1.0, 1.0, gap=1e-6)
+    r = Var.new("rho", 3, -1.0, 1.0, gap=GAP)
     x_sym = ca.SX.sym("x", 3)
     doml = Domain([b, r], substitute=[(x_sym, r.symbol * b.symbol)],
-                  shells=[Shell("|x| -> b", {"rho": near_bound((1e-6, 1e-2), axes="all")}),
+                  shells=[Shell("|x| -> b", {"rho": near_bound((GAP, 1e-2), axes="all")}),
                           Shell("x -> 0", {"rho": near_zero((1e-12, 1e-3), axes="all")})],
                   pins=[Pin("x=0", {"rho": 0.0})])
     bb, xx = ca.dot(b.symbol, b.symbol), ca.dot(x_sym, x_sym)

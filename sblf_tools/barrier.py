@@ -32,8 +32,13 @@ def sblf_v1(z1, Nb):
 
 
 def barrier_gap(z1, Nb):
-    """Nb_i^2 - z1_i^2: the per-axis denominators of eqs. (10)-(20) (dV1/dz1_i = z1_i / gap_i)."""
-    return Nb**2 - z1**2
+    """Nb_i^2 - z1_i^2: the per-axis denominators of eqs. (10)-(20) (dV1/dz1_i = z1_i / gap_i).
+
+    Written (Nb - z1)(Nb + z1): next to the barrier Nb - z1 is exact in double precision (Sterbenz), so the
+    gap keeps full relative accuracy, where Nb^2 - z1^2 would cancel to an absolute error of one ulp of Nb^2;
+    and it has no folded constant Nb^2 (a rounded double whose zero sits ~1e-17 away from V1's barrier).
+    """
+    return (Nb - z1) * (Nb + z1)
 
 
 def quadratic_v1(z1):

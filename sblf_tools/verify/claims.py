@@ -94,7 +94,14 @@ class Claim:
         self.statement, self.kind, self.variant, self.sense = statement, kind, variant, sense
         self.title, self.notes, self.source = title, notes, source
         self.domain, self.along = domain, along
-        self.rtol, self.atol = float(rtol), float(atol)
+        self.rtol, self.atol = _tolerance(rtol, "rtol", label), _tolerance(atol, "atol", label)
+        if self.rtol == 0.0 and self.atol == 0.0:
+            raise ClaimError(f"{label}: rtol = atol = 0 is out of range; valid: rtol >= 0, atol >= 0, not both 0 "
+                             f"(double precision cannot meet a zero tolerance)")
+        for name, val in (("samples_log2", samples_log2), ("starts", starts)):
+            if val is not None and (not isinstance(val, (int, np.integer)) or val < 0 or (name == "samples_log2" and not 4 <= val <= 20)):
+                raise ClaimError(f"{label}: {name} = {val!r} is out of range; valid: "
+                                 + ("an integer 4 ... 20" if name == "samples_log2" else "an integer >= 0"))
         self.samples_log2, self.starts = samples_log2, starts
         lhs, rhs = _sx(lhs, f"{label} lhs"), _sx(rhs, f"{label} rhs")
         if lhs.shape != rhs.shape:
@@ -237,6 +244,16 @@ class Claim:
         return f"{self.id} ({self.variant})"
 
 
+def _tolerance(value, name: str, label: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ClaimError(f"{label}: {name} = {value!r} is not a number; valid: a finite number >= 0") from None
+    if not (np.isfinite(v) and v >= 0.0):
+        raise ClaimError(f"{label}: {name} = {value!r} is out of range; valid: a finite number >= 0")
+    return v
+
+
 def _safe(s: str) -> str:
     return "".join(ch if ch.isalnum() else "_" for ch in s)
 
@@ -322,6 +339,10 @@ class TrajectoryClaim:
         self.id, self.statement, self.variant = id, statement, variant
         self.design, self.scenario, self.initial = design, scenario, initial
         self.initial_state, self.measure = initial_state, measure
+        if not (np.isfinite(float(horizon)) and float(horizon) > 0):
+            raise ClaimError(f"{label}: horizon = {horizon!r} is out of range; valid: a finite number of seconds > 0")
+        if int(samples) < 1:
+            raise ClaimError(f"{label}: samples = {samples!r} is out of range; valid: >= 1")
         self.horizon, self.samples, self.refine = float(horizon), int(samples), tuple(refine)
         self.title, self.notes, self.source, self.strict = title, notes, source, strict
         self.shape = (1, 1)

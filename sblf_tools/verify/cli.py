@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -14,8 +15,9 @@ from .context import Context, Settings
 from .engine import preflight, verify_claims
 from .loading import default_claim_files, display_path, load_claims_file, select_claims
 from .markdown import write_json, write_markdown
+from .tiers import VERDICTS
 
-__all__ = ["run_verify", "register_cli"]
+__all__ = ["run_verify", "register_cli", "summary_counts"]
 
 
 def run_verify(out_dir, config_file: str | None = None, patterns: str | None = None, claims_files: Sequence | None = None,
@@ -45,24 +47,60 @@ def run_verify(out_dir, config_file: str | None = None, patterns: str | None = N
     return payload, results
 
 
+def _check_settings(args) -> None:
+    """Refuse bad numbers before any work (exit 2 with the value and the valid range)."""
+    def bad(flag, value, valid):
+        raise ConfigError(f"{flag} = {value!r} is out of range; valid: {valid}")
+
+    if not 4 <= args.samples_log2 <= 20:
+        bad("--samples-log2", args.samples_log2, "4 ... 20")
+    if args.starts < 0:
+        bad("--starts", args.starts, ">= 0")
+    if not (math.isfinite(args.horizon) and args.horizon > 0):
+        bad("--horizon", args.horizon, "a finite number of seconds > 0")
+    if args.ic_samples < 1:
+        bad("--ic-samples", args.ic_samples, ">= 1")
+    if not (math.isfinite(args.prove_budget) and args.prove_budget > 0):
+        bad("--prove-budget", args.prove_budget, "a finite number of seconds > 0")
+
+
+def summary_counts(results) -> dict:
+    """Claims per verdict (every verdict listed, zeros included)."""
+    return {v: sum(r.verdict == v for r in results) for v in VERDICTS}
+
+
 def _cmd_verify(args) -> int:
+    if args.recheck:
+        return _cmd_recheck(args)
+    if not args.out:
+        raise ConfigError("--out DIR is required (or --recheck DIR)")
+    _check_settings(args)
     settings = Settings(
         samples_log2=args.samples_log2, starts=args.starts, seed=args.seed, trajectory=not args.no_trajectory,
-        horizon=args.horizon, ic_samples=args.ic_samples,
+        horizon=args.horizon, ic_samples=args.ic_samples, prove=not args.no_proof, prove_budget=args.prove_budget,
     )
-    if settings.samples_log2 < 4 or settings.samples_log2 > 20:
-        raise ConfigError(f"--samples-log2 = {settings.samples_log2} is out of range; valid: 4 ... 20")
-    if settings.starts < 0:
-        raise ConfigError(f"--starts = {settings.starts} is out of range; valid: >= 0")
     log = None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
     payload, results = run_verify(args.out, args.config, args.claims, args.claims_file, settings, log)
-    n_fail = sum(r.verdict == "fails" for r in results)
+    counts = summary_counts(results)
     if not args.quiet:
-        n_und = sum(r.verdict == "undecided" for r in results)
-        print(f"{len(results)} claims: {len(results) - n_fail - n_und} hold, {n_fail} fail, {n_und} undecided; "
-              f"wrote {args.out}/verification.json "
-              f"and {args.out}/verification.md ({payload['config']['total_seconds']:.1f} s)", file=sys.stderr)
-    return 1 if (args.strict and n_fail) else 0
+        print(f"{len(results)} claims: " + ", ".join(f"{n} {v}" for v, n in counts.items())
+              + f"; wrote {args.out}/verification.json and {args.out}/verification.md "
+              f"({payload['config']['total_seconds']:.1f} s)", file=sys.stderr)
+    if args.strict == "refuted":
+        return 1 if counts["refuted"] else 0
+    if args.strict == "not-refuted":
+        return 1 if (counts["refuted"] or counts["not-refuted"]) else 0
+    return 0
+
+
+def _cmd_recheck(args) -> int:
+    from .recheck import recheck_dir
+
+    rows = recheck_dir(args.recheck, args.config, args.claims_file)
+    print(f"{'claim':<24s} {'variant':<10s} {'double':>12s} {'128+ bit':>30s}  outcome")
+    for r in rows:
+        print(f"{r['id']:<24s} {r['variant']:<10s} {r['double']:>12s} {r['ball']:>30s}  {r['outcome']}")
+    return 0
 
 
 def register_cli(subparsers) -> None:
@@ -74,7 +112,7 @@ def register_cli(subparsers) -> None:
     p.add_argument("--claims", metavar="PATTERN", help="comma-separated id patterns, e.g. 'eq13,eq2*' or 'eq19:corrected'")
     p.add_argument("--claims-file", metavar="FILE.py", action="append",
                    help="claims module (defines claims(ctx) or CLAIMS); repeatable; replaces the default set")
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--out", metavar="DIR", help="output directory (required unless --recheck)")
     p.add_argument("--samples-log2", type=int, default=Settings.samples_log2, metavar="M",
                    help="main Sobol set of 2**M points per claim (default %(default)s)")
     p.add_argument("--starts", type=int, default=Settings.starts, help="optimizer starts per claim (default %(default)s)")
@@ -85,6 +123,14 @@ def register_cli(subparsers) -> None:
                    help="sampled initial conditions per trajectory claim (default %(default)s)")
     p.add_argument("--no-trajectory", action="store_true",
                    help="skip the trajectory method of identity/inequality claims (trajectory claims still simulate)")
-    p.add_argument("--strict", action="store_true", help="exit 1 when a claim fails")
+    p.add_argument("--strict", nargs="?", const="refuted", choices=("refuted", "not-refuted"), default=None,
+                   help="exit 1 when a claim is refuted (--strict or --strict refuted), or when any claim is not "
+                        "proved (--strict not-refuted)")
+    p.add_argument("--prove-budget", type=float, default=Settings.prove_budget, metavar="S",
+                   help="seconds per claim for the ball-arithmetic proof (default %(default)s)")
+    p.add_argument("--no-proof", action="store_true", help="do not attempt certificates (verdicts: refuted / not-refuted)")
+    p.add_argument("--recheck", metavar="DIR",
+                   help="re-evaluate the counterexamples saved in DIR/counterexamples.npz (double and >= 128-bit) "
+                        "and print the table")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_verify)

@@ -37,6 +37,15 @@ class Settings:
     big_shell_log2: int = 7  # 2**7 per shell,
     big_pin_n: int = 32  # 32 per pin and base group,
     big_starts: int = 4  # and 4 optimizer starts (limited-memory Hessian)
+    deep_samples: int = 64  # barrier-near points (ball arithmetic) per shell that reaches below 1e-12
+    big_deep_samples: int = 16
+    prove: bool = True  # attempt a certificate for every claim not refuted
+    prove_budget: float = 10.0  # s per claim for the branch and bound (--prove-budget)
+
+    def proof_settings(self):
+        from .proof import ProofSettings
+
+        return ProofSettings(seconds=self.prove_budget)
 
     def asdict(self) -> dict:
         return dataclasses.asdict(self)
@@ -50,6 +59,15 @@ class Context:
         self.settings = settings or Settings()
         self._designs: dict = {}
         self.trajectories: dict = {}
+
+    def exact_constants(self):
+        """Double constants of the designs read as the exact rationals they were rounded from (see
+        :mod:`constants`); None when not available."""
+        if not hasattr(self, "_constants"):
+            from .constants import exact_constants
+
+            self._constants = exact_constants(self)
+        return self._constants
 
     def scenario_with(self, **changes) -> Scenario:
         """The scenario with some fields replaced (e.g. ``pinv_mode="exact"``)."""
@@ -78,7 +96,7 @@ def tracking_domain(
     z2_typical: float = 5.0,
     z2_max: float = 100.0,
     t_range: tuple = (0.0, 20.0 * math.pi),
-    gap: float = 1e-6,
+    gap: float = 1e-300,
     w_typical: float = 1.0,
     w_max: float = 10.0,
     z1_box: Sequence | None = None,
@@ -90,8 +108,10 @@ def tracking_domain(
 
     The state is reached through the change of variables of Step 1: ``v = z2 + alpha1(t, eta)``, then
     ``eta = z1 + eta_d(t)``, so every sample is a valid state with the given errors. For barrier laws
-    ``z1`` ranges over the open barrier box ``|z1_i| < Nb_i`` (closed at relative ``gap``). ``t`` spans the
-    common period of eq. (35), 20 pi s. Shells: next to the barrier (gap 1e-6 ... 1e-2, any axes),
+    ``z1`` ranges over the open barrier box ``|z1_i| < Nb_i``, closed at gap coordinate
+    ``g_i = 1 - z1_i^2/Nb_i^2 >= gap`` (default 1e-300: double precision samples down to 1e-12, ball
+    arithmetic below). ``t`` spans the common period of eq. (35), 20 pi s. Shells: next to the barrier
+    (gap ... 1e-2, any axes),
     ``z2`` next to 0 (1e-12 ... 1e-3), both at once, large ``z2`` (up to ``z2_max``). Pins: ``z2 = 0``
     and ``z1 = 0`` exactly.
     """
@@ -111,9 +131,9 @@ def tracking_domain(
     sh, pn = [], []
     if shells:
         sh = [
-            Shell("barrier", {"z1": near_bound((max(gap, 1e-12), 1e-2))}),
+            Shell("barrier", {"z1": near_bound((gap, 1e-2))}),
             Shell("z2~0", {"z2": near_zero((1e-12, 1e-3))}),
-            Shell("barrier&z2~0", {"z1": near_bound((max(gap, 1e-12), 1e-2)), "z2": near_zero((1e-12, 1e-3))}),
+            Shell("barrier&z2~0", {"z1": near_bound((gap, 1e-2)), "z2": near_zero((1e-12, 1e-3))}),
             Shell("large z2", {"z2": magnitude_band(z2_typical, z2_max)}),
         ]
     if pins:

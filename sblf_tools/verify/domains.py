@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
@@ -14,6 +15,10 @@ __all__ = ["ClaimError", "ClaimsFileError", "Var", "Band", "near_bound", "near_z
 
 
 KINDS = ("identity", "inequality")
+
+# Double precision samples open bounds down to this gap coordinate g = 1 - r^2 (z1 = Nb sqrt(1 - g) keeps
+# ~4 significant digits of Nb^2 - z1^2 there); closer points are sampled and proved in ball arithmetic.
+DOUBLE_GAP = 1e-12
 
 
 IPOPT_SILENT = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes"}
@@ -51,8 +56,11 @@ class Var:
     typical : (lo, hi), optional
         Sub-box for the main Sobol sampling (defaults to the box); shells cover the rest.
     gap : float
-        The bounds are *open* (e.g. the barrier ``|z1_i| < Nb_i``): the closed box actually searched
-        stops at relative distance ``gap`` of the half-width from each bound.
+        The bounds are *open* (e.g. the barrier ``|z1_i| < Nb_i``) and the stated domain is closed at gap
+        coordinate ``g = 1 - r^2 >= gap`` (``r = (x - c)/h``, ``c``, ``h`` the box's centre and half-width;
+        for the barrier ``g_i = 1 - z1_i^2/Nb_i^2``). Down to ``DOUBLE_GAP`` the double-precision sampler and
+        the optimizer reach it; below, the barrier-near (ball-arithmetic) sampler and the proof do, down to
+        ``gap`` itself (e.g. 1e-300). The choice is stated in the claim's domain, never a silent default.
     log : bool
         Sample log-uniformly (requires ``lo > 0``); for positive constants spanning decades.
     at_state : casadi.SX, optional
@@ -97,11 +105,16 @@ class Var:
         return int(self.symbol.shape[0])
 
     def closed_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """The closed box searched: the bounds pulled in by ``gap`` of the half-width."""
+        """The closed box double precision searches: gap coordinate ``max(gap, DOUBLE_GAP)``."""
         if self.gap <= 0.0:
             return self.lo.copy(), self.hi.copy()
         c, h = (self.hi + self.lo) / 2, (self.hi - self.lo) / 2
-        return c - h * (1 - self.gap), c + h * (1 - self.gap)
+        r = math.sqrt(1.0 - max(self.gap, DOUBLE_GAP))
+        return c - h * r, c + h * r
+
+    @property
+    def is_open(self) -> bool:
+        return self.gap > 0.0
 
     def typical_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         lo, hi = self.closed_bounds()
@@ -115,7 +128,7 @@ class Var:
         box = f"[{lo[0]:.6g}, {hi[0]:.6g}]" if same else "[" + ", ".join(f"[{a:.6g}, {b:.6g}]" for a, b in zip(lo, hi)) + "]"
         s = f"{self.name} ({self.size}) in {box}" + ("^%d" % self.size if same and self.size > 1 else "")
         if self.gap > 0:
-            s += f" (open; closed at relative gap {self.gap:g})"
+            s += f" (open; closed at gap coordinate 1 - r^2 >= {self.gap:g})"
         if self.typical is not None:
             tl, th = self.typical_bounds()
             s += f", main sampling in [{tl.min():.6g}, {th.max():.6g}]"
@@ -130,8 +143,9 @@ class Var:
 class Band:
     """How a shell draws one variable.
 
-    kind ``gap``: ``|x_i - c_i| = h_i (1 - g)``, ``g`` log-uniform in ``[lo, hi]`` (relative distance
-    from the bound of the box centred at ``c`` with half-width ``h``), random side.
+    kind ``gap``: ``|x_i - c_i| = h_i sqrt(1 - g)``, the gap coordinate ``g = 1 - r^2`` log-uniform in
+    ``[lo, hi]`` (``r`` relative to the box centred at ``c`` with half-width ``h``), random side; the part of
+    ``[lo, hi]`` below ``DOUBLE_GAP`` is drawn by the barrier-near sampler in ball arithmetic.
     kind ``magnitude``: ``|x_i|`` log-uniform in ``[lo, hi]`` (absolute), random sign (clipped to the box).
     ``axes``: ``"all"`` components, ``"any"`` (each with probability 1/2, at least one; the others from the
     main distribution) or a tuple of component indices.
@@ -143,8 +157,8 @@ class Band:
     axes: Any = "any"
 
 
-def near_bound(gap=(1e-6, 1e-2), axes="any") -> Band:
-    """Shell band next to the bounds: relative gap log-uniform in ``gap``."""
+def near_bound(gap=(1e-300, 1e-2), axes="any") -> Band:
+    """Shell band next to the bounds: gap coordinate log-uniform in ``gap``."""
     return Band("gap", float(gap[0]), float(gap[1]), axes)
 
 

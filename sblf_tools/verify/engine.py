@@ -11,10 +11,12 @@ import numpy as np
 
 from .claims import Claim, TrajectoryClaim
 from .context import Context, Settings
+from .deep import _deep_record, _deep_sampling, _full_vector, _scale_guard
 from .domains import ClaimError
 from .results import ClaimResult, Worst, _f, _one_line, _point_record
 from .sampling import _unpack, sample_domain
 from .search import _build_solver, _pick_starts
+from .tiers import point_of, prove, refute
 from .trajectory import _trajectory_check, _verify_trajectory_claim
 
 __all__ = ["verify_claim", "verify_claims", "preflight"]
@@ -90,6 +92,8 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
             if margin_pt is None or mar[k] < margin_pt[0]:
                 margin_pt = (float(mar[k]), Xf[:, k[1]].copy(), int(k[0]), gname, float(tol[k]))
     t_sampling = time.perf_counter() - t0
+    constants = ctx.exact_constants()
+    bc, deep_info, deep_worst = _deep_sampling(claim, groups, settings, big, constants)
     for cat in ("main", "shells", "pinned"):
         w = worst_sampling[cat]
         groups_cat = {g: v for g, v in per_group.items()
@@ -104,6 +108,7 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
             "found_violation": bool(w.x is not None and w.rel > 1.0),
         })
     methods[0]["seconds"] = round(t_sampling, 3)
+    methods.append(deep_info)
     if n_infeasible:
         methods[0]["outside_assumptions"] = n_infeasible
 
@@ -179,45 +184,68 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
     else:
         methods.append({"method": "trajectory", "ran": False, "reason": "disabled (--no-trajectory)"})
 
-    # --- verdict ---
+    # --- verdict: refuted (survives >= 128-bit re-evaluation), proved (certificate), not-refuted ---
     candidates = [("sampling:sobol", worst_sampling["main"]), ("sampling:shells", worst_sampling["shells"]),
                   ("sampling:pinned", worst_sampling["pinned"]), ("optimizer", worst_opt)]
     if worst_traj is not None:
         candidates.append(("trajectory", worst_traj))
     fails = [(name, w) for name, w in candidates if w.x is not None and w.rel > 1.0]
-    notes = []
+    notes, weaknesses = [], []
     traj_fd = next((mm.get("fd_claim") for mm in methods if mm.get("method") == "trajectory" and "fd_claim" in mm), None)
     fd_chk = next((mm.get("fd_check") for mm in methods if mm.get("method") == "trajectory" and "fd_check" in mm), None)
     if fd_chk is not None and not fd_chk["consistent"]:
-        notes.append("WARNING: along the trajectory the symbolic V_dot disagrees with the finite difference of V "
-                     f"(max error/allowance {fd_chk['max_error_over_allowance']}); the claim's lhs may be mis-built")
+        weaknesses.append("along the trajectory the symbolic V_dot disagrees with the finite difference of V "
+                          f"(max error/allowance {fd_chk['max_error_over_allowance']}): the claim's lhs may be mis-built")
     if traj_fd is not None and traj_fd["found_violation"] and not fails:
-        notes.append("the finite-difference form of the trajectory check shows a violation the symbolic evaluation "
-                     "does not (see methods)")
-    violation_set = None
-    margin = None
-    if fails:
-        # the method that decided: the first in the order sampling, shells, pins, optimizer, trajectory;
-        # its worst point is the counterexample, the largest violation found by any method is also kept
-        decided, w = fails[0]
-        name_all, w_all = max(fails, key=lambda nw: nw[1].rel)
-        verdict = "fails"
-        cex = _point_record(claim, w, decided)
-        if w_all is not w:
-            cex["largest"] = _point_record(claim, w_all, name_all)
-        violation_set = _isolation(claim, w, settings, np.random.default_rng(settings.seed + 5))
-        only_pins = all(n in ("sampling:pinned", "optimizer") for n, _ in fails) and all(
-            g.startswith("pin:") for g in opt_fail_groups)
-        if only_pins:
-            violation_set = "found at pinned points only (and optimizer runs started there); " + violation_set
-        cex["violation_set"] = violation_set
-        cex["found_by"] = [n for n, _ in fails]
-        worst_violation = w_all.viol
+        weaknesses.append("the finite-difference form of the trajectory check shows a violation the symbolic "
+                          "evaluation does not (see methods)")
+    bad_status = {k: v for k, v in opt_info["statuses"].items() if k not in ("Solve_Succeeded", "Solved_To_Acceptable_Level")}
+    if bad_status:
+        weaknesses.append(f"optimizer: {sum(bad_status.values())} of {opt_info['starts']} starts did not converge "
+                          f"({', '.join(f'{k} x{v}' for k, v in sorted(bad_status.items()))}): the search is not a local maximum")
+    if opt_info.get("error"):
+        weaknesses.append(f"optimizer did not run: {opt_info['error']}")
+    for mm in methods:
+        if mm.get("method") == "trajectory" and "error" in mm:
+            weaknesses.append(f"trajectory method failed to run ({mm['error']}): not evidence")
+    cands = [(name, point_of(w.x), w.comp) for name, w in fails]
+    if deep_worst is not None and deep_worst["violates"]:
+        cands.append(("sampling:barrier-near", deep_worst["point"], deep_worst["comp"]))
+    survived, checks = refute(bc, cands) if cands else (None, [])
+    violation_set, margin, proof = None, None, None
+    artefacts = [c for c in checks if c["outcome"] == "artefact"]
+    if artefacts:
+        notes.append(f"{len(artefacts)} double-precision violation(s) do not survive re-evaluation in "
+                     f"{artefacts[0].get('bits')}-bit ball arithmetic: floating-point artefacts, not counterexamples")
+    if survived is not None:
+        decided = survived["method"]
+        verdict = "refuted"
+        if decided == "sampling:barrier-near":
+            cex = _deep_record(claim, deep_worst)
+            worst_violation = deep_worst["viol"]
+        else:
+            w = dict(fails)[decided]
+            cex = _point_record(claim, w, decided)
+            name_all, w_all = max(fails, key=lambda nw: nw[1].rel)
+            if w_all is not w:
+                cex["largest"] = _point_record(claim, w_all, name_all)
+            worst_violation = max(w.viol for _, w in fails)
+            violation_set = _isolation(claim, w, settings, np.random.default_rng(settings.seed + 5))
+            only_pins = all(n in ("sampling:pinned", "optimizer") for n, _ in fails) and all(
+                g.startswith("pin:") for g in opt_fail_groups)
+            if only_pins:
+                violation_set = "found at pinned points only (and optimizer runs started there); " + violation_set
+            cex["violation_set"] = violation_set
+        cex["found_by"] = [n for n, _ in fails] + (["sampling:barrier-near"] if deep_worst and deep_worst["violates"] else [])
+        cex["precision_check"] = survived
+        cex["vector"] = _full_vector(claim, cex, deep_worst if decided == "sampling:barrier-near" else None,
+                                     None if decided == "sampling:barrier-near" else dict(fails)[decided])
     else:
-        verdict = "holds"
-        decided = "all methods (no violation)"
         cex = None
-        best = max((w for _, w in candidates if w.x is not None), key=lambda w: w.rel, default=Worst())
+        # the largest residual that is not a (re-checked) artefact: violations that did not survive are listed
+        # under precision_checks, not reported as the claim's worst violation
+        best = max((w for _, w in candidates if w.x is not None and not (w.rel > 1.0)), key=lambda w: w.rel,
+                   default=Worst())
         worst_violation = best.viol if best.x is not None else None
         if claim.kind == "inequality" and margin_pt is not None:
             mval, mx, mc, mg, mt = margin_pt
@@ -226,6 +254,20 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
             margin = {"largest_abs_residual": _f(best.viol), "tolerance_there": _f(best.tol),
                       "relative_to_tolerance": _f(best.rel), "component": best.comp,
                       "where": _unpack(dom, best.x), "group": best.group}
+        guard = _scale_guard(claim, bc, groups, settings)
+        if guard:
+            weaknesses.append(guard)
+        proof = None
+        if settings.prove:
+            proof = prove(claim, settings.proof_settings(), constants)
+            if proof.get("proved") and proof.get("certificate") == "ball arithmetic" and guard:
+                proof["proved"] = False
+                proof["reason"] = "certified only within the claim's own scale, which the guard flags: not proved"
+        if proof is not None and proof.get("proved"):
+            verdict, decided = "proved", f"certificate: {proof['certificate']}"
+        else:
+            verdict = "not-refuted"
+            decided = "no counterexample (sampling, search" + (", trajectory" if worst_traj is not None else "") + ")"
     res = ClaimResult(
         claim=claim,
         verdict=verdict,
@@ -239,6 +281,9 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
         margin=margin,
         violation_set=violation_set,
         notes=notes,
+        weaknesses=weaknesses,
+        proof=proof,
+        precision_checks=checks,
     )
     if log:
         log(_one_line(res))
@@ -264,4 +309,9 @@ def preflight(claim, settings: Settings) -> None:
 
 
 def verify_claims(claims: Sequence, ctx: Context, log=None) -> list[ClaimResult]:
-    return [verify_claim(c, ctx, ctx.settings, log) for c in claims]
+    """Every claim in turn; ``log`` gets one line per claim as it finishes ("[k/N] id variant verdict ...")."""
+    out = []
+    for k, c in enumerate(claims):
+        tag = f"[{k + 1}/{len(claims)}]"
+        out.append(verify_claim(c, ctx, ctx.settings, (lambda s, tag=tag: log(tag + s)) if log else None))
+    return out

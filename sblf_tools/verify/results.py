@@ -57,6 +57,14 @@ class ClaimResult:
     margin: dict | None = None
     violation_set: str | None = None
     notes: list = field(default_factory=list)
+    weaknesses: list = field(default_factory=list)
+    proof: dict | None = None
+    precision_checks: list = field(default_factory=list)
+    detail: str = ""
+
+    def vector(self) -> dict | None:
+        """The full counterexample (for counterexamples.npz), or None."""
+        return (self.counterexample or {}).get("vector")
 
     def asdict(self) -> dict:
         c = self.claim
@@ -67,8 +75,13 @@ class ClaimResult:
             "kind": c.kind,
             "statement": c.statement,
             "verdict": self.verdict,
+            "verdict_detail": self.detail or None,
             "worst_violation": _f(self.worst_violation) if self.worst_violation is not None else None,
-            "counterexample": self.counterexample,
+            "counterexample": ({k: v for k, v in self.counterexample.items() if k != "vector"}
+                               if self.counterexample else None),
+            "proof": self.proof,
+            "precision_checks": self.precision_checks,
+            "weaknesses": self.weaknesses,
             "samples": int(self.samples),
             "optimizer_starts": int(self.optimizer_starts),
             "methods": self.methods,
@@ -106,4 +119,4 @@ def _one_line(res: ClaimResult) -> str:
     c = res.claim
     w = res.worst_violation
     ws = "n/a" if w is None else f"{w:.3g}"
-    return f"  {c.id:<16s} {c.variant:<9s} {res.verdict:<5s}  worst {ws:>10s}  by {res.decided_by:<24s} {res.seconds:6.2f} s"
+    return f"  {c.id:<22s} {c.variant:<9s} {res.verdict:<11s}  worst {ws:>10s}  by {res.decided_by:<30s} {res.seconds:6.2f} s"

@@ -9,7 +9,7 @@ import numpy as np
 from scipy.stats import qmc
 
 from .context import Settings
-from .domains import Band, ClaimError, Domain, Var, _as_col
+from .domains import DOUBLE_GAP, Band, ClaimError, Domain, Var, _as_col
 
 __all__ = []
 
@@ -29,7 +29,9 @@ def _band_values(var: Var, band: Band, u: np.ndarray, rng: np.random.Generator) 
     if band.kind == "gap":
         c = ((var.hi + var.lo) / 2)[:, None]
         h = ((var.hi - var.lo) / 2)[:, None]
-        vals = c + sign * h * (1 - np.maximum(m, var.gap))
+        llo, lhi = math.log(max(band.lo, var.gap, DOUBLE_GAP)), math.log(max(band.hi, var.gap, DOUBLE_GAP))
+        g = np.exp(llo + (lhi - llo) * u)
+        vals = c + sign * h * np.sqrt(1 - g)
     elif band.kind == "magnitude":
         vals = sign * m
     else:
@@ -112,3 +114,62 @@ def _unpack(domain: Domain, x: np.ndarray) -> dict:
 def _summarise(vals: np.ndarray) -> dict:
     return {"n": int(vals.size), "norm": float(np.linalg.norm(vals)), "min": float(vals.min()), "max": float(vals.max()),
             "first": [float(v) for v in vals[:4]]}
+
+
+def deep_points(domain: Domain, groups: dict, n: int, seed: int) -> dict:
+    """Barrier-near points beyond double precision: {"deep:<shell>[+pin:<pin>]": [PrecisePoint, ...]}.
+
+    For every shell whose gap band reaches below ``DOUBLE_GAP`` on an open variable, the shell's first ``n``
+    double points get, on the band's axes, gap coordinates ``g`` log-uniform in ``[max(gap, band lo),
+    DOUBLE_GAP]`` (same side as the double point); then each pin is applied to a copy of them (pins reach
+    z2 = 0 exactly, the barrier-near sampler the region 1e-300 <= g < 1e-12: both together reach failures
+    that live at z2 = 0 next to the barrier).
+    """
+    from .precise import PrecisePoint
+
+    offsets, i = {}, 0
+    for var in domain.variables:
+        offsets[var.name] = (i, var.size)
+        i += var.size
+    out: dict = {}
+    rng = np.random.default_rng(seed)
+    for sh in domain.shells:
+        X = groups.get(f"shell:{sh.name}")
+        if X is None or X.shape[1] == 0:
+            continue
+        deep_bands = {k: b for k, b in sh.bands.items()
+                      if b.kind == "gap" and domain[k].is_open and max(domain[k].gap, b.lo) < DOUBLE_GAP}
+        if not deep_bands:
+            continue
+        m = min(n, X.shape[1])
+        pts = []
+        for col in range(m):
+            x = X[:, col].copy()
+            gaps = {}
+            for name, band in deep_bands.items():
+                var = domain[name]
+                j0, sz = offsets[name]
+                mask = _axes_mask(band, sz, 1, rng)[:, 0]
+                llo, lhi = math.log(max(var.gap, band.lo)), math.log(DOUBLE_GAP)
+                c, h = (var.hi + var.lo) / 2, (var.hi - var.lo) / 2
+                for k in np.nonzero(mask)[0]:
+                    g = float(math.exp(llo + (lhi - llo) * rng.random()))
+                    side = 1 if x[j0 + k] >= c[k] else -1
+                    gaps[j0 + int(k)] = (side, g)
+                    x[j0 + k] = c[k] + side * h[k] * math.sqrt(1.0 - g)
+            pts.append(PrecisePoint(x, gaps))
+        out[f"deep:{sh.name}"] = pts
+        for p in domain.pins:
+            if p.base is not None and sh.name not in p.base:
+                continue
+            if any(k in deep_bands for k in p.values):
+                continue  # a pin on the deep variable itself would undo the gap coordinate
+            cp = []
+            for q in pts[: max(1, m // 2)]:
+                x = q.x.copy()
+                for name, value in p.values.items():
+                    j, sz = offsets[name]
+                    x[j : j + sz] = _as_col(value, sz, f"pin '{p.name}' value of '{name}'")
+                cp.append(PrecisePoint(x, dict(q.gaps)))
+            out[f"deep:{sh.name}+pin:{p.name}"] = cp
+    return out

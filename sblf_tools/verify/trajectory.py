@@ -247,25 +247,26 @@ def _verify_trajectory_claim(claim: TrajectoryClaim, ctx: Context, settings: Set
          "horizon_s": claim.horizon, "dt_s": claim.scenario.dt, "refinement": refine},
     ]
     if worst is not None and worst["fails"]:
-        verdict = "fails"
+        verdict, detail = "refuted", "a crossing the reference integrator confirms"
         cex = {"point": {k: [float(a) for a in np.ravel(v)] for k, v in worst["point"].items()},
                "eta0": worst["eta0"], "v0": worst["v0"], "lhs": worst["lhs"], "rhs": worst["rhs"],
                "violation": worst["violation"], "method": "trajectory", "group": worst["group"], "info": worst["info"],
                "refinement": refine}
         decided = "trajectory"
     elif n_unresolved:
-        verdict, cex = "undecided", None
+        verdict, cex, detail = "not-refuted", None, "undecided: runs end in integration breakdowns"
         decided = (f"trajectory: {n_unresolved} of {len(runs)} runs end in an integration breakdown (unresolved), "
                    f"none crosses")
     else:
-        verdict, cex, decided = "holds", None, "trajectory (all sampled initial conditions)"
+        verdict, cex, decided = "not-refuted", None, "trajectory (all sampled initial conditions)"
+        detail = "no sampled solution crosses"
     margin = None
-    if worst is not None and verdict == "holds":
+    if worst is not None and verdict == "not-refuted" and not n_unresolved:
         margin = {"value": _f(-worst["violation_raw"]), "where": worst["initial"], "group": worst["group"]}
     res = ClaimResult(claim=claim, verdict=verdict, worst_violation=max_viol,
                       counterexample=cex, samples=len(runs), optimizer_starts=0, methods=methods,
                       seconds=time.perf_counter() - t_start, decided_by=decided, margin=margin,
-                      violation_set=None, notes=_trajectory_notes(claim, worst, refine))
+                      violation_set=None, notes=_trajectory_notes(claim, worst, refine), detail=detail)
     if log:
         log(_one_line(res))
     return res

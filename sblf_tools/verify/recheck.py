@@ -1,0 +1,60 @@
+"""``sblf verify --recheck DIR``: re-evaluate the saved counterexamples in double and ball arithmetic."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..config import ConfigError
+from .claims import Claim
+from .context import Context
+from .loading import default_claim_files, load_claims_file
+from .precise import BallClaim, PrecisePoint, recheck
+
+__all__ = ["recheck_dir"]
+
+
+def _load(dir_: Path):
+    js, npz = dir_ / "verification.json", dir_ / "counterexamples.npz"
+    for f in (js, npz):
+        if not f.is_file():
+            raise ConfigError(f"--recheck {dir_}: {f.name} not found (run `sblf verify --out {dir_}` first)")
+    try:
+        payload = json.loads(js.read_text())
+        data = dict(np.load(npz))
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"--recheck {dir_}: cannot read the outputs: {exc}") from None
+    return payload, data
+
+
+def recheck_dir(dir_, config_file=None, claims_files=None) -> list[dict]:
+    """One row per saved counterexample: the double-precision violation/tolerance and the ball outcome."""
+    dir_ = Path(dir_)
+    payload, data = _load(dir_)
+    ctx = Context(payload.get("config", {}).get("scenario"))
+    root = Path(__file__).resolve().parents[2]
+    files = claims_files or [root / f for f in payload.get("config", {}).get("claims_files", [])] or default_claim_files()
+    claims = {}
+    for f in files:
+        for c in load_claims_file(f, ctx):
+            claims[(c.id, c.variant)] = c
+    rows = []
+    for key in sorted({k.rsplit("|", 1)[0] for k in data}):
+        cid, variant = key.split("|")
+        c = claims.get((cid, variant))
+        if not isinstance(c, Claim):
+            rows.append({"id": cid, "variant": variant, "double": "-", "ball": "-", "outcome": "claim not found"})
+            continue
+        x = data[key + "|x"]
+        gaps = {int(j): (int(s), float(g)) for j, s, g in data[key + "|gaps"]}
+        comp = int(data[key + "|component"][0])
+        ev = c.evaluate(x[:, None], 1)
+        r, viol, tol = c.residual(ev)
+        dbl = f"{float(viol[comp, 0]):.3g}/{float(tol[comp, 0]):.3g}" if not gaps else "n/a (gap coords)"
+        res = recheck(BallClaim(c, ctx.exact_constants()), PrecisePoint(x, gaps), comp)
+        v, t = res.get("violation", [None, None]), res.get("tolerance", [None, None])
+        ball = f"{v[0]:.4g}/{t[1]:.4g} @{res.get('bits')}b" if v and v[0] is not None and t[1] is not None else "-"
+        rows.append({"id": cid, "variant": variant, "double": dbl, "ball": ball, "outcome": res["outcome"]})
+    return rows
