@@ -3,8 +3,10 @@
 Runs ``sblf_tools.verify.run_verify`` exactly as ``sblf verify --out DIR`` does (default settings:
 2**12 Sobol points per claim plus shells and pins, 8 IPOPT starts; claims on the 1536 NN weights use 2**9
 points and 4 starts; trajectory checks over 2 s; Theorem 3.2 from 7 initial conditions) in a fresh process,
-``--rounds`` times, and reports the wall time (median and each round), the peak RSS, the CPU count, and the
-time of each claim and of each method in the slowest claims. The budget is <= 180 s on 2 cores.
+``--rounds`` times, and reports the wall time (median and each round), the peak RSS, the CPU count, the
+verdict counts (proved / refuted / not-refuted), the time of each claim and of each method in the slowest
+claims, and the proof engine's time per claim (exact GF(p) test, ball-arithmetic branch and bound: boxes and
+seconds). The budget is <= 180 s on 2 cores.
 
 Usage::
 
@@ -63,15 +65,30 @@ def main(argv=None) -> int:
     print(f"  cpus {os.cpu_count()}, peak RSS {rss:.0f} MB, python {platform.python_version()}, "
           f"casadi {payload['versions'].get('casadi')}, git {str(payload['versions'].get('git_commit'))[:10]}")
     print(f"  sum of per-claim seconds {sum(s for s, *_ in per_claim):.1f} s (the rest: loading, building designs)")
+    print(f"  verdicts: {payload.get('summary')}")
+    proofs = []
+    for c in claims:
+        pr = c.get("proof") or {}
+        ex, bb = pr.get("exact") or {}, pr.get("branch_and_bound") or {}
+        if pr:
+            proofs.append({"id": c["id"], "variant": c["variant"], "verdict": c["verdict"],
+                           "exact_s": ex.get("seconds"), "exact_zero": ex.get("zero"),
+                           "bb_s": bb.get("seconds"), "bb_boxes": bb.get("boxes"),
+                           "bb_certified_fraction": bb.get("certified_fraction")})
+    print("  proof engine per claim (exact test s / zero; branch and bound s / boxes / certified fraction):")
+    for q in proofs:
+        print(f"    {q['id']:<24s} {q['variant']:<9s} {q['verdict']:<11s} exact {q['exact_s']} s ({q['exact_zero']})"
+              + (f"; b&b {q['bb_s']} s, {q['bb_boxes']} boxes, {q['bb_certified_fraction']:.6g}" if q["bb_s"] is not None else ""))
     print("  slowest claims:")
     for s, cid, var, verdict in per_claim[:10]:
         c = next(x for x in claims if x["id"] == cid and x["variant"] == var)
         parts = ", ".join(f"{m['method']} {m['seconds']:.2f}" for m in c["methods"] if m.get("seconds") is not None)
-        print(f"    {cid:<14s} {var:<9s} {verdict:<5s} {s:6.2f} s  ({parts})")
+        print(f"    {cid:<24s} {var:<9s} {verdict:<11s} {s:6.2f} s  ({parts})")
     if args.json:
         Path(args.json).write_text(json.dumps({
             "walls_s": walls, "median_s": med, "budget_s": BUDGET_S, "peak_rss_mb": rss, "cpus": os.cpu_count(),
             "per_claim_s": [{"id": i, "variant": v, "verdict": d, "seconds": s} for s, i, v, d in per_claim],
+            "summary": payload.get("summary"), "proof_engine": proofs,
             "versions": payload["versions"],
         }, indent=2) + "\n")
     return 0 if med <= BUDGET_S else 1

@@ -208,8 +208,11 @@ def claims(ctx):
     ))
 
     # ---- Lemma 3.1 -------------------------------------------------------------------------------------
+    # x = rho b with one scalar rho in (-1, 1): the sides depend on x only through x^T x = rho^2 b^T b, and
+    # rho ranges over every value |x|/|b| that |x| < b allows, so this domain states Lemma 3.1 exactly (x
+    # never leaves |x_i| < b_i); rho's open bounds are reached in gap coordinates down to 1 - rho^2 = 1e-300
     b = Var.new("b", 3, 1e-2, 1e2, log=True)
-    r = Var.new("rho", 3, -1.0, 1.0, gap=GAP)
+    r = Var.new("rho", 1, -1.0, 1.0, gap=GAP)
     x_sym = ca.SX.sym("x", 3)
     doml = Domain([b, r], substitute=[(x_sym, r.symbol * b.symbol)],
                   shells=[Shell("|x| -> b", {"rho": near_bound((GAP, 1e-2), axes="all")}),
@@ -220,6 +223,8 @@ def claims(ctx):
         "lemma3.1", r"\log\frac{b^T b}{b^T b - x^T x} \le \frac{x^T x}{b^T b - x^T x},\ |x| < b",
         ca.log(bb / (bb - xx)), xx / (bb - xx), doml, kind="inequality", title="Lemma 3.1",
         scale=xx / (bb - xx),
+        notes="x = rho b (rho scalar): x^T x = rho^2 b^T b takes every value in [0, b^T b) that |x| < b allows, "
+              "and both sides depend on x only through x^T x",
     ))
     doma, z1a, _ = error_domain(sc.Nb)
     doma = Domain([doma["z1"]], shells=[doma.shells[0]], pins=[Pin("z1=0", {"z1": 0.0})])

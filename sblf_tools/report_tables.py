@@ -75,30 +75,71 @@ def _short(x, digits=3):
     return str(x)
 
 
+def _evidence(c: dict) -> str:
+    """One cell: the certificate of a proved claim, the surviving re-evaluation of a refuted one, the gaps of the
+    evidence of a not-refuted one."""
+    pr = c.get("proof") or {}
+    if c["verdict"] == "proved":
+        if pr.get("certificate") == "exact":
+            return f"exact, P(wrong) <= 2^{_short((pr.get('exact') or {}).get('log2_error_bound'))}"
+        bb = pr.get("branch_and_bound") or {}
+        return f"ball arithmetic, {bb.get('boxes')} boxes, gaps to {_short(bb.get('smallest_gap_certified'))}"
+    if c["verdict"] == "refuted":
+        pc = (c.get("counterexample") or {}).get("precision_check") or {}
+        return (f"survives {pc.get('bits')}-bit re-evaluation" if pc else
+                (c.get("verdict_detail") or "closed-loop crossing"))
+    bits = []
+    if c.get("verdict_detail"):
+        bits.append(c["verdict_detail"])
+    bb = pr.get("branch_and_bound") or {}
+    if bb.get("attempted"):
+        bits.append(f"{_short(100 * (bb.get('certified_fraction') or 0))} % certified")
+    elif pr.get("reason"):
+        bits.append("no certificate")
+    if c.get("weaknesses"):
+        bits.append(f"{len(c['weaknesses'])} weakness(es)")
+    return "; ".join(bits) or "-"
+
+
+def _counterexample_text(ce: dict) -> str:
+    pts = []
+    for k, v in (ce.get("point") or {}).items():
+        if isinstance(v, list):
+            pts.append(f"{k} = [" + ", ".join(f"{a:.4g}" for a in v) + "]")
+        elif isinstance(v, dict):
+            pts.append(f"{k}: {v.get('n')} entries, |.| = {v.get('norm', float('nan')):.3g}")
+    gaps = ce.get("gap_coordinates") or {}
+    g = (" (gap coordinates: " + ", ".join(f"{k} g = {v['g']:.3g}" for k, v in gaps.items()) + ")") if gaps else ""
+    pc = ce.get("precision_check") or {}
+    surv = f"; survives {pc.get('bits')}-bit ball arithmetic" if pc else ""
+    return (f"Counterexample ({ce.get('method')}): " + "; ".join(pts) + g
+            + f": violation {_short(ce.get('violation'))} > tolerance {_short(ce.get('tolerance'))}{surv}.")
+
+
 def verification_sections(ver: dict | None) -> tuple[str, str]:
     if ver is None:
         msg = "_Verification was not run (or failed); run `sblf verify --out DIR`._"
         return msg, msg
     claims = ver["claims"]
-    table = ["| claim | variant | kind | verdict | worst violation | decided by | samples | optimiser starts |",
+    counts = ver.get("summary") or {}
+    table = ["Verdicts: **proved** = a certificate covers the whole stated domain (exact zero test of the residual in "
+             "GF(p) with a Schwartz-Zippel bound, or ball arithmetic on every box, open barrier bounds down to gap "
+             "1e-300); **refuted** = a counterexample that survives re-evaluation in >= 128-bit ball arithmetic "
+             "(closed-loop claims: a crossing the reference integrator confirms); **not-refuted** = no counterexample "
+             "and no certificate (evidence, not proof). Counts: "
+             + ", ".join(f"{n} {v}" for v, n in counts.items()) + ".", "",
+             "| claim | variant | kind | verdict | worst violation | decided by | certificate / evidence | samples |",
              "|---|---|---|---|---|---|---|---|"]
     for c in claims:
-        methods = c.get("methods")
-        if isinstance(methods, dict):
-            decided = methods.get("decided_by") or ", ".join(methods)
-        elif isinstance(methods, list):
-            decided = ", ".join(str(m) if not isinstance(m, dict) else m.get("name", "?") for m in methods)
-        else:
-            decided = str(methods)
         table.append(f"| `{c['id']}` | {c['variant']} | {c['kind']} | **{c['verdict']}** | "
-                     f"{_short(c.get('worst_violation'))} | {decided} | {c.get('samples')} | {c.get('optimizer_starts')} |")
-    failed_printed = [c for c in claims if c["variant"] == "printed" and c["verdict"] == "fails"]
+                     f"{_short(c.get('worst_violation'))} | {c.get('decided_by', '?')} | {_evidence(c)} | {c.get('samples')} |")
+    failed_printed = [c for c in claims if c["variant"] == "printed" and c["verdict"] == "refuted"]
     corrected = {c["id"]: c for c in claims if c["variant"] == "corrected"}
-    errata = ["", "**Errata found** (printed claims that fail, and their corrections):", ""]
+    errata = ["", "**Errata found** (printed claims refuted, and their corrections):", ""]
     for c in failed_printed:
         corr = corrected.get(c["id"])
         fix = f"corrected: {corr['verdict']}" if corr else "no corrected variant"
-        errata.append(f"- `{c['id']}`: fails (worst violation {_short(c.get('worst_violation'))}); {fix}.")
+        errata.append(f"- `{c['id']}`: refuted (worst violation {_short(c.get('worst_violation'))}); {fix}.")
     summary = "\n".join(table + errata)
     # derivation section, grouped by step
     groups: dict[str, list] = {}
@@ -112,11 +153,10 @@ def verification_sections(ver: dict | None) -> tuple[str, str]:
         for c in groups[name]:
             parts.append(f"**`{c['id']}` ({c['variant']}, {c['kind']}): {c['verdict']}**\n")
             parts.append(f"$$\n{c['statement']}\n$$\n")
-            if c["verdict"] == "fails" and c.get("counterexample"):
-                ce = c["counterexample"]
-                parts.append("Counterexample: `" + json.dumps(ce, default=str)[:600] + "`\n")
+            if c["verdict"] == "refuted" and c.get("counterexample"):
+                parts.append(_counterexample_text(c["counterexample"]) + "\n")
             else:
-                parts.append(f"Worst margin: {_short(c.get('worst_violation'))}.\n")
+                parts.append(f"Worst margin: {_short(c.get('worst_violation'))}. {_evidence(c)}.\n")
     return summary, "\n".join(parts)
 
 

@@ -73,9 +73,9 @@ def test_committed_report_is_complete_and_consistent(committed):
     assert tuned["verdict"]["class"] == "kept" and max(tuned["metrics"]["max_ratio"]) <= 0.9
     assert committed["tuned_pick"] == SCENARIOS["paper-high-gain"]["_sweep_point"] == committed["paper_high_gain"]
     verdicts = {(c["id"], c["variant"]): c["verdict"] for c in committed["verification"]}
-    assert verdicts[("eq13", "printed")] == "fails" and verdicts[("eq13", "corrected")] == "holds"
-    assert verdicts[("eq19", "corrected")] == "holds"
-    assert verdicts[("thm3.2", "printed")] != "fails"  # the fixed-step crossing is an artefact
+    assert verdicts[("eq13", "printed")] == "refuted" and verdicts[("eq13", "corrected")] == "proved"
+    assert verdicts[("eq19", "corrected")] == "proved"
+    assert verdicts[("thm3.2", "printed")] != "refuted"  # the fixed-step crossing is an artefact
     learning = json.loads((PAPER / "learning.json").read_text())
     assert {e["run"] for e in learning["runs"]} >= {"sblf-nn_printed", "paper-high-gain_sblf-nn"}
     for e in learning["runs"]:

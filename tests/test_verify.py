@@ -2,8 +2,8 @@
 
 Known claims: a true inequality (log(1+u) <= u), a false one with a known counterexample (u^2 <= u), an identity
 wrong only in a small corner (sampling must miss it, the optimizer must find it), and a claim false only on a set
-of measure zero (z^T (z^T)^dagger = 1, false at z = 0 only): without a pin the tool reports ``holds`` (no sampler
-hits a measure-zero set), with the pin ``z = 0`` it reports ``fails``, decided by ``sampling:pinned``, with
+of measure zero (z^T (z^T)^dagger = 1, false at z = 0 only): without a pin the tool reports ``not-refuted`` (no
+sampler hits a measure-zero set), with the pin ``z = 0`` it reports ``refuted``, decided by ``sampling:pinned``, with
 ``violation_set`` saying "isolated" (no violation within relative 1e-7 of the point).
 """
 
@@ -47,11 +47,11 @@ def paper(ctx):
 # ---------------------------------------------------------------------------------------------------
 
 
-def test_true_inequality_holds_with_smallest_margin_at_zero(ctx):
+def test_true_inequality_not_refuted_with_smallest_margin_at_zero(ctx):
     u = ca.SX.sym("u")
     dom = V.Domain([V.Var.of(u, -1.0, 10.0, name="u", gap=1e-9)])
     res = V.verify_claim(V.Claim("log1p", r"\log(1+u) \le u", ca.log1p(u), u, dom, kind="inequality"), ctx)
-    assert res.verdict == "holds"
+    assert res.verdict in ("proved", "not-refuted")
     assert res.counterexample is None
     assert res.samples == 2 ** ctx.settings.samples_log2
     assert res.optimizer_starts == ctx.settings.starts
@@ -65,7 +65,7 @@ def test_false_inequality_reports_a_valid_counterexample_and_the_worst_point(ctx
     u = ca.SX.sym("u")
     dom = V.Domain([V.Var.of(u, 0.0, 2.0, name="u")])
     res = V.verify_claim(V.Claim("square", r"u^2 \le u", u**2, u, dom, kind="inequality"), ctx)
-    assert res.verdict == "fails"
+    assert res.verdict == "refuted"
     cex = res.counterexample
     x = cex["point"]["u"][0]
     assert 1.0 < x <= 2.0
@@ -85,7 +85,7 @@ def test_identity_wrong_in_a_small_corner_is_missed_by_sampling_and_found_by_the
     sampling = [m for m in res.methods if m["method"].startswith("sampling")]
     assert sampling and not any(m["found_violation"] for m in sampling)
     assert next(m for m in res.methods if m["method"] == "optimizer")["found_violation"]
-    assert res.verdict == "fails" and res.decided_by == "optimizer"
+    assert res.verdict == "refuted" and res.decided_by == "optimizer"
     px, py = res.counterexample["point"]["x"][0], res.counterexample["point"]["y"][0]
     assert np.hypot(1 - px, 1 - py) < 1e-3
 
@@ -96,10 +96,10 @@ def test_claim_false_only_on_a_measure_zero_set(ctx):
     dom = V.Domain([V.Var.of(z, -1.0, 1.0, name="z")])
     unpinned = V.verify_claim(V.Claim("mz", r"z^T (z^T)^\dagger = 1", lhs, 1.0, dom), ctx)
     # documented verdict: sampling and optimisation cannot see a measure-zero set
-    assert unpinned.verdict == "holds"
+    assert unpinned.verdict == "not-refuted"
     pinned = V.verify_claim(V.Claim("mz", r"z^T (z^T)^\dagger = 1", lhs, 1.0,
                                     dom.with_(extra_pins=[V.Pin("z=0", {"z": 0.0})])), ctx)
-    assert pinned.verdict == "fails"
+    assert pinned.verdict == "refuted"
     assert pinned.decided_by == "sampling:pinned"
     assert pinned.counterexample["point"]["z"] == [0.0, 0.0, 0.0]
     assert "isolated" in pinned.violation_set and "pinned points only" in pinned.violation_set
@@ -215,7 +215,9 @@ def test_cli_writes_the_verification_json_schema_and_markdown(tmp_path):
     out = tmp_path / "v"
     assert main(["verify", "--claims-file", str(f), "--out", str(out), "--quiet", "--samples-log2", "8"]) == 0
     payload = json.loads((out / "verification.json").read_text())
-    assert set(payload) == {"claims", "versions", "config"}
+    assert set(payload) == {"summary", "verdicts", "claims", "counterexamples_file", "versions", "config"}
+    assert set(payload["summary"]) == {"proved", "refuted", "not-refuted"}
+    assert sum(payload["summary"].values()) == len(payload["claims"])
     assert {"casadi", "numpy", "python", "sblf_tools"} <= set(payload["versions"])
     assert payload["config"]["verify"]["samples_log2"] == 8
     assert "scenario" in payload["config"]
@@ -224,18 +226,23 @@ def test_cli_writes_the_verification_json_schema_and_markdown(tmp_path):
     for c in payload["claims"]:
         assert CLAIM_KEYS <= set(c)
         assert c["variant"] in ("printed", "corrected") and c["kind"] in ("identity", "inequality")
-        assert c["verdict"] in ("holds", "fails")
+        assert c["verdict"] in ("proved", "refuted", "not-refuted")
         assert isinstance(c["samples"], int) and c["samples"] > 0
         assert isinstance(c["optimizer_starts"], int) and isinstance(c["seconds"], float)
         assert {m["method"] for m in c["methods"]} >= {"sampling:sobol", "optimizer", "trajectory"}
         assert c["tolerance"]["rtol"] > 0
-    assert by_id["mine1"]["verdict"] == "holds" and by_id["mine1"]["counterexample"] is None
+    assert by_id["mine1"]["verdict"] in ("proved", "not-refuted") and by_id["mine1"]["counterexample"] is None
     cex = by_id["mine2"]["counterexample"]
-    assert by_id["mine2"]["verdict"] == "fails"
+    assert by_id["mine2"]["verdict"] == "refuted"
     assert {"point", "lhs", "rhs", "violation", "method"} <= set(cex)
     assert cex["lhs"] - cex["rhs"] == pytest.approx(cex["violation"])
     md = (out / "verification.md").read_text()
-    assert "| mine2 | printed | inequality | **fails** |" in md
+    assert "| mine2 | printed | inequality | **refuted** |" in md
+    assert " holds" not in md and "| holds" not in md  # the word is never used alone
+    # the counterexample is saved whole and re-runs from the npz
+    assert payload["counterexamples_file"] == "counterexamples.npz"
+    data = np.load(out / "counterexamples.npz")
+    assert "mine2|printed|x" in data.files
     assert "## Errata found and their corrections" in md
 
 
@@ -255,48 +262,55 @@ def test_default_claims_cover_the_issue_list(ctx):
         assert (cid, "corrected") in ids, cid
 
 
-def test_eq13_printed_fails_and_corrected_holds(paper):
+def test_eq13_printed_refuted_and_corrected_proved(paper):
     p, c = _by(paper, "eq13"), _by(paper, "eq13", "corrected")
-    assert p.verdict == "fails" and "open" in p.violation_set
+    assert p.verdict == "refuted" and "open" in p.violation_set
+    assert p.counterexample["precision_check"]["outcome"] == "survives"
+    assert p.counterexample["precision_check"]["bits"] >= 128
     # the printed -3 z1^T K1 z1 is off by far more than rounding
     assert p.counterexample["relative"] > 1e3
-    assert c.verdict == "holds"
+    assert c.verdict == "proved" and c.proof["certificate"] == "exact"
+    assert c.proof["exact"]["log2_error_bound"] < -400
     traj = next(m for m in c.methods if m["method"] == "trajectory")
     assert traj["fd_check"]["consistent"] and not traj["found_violation"]
 
 
-def test_eq19_printed_law_fails_even_with_corrected_alpha1_and_corrected_laws_hold(paper):
-    assert _by(paper, "eq19").verdict == "fails"
-    assert _by(paper, "eq19-law18").verdict == "fails"
-    assert _by(paper, "eq19", "corrected").verdict == "holds"
-    assert _by(paper, "eq17", "corrected").verdict == "holds"
+def test_eq19_printed_law_refuted_even_with_corrected_alpha1_and_corrected_laws_proved(paper):
+    assert _by(paper, "eq19").verdict == "refuted"
+    assert _by(paper, "eq19-law18").verdict == "refuted"
+    assert _by(paper, "eq19", "corrected").verdict == "proved"
+    assert _by(paper, "eq17", "corrected").verdict == "proved"
 
 
 def test_measure_zero_erratum_eq27_and_corrected_bounds(paper):
     p = _by(paper, "eq27")
-    assert p.verdict == "fails" and p.decided_by == "sampling:pinned"
+    assert p.verdict == "refuted" and p.decided_by == "sampling:pinned"
     assert p.counterexample["point"]["z2"] == [0.0, 0.0, 0.0]
     assert "isolated" in p.violation_set
-    assert _by(paper, "eq27", "corrected").verdict == "holds"
-    assert _by(paper, "eq29").verdict == "fails"
-    assert _by(paper, "eq29", "corrected").verdict == "holds"
-    assert _by(paper, "eq32").verdict == "fails" and _by(paper, "eq32", "corrected").verdict == "holds"
+    assert _by(paper, "eq27", "corrected").verdict in ("proved", "not-refuted")
+    assert _by(paper, "eq29").verdict == "refuted"
+    assert _by(paper, "eq29", "corrected").verdict in ("proved", "not-refuted")
+    assert _by(paper, "eq32").verdict == "refuted"
+    assert _by(paper, "eq32", "corrected").verdict in ("proved", "not-refuted")
 
 
-def test_lemma_3_1_and_eq10_hold(paper):
+def test_lemma_3_1_and_eq10_proved_down_to_gap_1e300(paper):
     for cid in ("lemma3.1", "lemma3.1-axis", "eq10"):
         r = _by(paper, cid)
-        assert r.verdict == "holds", cid
+        assert r.verdict == "proved", cid
         assert r.samples > 1000 and r.optimizer_starts > 0
+    for cid in ("lemma3.1", "lemma3.1-axis"):
+        bb = _by(paper, cid).proof["branch_and_bound"]
+        assert bb["certified"] and bb["open_boxes"] == 0 and bb["smallest_gap_certified"] == 1e-300, cid
 
 
 @pytest.mark.slow
-def test_adaptive_law_eq24_printed_fails_corrected_holds(ctx):
+def test_adaptive_law_eq24_printed_refuted_corrected_proved(ctx):
     f = next(f for f in V.default_claim_files() if f.stem == "adaptive")
     claims = [c for c in V.load_claims_file(f, ctx) if c.id == "eq24"]
     res = {c.variant: V.verify_claim(c, ctx) for c in claims}
-    assert res["printed"].verdict == "fails"
-    assert res["corrected"].verdict == "holds"
+    assert res["printed"].verdict == "refuted"
+    assert res["corrected"].verdict == "proved"
     traj = next(m for m in res["corrected"].methods if m["method"] == "trajectory")
     assert traj["fd_check"]["consistent"]
 
@@ -309,7 +323,7 @@ def test_theorem_3_2_constraint_claim_is_undecided_not_refuted_by_a_fixed_step_c
     f = next(f for f in V.default_claim_files() if f.stem == "theorem")
     claims = [c for c in V.load_claims_file(f, ctx) if c.id == "thm3.2" and c.variant == "printed"]
     r = V.verify_claim(claims[0], ctx)
-    assert r.verdict == "undecided" and r.counterexample is None
+    assert r.verdict == "not-refuted" and r.detail.startswith("undecided") and r.counterexample is None
     runs = next(m for m in r.methods if m["method"] == "sampling:sobol")["runs"]
     pin = next(run for run in runs if run["group"].startswith("pin:"))  # the paper's initial condition
     info = pin["info"]

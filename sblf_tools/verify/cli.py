@@ -21,7 +21,8 @@ __all__ = ["run_verify", "register_cli", "summary_counts"]
 
 
 def run_verify(out_dir, config_file: str | None = None, patterns: str | None = None, claims_files: Sequence | None = None,
-               settings: Settings | None = None, log: Callable[[str], None] | None = None, user_config: dict | None = None):
+               settings: Settings | None = None, log: Callable[[str], None] | None = None, user_config: dict | None = None,
+               workers: int = 1):
     """Load, select, verify and write: what ``sblf verify`` does. Returns (payload, results)."""
     t_start = time.perf_counter()
     user = load_toml(config_file) if config_file else (user_config or {})
@@ -38,7 +39,7 @@ def run_verify(out_dir, config_file: str | None = None, patterns: str | None = N
     os.makedirs(out_dir, exist_ok=True)
     if log:
         log(f"sblf verify: {len(selected)} claims from {', '.join(str(f) for f in files)}")
-    results = verify_claims(selected, ctx, log)
+    results = verify_claims(selected, ctx, log, workers=workers)
     total = time.perf_counter() - t_start
     payload = write_json(Path(out_dir) / "verification.json", results, ctx,
                          {"claims_files": [display_path(f) for f in files], "patterns": patterns,
@@ -62,6 +63,8 @@ def _check_settings(args) -> None:
         bad("--ic-samples", args.ic_samples, ">= 1")
     if not (math.isfinite(args.prove_budget) and args.prove_budget > 0):
         bad("--prove-budget", args.prove_budget, "a finite number of seconds > 0")
+    if args.workers < 1:
+        bad("--workers", args.workers, ">= 1")
 
 
 def summary_counts(results) -> dict:
@@ -80,7 +83,8 @@ def _cmd_verify(args) -> int:
         horizon=args.horizon, ic_samples=args.ic_samples, prove=not args.no_proof, prove_budget=args.prove_budget,
     )
     log = None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
-    payload, results = run_verify(args.out, args.config, args.claims, args.claims_file, settings, log)
+    payload, results = run_verify(args.out, args.config, args.claims, args.claims_file, settings, log,
+                                  workers=args.workers)
     counts = summary_counts(results)
     if not args.quiet:
         print(f"{len(results)} claims: " + ", ".join(f"{n} {v}" for v, n in counts.items())
@@ -128,6 +132,8 @@ def register_cli(subparsers) -> None:
                         "proved (--strict not-refuted)")
     p.add_argument("--prove-budget", type=float, default=Settings.prove_budget, metavar="S",
                    help="seconds per claim for the ball-arithmetic proof (default %(default)s)")
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                   help="claims verified in parallel processes (default %(default)s; results do not depend on it)")
     p.add_argument("--no-proof", action="store_true", help="do not attempt certificates (verdicts: refuted / not-refuted)")
     p.add_argument("--recheck", metavar="DIR",
                    help="re-evaluate the counterexamples saved in DIR/counterexamples.npz (double and >= 128-bit) "

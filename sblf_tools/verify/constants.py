@@ -126,6 +126,10 @@ def exact_constants(ctx) -> ConstantMap:
     for a, b in itertools.permutations(bases, 2):
         cm.add(a * b, Fraction(a) * Fraction(b), f"{a!r}*{b!r}")
         cm.add(a / b, Fraction(a) / Fraction(b), f"{a!r}/{b!r}")
+    # the adaptation's products sigma_i gamma_i (alpha of (34), sigma_i / lambda_max(Gamma_i^-1))
+    for g, sg in zip(np.ravel(sc.gamma), np.ravel(sc.sigma)):
+        cm.add(float(sg) * float(g), Fraction(float(sg)) * Fraction(float(g)), "sigma_i*gamma_i")
+        cm.add(float(sg) / float(g), Fraction(float(sg)) / Fraction(float(g)), "sigma_i/gamma_i")
     if vessel is not None:
         M = np.asarray(vessel.M, dtype=float)
         Minv = np.asarray(vessel.M_inv, dtype=float)

@@ -40,7 +40,7 @@ class Settings:
     deep_samples: int = 64  # barrier-near points (ball arithmetic) per shell that reaches below 1e-12
     big_deep_samples: int = 16
     prove: bool = True  # attempt a certificate for every claim not refuted
-    prove_budget: float = 10.0  # s per claim for the branch and bound (--prove-budget)
+    prove_budget: float = 4.0  # s per claim for the branch and bound (--prove-budget)
 
     def proof_settings(self):
         from .proof import ProofSettings

@@ -41,6 +41,16 @@ def _isolation(claim: Claim, w: Worst, settings: Settings, rng: np.random.Genera
     return f"open: {int(hit.sum())}/{k} random points within relative {settings.perturb:g} of the counterexample also violate it"
 
 
+def _worst_at(claim: Claim, x: np.ndarray, comp: int, group: str) -> Worst:
+    """The double-precision record of the claim at point x, component comp."""
+    ev = claim.evaluate(x[:, None], 1)
+    _, viol, tol = claim.residual(ev)
+    w = Worst()
+    w.rel, w.viol, w.x, w.comp = float(viol[comp, 0] / tol[comp, 0]), float(viol[comp, 0]), x.copy(), int(comp)
+    w.lhs, w.rhs, w.tol, w.group = float(ev["lhs"][comp, 0]), float(ev["rhs"][comp, 0]), float(tol[comp, 0]), group
+    return w
+
+
 def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Callable[[str], None] | None = None) -> ClaimResult:
     """Run the three methods on ``claim`` and return its verdict."""
     settings = settings or ctx.settings
@@ -62,6 +72,7 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
     margin_pt = None  # (margin, x, comp, group) smallest rhs - lhs for inequalities
     worst_sampling = {"main": Worst(), "shells": Worst(), "pinned": Worst()}
     n_samples, n_infeasible = 0, 0
+    extra_cands: list = []  # (relative violation, method, x, component): re-evaluated beyond the worst
     t0 = time.perf_counter()
     per_group = {}
     for gname, X in groups.items():
@@ -83,6 +94,13 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
         n_samples += Xf.shape[1]
         cat = "main" if gname == "main" else ("shells" if gname.startswith("shell:") else "pinned")
         worst_sampling[cat].update(rel, viol, tol, lhs, rhs, Xf, gname)
+        # more than the worst point is re-evaluated: the worst may be rounding while another is genuine
+        score = np.where(np.isnan(rel), np.inf, rel)
+        colmax = score.max(axis=0)
+        for j in np.argsort(-colmax)[:3]:
+            if colmax[j] > 1.0:
+                extra_cands.append((float(colmax[j]), "sampling:" + ("sobol" if cat == "main" else cat), Xf[:, j].copy(),
+                                    int(np.argmax(score[:, j]))))
         worst_all.update(rel, viol, tol, lhs, rhs, Xf, gname)
         per_group[gname] = {"points": int(Xf.shape[1]), "worst_relative": _f(np.nanmax(np.where(np.isnan(rel), np.inf, rel))),
                             "violations": int(((rel > 1.0) | ~np.isfinite(rel)).any(axis=0).sum())}
@@ -209,6 +227,7 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
         if mm.get("method") == "trajectory" and "error" in mm:
             weaknesses.append(f"trajectory method failed to run ({mm['error']}): not evidence")
     cands = [(name, point_of(w.x), w.comp) for name, w in fails]
+    cands += [(m, point_of(x), k) for _, m, x, k in sorted(extra_cands, key=lambda c: -c[0])[:9]]
     if deep_worst is not None and deep_worst["violates"]:
         cands.append(("sampling:barrier-near", deep_worst["point"], deep_worst["comp"]))
     survived, checks = refute(bc, cands) if cands else (None, [])
@@ -224,7 +243,8 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
             cex = _deep_record(claim, deep_worst)
             worst_violation = deep_worst["viol"]
         else:
-            w = dict(fails)[decided]
+            w = _worst_at(claim, cands[survived["index"]][1].x, survived.get("component", cands[survived["index"]][2]),
+                          dict(fails)[decided].group if decided in dict(fails) else decided)
             cex = _point_record(claim, w, decided)
             name_all, w_all = max(fails, key=lambda nw: nw[1].rel)
             if w_all is not w:
@@ -239,7 +259,7 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
         cex["found_by"] = [n for n, _ in fails] + (["sampling:barrier-near"] if deep_worst and deep_worst["violates"] else [])
         cex["precision_check"] = survived
         cex["vector"] = _full_vector(claim, cex, deep_worst if decided == "sampling:barrier-near" else None,
-                                     None if decided == "sampling:barrier-near" else dict(fails)[decided])
+                                     None if decided == "sampling:barrier-near" else w)
     else:
         cex = None
         # the largest residual that is not a (re-checked) artefact: violations that did not survive are listed
@@ -308,10 +328,55 @@ def preflight(claim, settings: Settings) -> None:
     del f
 
 
-def verify_claims(claims: Sequence, ctx: Context, log=None) -> list[ClaimResult]:
-    """Every claim in turn; ``log`` gets one line per claim as it finishes ("[k/N] id variant verdict ...")."""
-    out = []
-    for k, c in enumerate(claims):
-        tag = f"[{k + 1}/{len(claims)}]"
-        out.append(verify_claim(c, ctx, ctx.settings, (lambda s, tag=tag: log(tag + s)) if log else None))
-    return out
+def verify_claims(claims: Sequence, ctx: Context, log=None, workers: int = 1) -> list:
+    """Every claim; ``log`` gets one line per claim as it finishes ("[k/N] id variant verdict ...").
+
+    ``workers > 1``: claims run in forked worker processes (each claim's computation is seeded by its id, so the
+    verdicts and numbers do not depend on the number of workers); the results come back detached from their
+    CasADi objects (:class:`DetachedResult`), in the order of ``claims``.
+    """
+    n = len(claims)
+    if workers <= 1 or n <= 1:
+        out = []
+        for k, c in enumerate(claims):
+            tag = f"[{k + 1}/{n}]"
+            out.append(verify_claim(c, ctx, ctx.settings, (lambda s, tag=tag: log(tag + s)) if log else None))
+        return out
+    import multiprocessing as mp
+
+    global _POOL_STATE
+    _POOL_STATE = (list(claims), ctx)
+    # the costly claims first (closed-loop claims, large graphs), so that the workers finish together
+    order = sorted(range(n), key=lambda k: (not isinstance(claims[k], TrajectoryClaim),
+                                            -(claims[k].function().n_instructions() if isinstance(claims[k], Claim) else 0)))
+    results: dict = {}
+    with mp.get_context("fork").Pool(min(workers, n)) as pool:
+        for k, payload in pool.imap_unordered(_verify_index, order, chunksize=1):
+            results[k] = DetachedResult(*payload)
+            if log:
+                log(f"[{len(results)}/{n}]" + results[k].line)
+    _POOL_STATE = None
+    return [results[k] for k in range(n)]
+
+
+_POOL_STATE = None
+
+
+def _verify_index(k: int):
+    claims, ctx = _POOL_STATE
+    res = verify_claim(claims[k], ctx, ctx.settings, None)
+    return k, (res.asdict(), res.vector(), res.verdict, _one_line(res), claims[k].id, claims[k].variant)
+
+
+class DetachedResult:
+    """A ClaimResult computed in a worker process: its JSON record, counterexample vector and one-line summary."""
+
+    def __init__(self, record: dict, vector, verdict: str, line: str, cid: str, variant: str):
+        self._record, self._vector, self.verdict, self.line = record, vector, verdict, line
+        self.claim = type("ClaimRef", (), {"id": cid, "variant": variant})()
+
+    def asdict(self) -> dict:
+        return self._record
+
+    def vector(self):
+        return self._vector

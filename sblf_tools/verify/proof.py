@@ -133,23 +133,15 @@ class _Prover:
         for k, j in zip(*sp_t.get_triplet()):
             dep_t[k].add(j)
         dep_assume = set().union(*dep_t[self.m:]) if self.bc.n_assume else set()
-        self.frozen = [set() for _ in range(self.m)]
-        self.frozen_how = {}
-        try:
-            from .exact import certify_zero
-        except ImportError:  # pragma: no cover - the exact module ships with the package
-            certify_zero = None
-        if certify_zero is not None:
-            for k in range(self.m):
-                for j in sorted(dep_r[k]):
-                    f = ca.Function("d", [x], [ca.densify(ca.SX(Jr[k, j]))])
-                    try:
-                        res = certify_zero(f, trials=2, seed=k * 7919 + j, constants=constants)
-                    except Exception:  # noqa: BLE001 - no freezing is always sound
-                        continue
-                    if res.get("zero") is True:
-                        self.frozen[k].add(j)
-                        self.frozen_how[(k, j)] = res.get("log2_error_bound")
+        # variables a component provably does not depend on (its partial derivative is identically zero, by
+        # the exact test) are taken at one point: no dependency blow-up, no splitting
+        self.frozen = [self._frozen(x, Jr, k, dep_r[k], constants) for k in range(self.m)]
+        Jt = ca.jacobian(tol, x)
+        self.frozen_tol = [self._frozen(x, Jt, k, dep_t[k], constants) for k in range(self.m)]
+        # taken at a point in every output: no output (residual, tolerance, assumptions) depends on it
+        self.frozen_all = [{j for j in range(self.n)
+                            if (j not in dep_r[k] or j in self.frozen[k]) and (j not in dep_t[k] or j in self.frozen_tol[k])
+                            and j not in dep_assume} for k in range(self.m)]
         self.split_vars = [sorted((dep_r[k] - self.frozen[k]) | (dep_assume - self.frozen[k])) for k in range(self.m)]
         if self.n <= settings.mean_value_vars:
             J = ca.densify(ca.vec(Jr))
@@ -158,6 +150,21 @@ class _Prover:
             except UnsupportedOp:
                 self.jac = None
 
+    @staticmethod
+    def _frozen(x, Jac, k: int, deps, constants) -> set:
+        from .exact import certify_zero
+
+        out = set()
+        for j in sorted(deps):
+            f = ca.Function("d", [x], [ca.densify(ca.SX(Jac[k, j]))])
+            try:
+                res = certify_zero(f, trials=2, seed=k * 7919 + j, constants=constants)
+            except Exception:  # noqa: BLE001 - not freezing is always sound
+                continue
+            if res.get("zero") is True:
+                out.add(j)
+        return out
+
     def _bits(self, box) -> int:
         gaps = [lo for j, (si, lo, hi) in enumerate(box) if self.seg(j, si)[0].startswith("layer")]
         return prec_for_gap(min(gaps), self.settings.bits) if gaps else self.settings.bits
@@ -165,11 +172,11 @@ class _Prover:
     def evaluate(self, box, k):
         """'exact' / 'certified' / 'infeasible' / 'refutes' / None (undecided) for component k on ``box``."""
         with precision(self._bits(box)):
-            balls = [_ball(self.seg(j, si), lo, hi) for j, (si, lo, hi) in enumerate(box)]
+            balls = [_ball(self.seg(j, si), lo, hi, point=j in self.frozen_all[k]) for j, (si, lo, hi) in enumerate(box)]
             r, tol, assume = self.bc.evaluate(balls)
             if any(upper(a) < 0 for a in assume):
                 return "infeasible"
-            if self.frozen[k]:
+            if self.frozen[k] - self.frozen_all[k]:
                 pts = list(balls)
                 for j in self.frozen[k]:
                     si, lo, hi = box[j]
@@ -230,7 +237,14 @@ class _Prover:
             counter += 1
         done = {"exact": 0.0, "certified": 0.0, "infeasible": 0.0}
         n_boxes, refuting, smallest_gap = 0, None, None
+        t_start = time.perf_counter()
+        check_at = t_start + 0.25 * max(0.0, deadline - t_start)
         while heap and time.perf_counter() < deadline and n_boxes < max_boxes:
+            if check_at is not None and time.perf_counter() > check_at:
+                # a quarter of the budget spent without certifying a thousandth: the rest will not finish it
+                if sum(done.values()) < 1e-3 * total:
+                    break
+                check_at = None
             negv, _, box = heapq.heappop(heap)
             n_boxes += 1
             res = self.evaluate(box, k)

@@ -34,7 +34,7 @@ def refute(bc: BallClaim | None, candidates: list) -> tuple[dict | None, list]:
     if bc is None:
         return None, checks
     seen = []
-    for method, p, comp in candidates:
+    for index, (method, p, comp) in enumerate(candidates):
         key = (tuple(np.round(p.x, 15)), tuple(sorted(p.gaps.items())))
         if key in seen:
             continue
@@ -44,6 +44,7 @@ def refute(bc: BallClaim | None, candidates: list) -> tuple[dict | None, list]:
         except Exception as exc:  # noqa: BLE001 - a re-evaluation that fails decides nothing
             res = {"outcome": "undetermined", "error": f"{type(exc).__name__}: {exc}"}
         res["method"] = method
+        res["index"] = index
         checks.append(res)
         if res["outcome"] == "survives":
             return res, checks
