@@ -19,9 +19,17 @@ Tolerance: a residual counts as a violation when it exceeds ``atol + rtol * scal
 ``|lhs| + |rhs|`` elementwise unless the claim gives its own magnitude (e.g. the sum of the absolute
 values of the terms that cancel). Both numbers are written to the output.
 
-Verdict ``fails`` comes with a counterexample (the point, both sides, the violation, the method that found
-it, and whether the violation survives a 1e-7 relative perturbation: ``open`` set, or ``isolated`` =
-measure zero). Verdict ``holds`` reports the smallest margin and where it occurs.
+Beyond double precision: barrier-near points in gap coordinates (``g = 1 - r^2`` down to the domain's stated
+gap, e.g. 1e-300) are evaluated in ball arithmetic (python-flint ``arb``) on the claim's own instruction list
+(:mod:`.tape`, :mod:`.balls`, :mod:`.precise`).
+
+Three verdicts (:mod:`.tiers`): ``refuted`` -- a counterexample that survives re-evaluation in >= 128-bit ball
+arithmetic (the point, both sides, the violation, the method that found it, the re-evaluation, and whether
+the violation survives a 1e-7 relative perturbation: ``open`` set, or ``isolated`` = measure zero);
+``proved`` -- a certificate covers the whole stated domain (:mod:`.exact`: the residual is identically zero,
+GF(p) evaluation with a Schwartz-Zippel bound; :mod:`.proof`: ball-arithmetic branch and bound);
+``not-refuted`` -- neither, with the evidence (smallest margin and where, samples per region, optimizer
+outcomes, the certified fraction) and its weaknesses.
 
 Claims files are Python modules that define ``claims(ctx) -> list`` (or a module-level ``CLAIMS`` list);
 ``derivations/`` next to the package is the worked example and the default set.
