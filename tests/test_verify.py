@@ -83,7 +83,7 @@ def test_identity_wrong_in_a_small_corner_is_missed_by_sampling_and_found_by_the
     dom = V.Domain([V.Var.of(x, 0.0, 1.0, name="x"), V.Var.of(y, 0.0, 1.0, name="y")])
     res = V.verify_claim(V.Claim("corner", "x + y = x + y", x + y, x + y + bump, dom), ctx)
     sampling = [m for m in res.methods if m["method"].startswith("sampling")]
-    assert sampling and not any(m["found_violation"] for m in sampling)
+    assert sampling and not any(m.get("found_violation") for m in sampling)
     assert next(m for m in res.methods if m["method"] == "optimizer")["found_violation"]
     assert res.verdict == "refuted" and res.decided_by == "optimizer"
     px, py = res.counterexample["point"]["x"][0], res.counterexample["point"]["y"][0]
@@ -118,7 +118,7 @@ def test_trajectory_fd_check_detects_a_wrong_derivative(ctx):
                                  starts=0, samples_log2=6), ctx)
     fd_bad = next(m for m in bad.methods if m["method"] == "trajectory")["fd_check"]
     assert not fd_bad["consistent"]
-    assert any("finite difference" in n for n in bad.notes)
+    assert any("finite difference" in n for n in bad.weaknesses)  # listed as a weakness of the evidence
 
 
 # ---------------------------------------------------------------------------------------------------

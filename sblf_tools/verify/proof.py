@@ -143,10 +143,15 @@ class _Prover:
                             if (j not in dep_r[k] or j in self.frozen[k]) and (j not in dep_t[k] or j in self.frozen_tol[k])
                             and j not in dep_assume} for k in range(self.m)]
         self.split_vars = [sorted((dep_r[k] - self.frozen[k]) | (dep_assume - self.frozen[k])) for k in range(self.m)]
+        # one tape per component (its residual, tolerance, assumptions; its gradient row): a box of component
+        # k evaluates only what k needs
+        name = self.bc.function.name()
+        self.tapes = [tape_of(ca.Function(f"{name}_{k}", [x], [ca.densify(r[k]), ca.densify(tol[k]), ca.densify(assume)]))
+                      for k in range(self.m)]
         if self.n <= settings.mean_value_vars:
-            J = ca.densify(ca.vec(Jr))
             try:
-                self.jac = tape_of(ca.Function("jac_" + self.bc.function.name(), [x], [J]))
+                self.jac = [tape_of(ca.Function(f"jac_{name}_{k}", [x], [ca.densify(Jr[k, :].T)]))
+                            for k in range(self.m)]
             except UnsupportedOp:
                 self.jac = None
 
@@ -173,7 +178,7 @@ class _Prover:
         """'exact' / 'certified' / 'infeasible' / 'refutes' / None (undecided) for component k on ``box``."""
         with precision(self._bits(box)):
             balls = [_ball(self.seg(j, si), lo, hi, point=j in self.frozen_all[k]) for j, (si, lo, hi) in enumerate(box)]
-            r, tol, assume = self.bc.evaluate(balls)
+            r, tol, assume = run(self.tapes[k], [balls], self.bc.arith)
             if any(upper(a) < 0 for a in assume):
                 return "infeasible"
             if self.frozen[k] - self.frozen_all[k]:
@@ -181,8 +186,8 @@ class _Prover:
                 for j in self.frozen[k]:
                     si, lo, hi = box[j]
                     pts[j] = _ball(self.seg(j, si), lo, hi, point=True)
-                r = self.bc.evaluate(pts)[0]
-            rk, tk = r[k], tol[k]
+                r = run(self.tapes[k], [pts], self.bc.arith)[0]
+            rk, tk = r[0], tol[0]
             if rk.is_finite() and upper(rk) <= lower(tk):
                 return "exact" if upper(rk) <= 0 else "certified"
             feasible = all(lower(a) >= 0 for a in assume)
@@ -196,11 +201,11 @@ class _Prover:
                 for j in self.frozen[k]:
                     si, lo, hi = box[j]
                     mids[j] = _ball(self.seg(j, si), lo, hi, point=True)
-                rm = self.bc.evaluate(mids)[0][k]
-                J = run(self.jac, [balls], self.bc.arith)[0]
+                rm = run(self.tapes[k], [mids], self.bc.arith)[0][0]
+                J = run(self.jac[k], [balls], self.bc.arith)[0]
                 enc = rm
                 for j in self.split_vars[k]:
-                    enc = enc + J[k + j * self.m] * (balls[j] - mids[j])
+                    enc = enc + J[j] * (balls[j] - mids[j])
                 if enc.is_finite() and upper(enc) <= lower(tk):
                     return "exact" if upper(enc) <= 0 else "certified"
             return None
