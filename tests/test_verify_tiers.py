@@ -27,7 +27,7 @@ NB = 0.3  # not a dyadic number: the barrier's constants are rounded (and read b
 
 @pytest.fixture(scope="module")
 def ctx():
-    return V.Context(settings=V.Settings(samples_log2=10, shell_log2=8, starts=2, trajectory=False, prove_budget=8.0))
+    return V.Context(settings=V.Settings(samples_log2=10, shell_log2=8, starts=2, trajectory=False))
 
 
 def _barrier_var(name="z"):
@@ -183,3 +183,24 @@ def test_recheck_reruns_saved_counterexamples(tmp_path, capsys):
                  "--starts", "1", "--no-trajectory", "--no-proof", "--strict"]) == 1
     assert main(["verify", "--recheck", str(tmp_path / "nothing")]) == 2
     assert "verification.json not found" in capsys.readouterr().err
+
+
+def _strip_times(obj):
+    if isinstance(obj, dict):
+        return {k: _strip_times(v) for k, v in obj.items() if k not in ("seconds", "total_seconds")}
+    if isinstance(obj, list):
+        return [_strip_times(v) for v in obj]
+    return obj
+
+
+def test_results_do_not_depend_on_the_number_of_workers(tmp_path):
+    """Each claim is seeded by its id: one process or two give the same verdicts, numbers and certificates."""
+    settings = dict(samples_log2=8, starts=1, trajectory=False, prove_boxes=20_000)
+    out = {}
+    for w in (1, 2):
+        payload, _ = V.run_verify(tmp_path / f"w{w}", patterns="eq11,eq13,lemma3.1-axis",
+                                  settings=V.Settings(**settings), workers=w)
+        out[w] = [_strip_times(c) for c in payload["claims"]]
+    assert [c["verdict"] for c in out[1]] == [c["verdict"] for c in out[2]]
+    for a, b in zip(out[1], out[2]):  # the proof's budget is boxes, not seconds: identical evidence too
+        assert a == b, a["id"]

@@ -348,6 +348,7 @@ def verify_claims(claims: Sequence, ctx: Context, log=None, workers: int = 1) ->
     _POOL_STATE = (list(claims), ctx)
     # the costly claims first (closed-loop claims, large graphs), so that the workers finish together
     order = sorted(range(n), key=lambda k: (not isinstance(claims[k], TrajectoryClaim),
+                                            -(claims[k].horizon if isinstance(claims[k], TrajectoryClaim) else 0),
                                             -(claims[k].function().n_instructions() if isinstance(claims[k], Claim) else 0)))
     results: dict = {}
     with mp.get_context("fork").Pool(min(workers, n)) as pool:

@@ -42,8 +42,8 @@ G0 = 1e-2  # open components: layers g = 1 - r^2 in [gap, G0], core |r| <= sqrt(
 
 @dataclass
 class ProofSettings:
-    seconds: float = 20.0  # per claim (--prove-budget)
-    max_boxes: int = 400_000
+    max_boxes: int = 50_000  # per claim (--prove-boxes): the budget that decides, so results are reproducible
+    seconds: float = 60.0  # per claim, a wall-clock cap (--prove-budget); recorded when it, not the boxes, stops
     max_instructions: int = 20_000  # larger claims are not attempted (reported as such)
     max_vars: int = 16
     mean_value_vars: int = 12  # mean-value form for claims with at most this many variables
@@ -242,12 +242,19 @@ class _Prover:
             counter += 1
         done = {"exact": 0.0, "certified": 0.0, "infeasible": 0.0}
         n_boxes, refuting, smallest_gap = 0, None, None
-        t_start = time.perf_counter()
-        check_at = t_start + 0.25 * max(0.0, deadline - t_start)
-        while heap and time.perf_counter() < deadline and n_boxes < max_boxes:
-            if check_at is not None and time.perf_counter() > check_at:
-                # a quarter of the budget spent without certifying a thousandth: the rest will not finish it
+        check_at = max_boxes // 4
+        stopped_by = None
+        while heap:
+            if n_boxes >= max_boxes:
+                stopped_by = "boxes"
+                break
+            if time.perf_counter() > deadline:
+                stopped_by = "wall-clock cap"
+                break
+            if check_at is not None and n_boxes >= check_at:
+                # a quarter of the boxes spent without certifying a thousandth: the rest will not finish it
                 if sum(done.values()) < 1e-3 * total:
+                    stopped_by = "no progress"
                     break
                 check_at = None
             negv, _, box = heapq.heappop(heap)
@@ -266,7 +273,7 @@ class _Prover:
                 heapq.heappush(heap, (-self.volume(child, k), counter, child))
                 counter += 1
         total = total or 1.0
-        return {"component": k, "certified": refuting is None and not heap,
+        return {"component": k, "certified": refuting is None and not heap, "stopped_by": stopped_by,
                 "fraction": sum(done.values()) / total, "exact_fraction": (done["exact"] + done["infeasible"]) / total,
                 "boxes": n_boxes, "open_boxes": len(heap), "refuting_box": refuting, "smallest_gap": smallest_gap,
                 "variables": [self.names[j] for j in self.split_vars[k]],
@@ -310,10 +317,12 @@ def prove_inequality(claim, settings: ProofSettings | None = None, constants=Non
         return info
     comps = []
     refuting = None
+    used = 0
     for k in range(pv.m):
         left = pv.m - k
         deadline = time.perf_counter() + max(0.0, (settings.seconds - (time.perf_counter() - t0)) / left)
-        c = pv.component(k, deadline, settings.max_boxes // pv.m)
+        c = pv.component(k, deadline, (settings.max_boxes - used) // left)
+        used += c["boxes"]
         if c["refuting_box"] is not None:
             refuting = (c["refuting_box"], k)
         comps.append(c)
@@ -344,8 +353,12 @@ def prove_inequality(claim, settings: ProofSettings | None = None, constants=Non
         info["covers"] = "the whole stated domain" + (
             f", open bounds down to gap coordinate {min(gap_vars):g}" if gap_vars else "")
     else:
-        info["reason"] = (f"budget exhausted ({settings.seconds:g} s / {settings.max_boxes} boxes) with "
+        why = sorted({c.get("stopped_by") for c in comps if c.get("stopped_by")})
+        info["reason"] = (f"budget exhausted ({settings.max_boxes} boxes" + (f", {settings.seconds:g} s cap" if
+                          "wall-clock cap" in why else "") + f"; stopped by: {', '.join(why)}) with "
                           f"{info['open_boxes']} boxes undecided")
+        if "wall-clock cap" in why:
+            info["reproducible"] = False  # the wall clock, not the box budget, ended it
     return info
 
 

@@ -259,7 +259,7 @@ def _verify_trajectory_claim(claim: TrajectoryClaim, ctx: Context, settings: Set
                    f"none crosses")
     else:
         verdict, cex, decided = "not-refuted", None, "trajectory (all sampled initial conditions)"
-        detail = "no sampled solution crosses"
+        detail = "no sampled run violates it"
     margin = None
     if worst is not None and verdict == "not-refuted" and not n_unresolved:
         margin = {"value": _f(-worst["violation_raw"]), "where": worst["initial"], "group": worst["group"]}
