@@ -189,11 +189,10 @@ def _eq19_bound(ctx, family):
                  "terms cancel exactly: V2_dot + z2^T K2 z2 = -(Nb^T Nb - z1^T z1) sum_i z1_i (K1 z1)_i/(Nb_i^2 - "
                  f"z1_i^2), the expression of eq13-bound, <= -z1^T K1 z1 for diagonal K1. Gains: {text}; K2 = "
                  f"diag({k2}) (the scenario's). The law's coupling is the package's coupling_expr, denominator "
-                 "barrier_gap = Nb_i^2 - z1_i^2 with Nb_i^2 folded into a double: evaluated exactly at the claim's "
-                 "doubles it cancels V1's coupling only up to the relative (fl(Nb_i^2) - Nb_i^2)/(Nb_i^2 - z1_i^2) "
-                 "(3.3e-18 for Nb_x = 0.2, 8.9e-18 for Nb_psi = pi/4, 0 for Nb_y = 1), which outgrows the margin "
-                 "within ~1e-11 (relative) of the x or psi barrier when k_i is small: a property of the implemented "
-                 "constants, not of (19).")
+                 "barrier_gap = (Nb_i - z1_i)(Nb_i + z1_i): no folded Nb_i^2, so it cancels V1's coupling exactly "
+                 "(a folded fl(Nb_i^2) would leave the relative (fl(Nb_i^2) - Nb_i^2)/(Nb_i^2 - z1_i^2), 3.3e-18 "
+                 "for Nb_x, which outgrows the margin within ~1e-11 of the barrier; the verifier also reads folded "
+                 "constants exactly, verify/constants.py).")
     else:
         variant = "printed"
         notes = ("expected: false (counterexample), exactly where eq13-bound-spd-K1 is (the z2 terms cancel, V2_dot +"
