@@ -195,7 +195,7 @@ def _strip_times(obj):
 
 def test_results_do_not_depend_on_the_number_of_workers(tmp_path):
     """Each claim is seeded by its id: one process or two give the same verdicts, numbers and certificates."""
-    settings = dict(samples_log2=8, starts=1, trajectory=False, prove_boxes=20_000)
+    settings = dict(samples_log2=8, starts=1, trajectory=False, prove_work=3_000_000)
     out = {}
     for w in (1, 2):
         payload, _ = V.run_verify(tmp_path / f"w{w}", patterns="eq11,eq13,lemma3.1-axis",

@@ -63,8 +63,8 @@ def _check_settings(args) -> None:
         bad("--ic-samples", args.ic_samples, ">= 1")
     if not (math.isfinite(args.prove_budget) and args.prove_budget > 0):
         bad("--prove-budget", args.prove_budget, "a finite number of seconds > 0")
-    if args.prove_boxes < 1:
-        bad("--prove-boxes", args.prove_boxes, ">= 1")
+    if args.prove_work < 1:
+        bad("--prove-work", args.prove_work, ">= 1")
     if args.workers < 1:
         bad("--workers", args.workers, ">= 1")
 
@@ -83,7 +83,7 @@ def _cmd_verify(args) -> int:
     settings = Settings(
         samples_log2=args.samples_log2, starts=args.starts, seed=args.seed, trajectory=not args.no_trajectory,
         horizon=args.horizon, ic_samples=args.ic_samples, prove=not args.no_proof, prove_budget=args.prove_budget,
-        prove_boxes=args.prove_boxes,
+        prove_work=args.prove_work,
     )
     log = None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
     payload, results = run_verify(args.out, args.config, args.claims, args.claims_file, settings, log,
@@ -133,12 +133,12 @@ def register_cli(subparsers) -> None:
     p.add_argument("--strict", nargs="?", const="refuted", choices=("refuted", "not-refuted"), default=None,
                    help="exit 1 when a claim is refuted (--strict or --strict refuted), or when any claim is not "
                         "proved (--strict not-refuted)")
-    p.add_argument("--prove-boxes", type=int, default=Settings.prove_boxes, metavar="N",
-                   help="boxes per claim for the ball-arithmetic proof (default %(default)s; the budget that decides, "
-                        "so that verdicts are reproducible)")
+    p.add_argument("--prove-work", type=int, default=Settings.prove_work, metavar="N",
+                   help="ball-arithmetic proof budget per claim, in instructions evaluated (default %(default)s; a "
+                        "count, not a time, so that verdicts are reproducible on any machine)")
     p.add_argument("--prove-budget", type=float, default=Settings.prove_budget, metavar="S",
                    help="wall-clock cap in seconds per claim on the ball-arithmetic proof (default %(default)s; when "
-                        "it, not --prove-boxes, ends a proof, the result is marked not reproducible)")
+                        "it, not --prove-work, ends a proof, the result is marked not reproducible)")
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
                    help="claims verified in parallel processes (default %(default)s; results do not depend on it)")
     p.add_argument("--no-proof", action="store_true", help="do not attempt certificates (verdicts: refuted / not-refuted)")

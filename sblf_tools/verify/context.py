@@ -40,13 +40,13 @@ class Settings:
     deep_samples: int = 64  # barrier-near points (ball arithmetic) per shell that reaches below 1e-12
     big_deep_samples: int = 16
     prove: bool = True  # attempt a certificate for every claim not refuted
-    prove_boxes: int = 50_000  # boxes per claim for the branch and bound (--prove-boxes): decides, reproducibly
+    prove_work: int = 10_000_000  # ball-arithmetic instructions per claim for the branch and bound (--prove-work)
     prove_budget: float = 60.0  # s per claim, a wall-clock cap on the branch and bound (--prove-budget)
 
     def proof_settings(self):
         from .proof import ProofSettings
 
-        return ProofSettings(seconds=self.prove_budget, max_boxes=self.prove_boxes)
+        return ProofSettings(seconds=self.prove_budget, max_work=self.prove_work)
 
     def asdict(self) -> dict:
         return dataclasses.asdict(self)

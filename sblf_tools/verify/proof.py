@@ -42,8 +42,10 @@ G0 = 1e-2  # open components: layers g = 1 - r^2 in [gap, G0], core |r| <= sqrt(
 
 @dataclass
 class ProofSettings:
-    max_boxes: int = 50_000  # per claim (--prove-boxes): the budget that decides, so results are reproducible
-    seconds: float = 60.0  # per claim, a wall-clock cap (--prove-budget); recorded when it, not the boxes, stops
+    max_work: int = 10_000_000  # per claim (--prove-work): instructions evaluated in balls; the budget that
+    # decides (a count, not a time, so that results are reproducible on any machine)
+    max_boxes: int = 400_000
+    seconds: float = 60.0  # per claim, a wall-clock cap (--prove-budget); recorded when it, not the work, stops
     max_instructions: int = 20_000  # larger claims are not attempted (reported as such)
     max_vars: int = 16
     mean_value_vars: int = 12  # mean-value form for claims with at most this many variables
@@ -117,6 +119,7 @@ class _Prover:
         self.settings = settings
         self.constants = constants
         self.bc = BallClaim(claim, constants)
+        self.work = 0  # instructions evaluated in balls so far
         self.segs = _segments(claim.domain)
         self.n = len(self.segs)
         self.m = self.bc.n_out
@@ -179,6 +182,7 @@ class _Prover:
         with precision(self._bits(box)):
             balls = [_ball(self.seg(j, si), lo, hi, point=j in self.frozen_all[k]) for j, (si, lo, hi) in enumerate(box)]
             r, tol, assume = run(self.tapes[k], [balls], self.bc.arith)
+            self.work += self.tapes[k].n_instructions
             if any(upper(a) < 0 for a in assume):
                 return "infeasible"
             if self.frozen[k] - self.frozen_all[k]:
@@ -187,6 +191,7 @@ class _Prover:
                     si, lo, hi = box[j]
                     pts[j] = _ball(self.seg(j, si), lo, hi, point=True)
                 r = run(self.tapes[k], [pts], self.bc.arith)[0]
+                self.work += self.tapes[k].n_instructions
             rk, tk = r[0], tol[0]
             if rk.is_finite() and upper(rk) <= lower(tk):
                 return "exact" if upper(rk) <= 0 else "certified"
@@ -203,6 +208,7 @@ class _Prover:
                     mids[j] = _ball(self.seg(j, si), lo, hi, point=True)
                 rm = run(self.tapes[k], [mids], self.bc.arith)[0][0]
                 J = run(self.jac[k], [balls], self.bc.arith)[0]
+                self.work += self.tapes[k].n_instructions + self.jac[k].n_instructions
                 enc = rm
                 for j in self.split_vars[k]:
                     enc = enc + J[j] * (balls[j] - mids[j])
@@ -227,7 +233,7 @@ class _Prover:
         a[j], b[j] = (si, lo, mid), (si, mid, hi)
         return tuple(a), tuple(b)
 
-    def component(self, k: int, deadline: float, max_boxes: int) -> dict:
+    def component(self, k: int, deadline: float, max_work: int, max_boxes: int) -> dict:
         boxes = [()]
         for j, segs in enumerate(self.segs):
             if j in self.split_vars[k]:
@@ -242,17 +248,18 @@ class _Prover:
             counter += 1
         done = {"exact": 0.0, "certified": 0.0, "infeasible": 0.0}
         n_boxes, refuting, smallest_gap = 0, None, None
-        check_at = max_boxes // 4
+        work0 = self.work
+        check_at = work0 + max_work // 4
         stopped_by = None
         while heap:
-            if n_boxes >= max_boxes:
-                stopped_by = "boxes"
+            if self.work - work0 >= max_work or n_boxes >= max_boxes:
+                stopped_by = "work budget"
                 break
             if time.perf_counter() > deadline:
                 stopped_by = "wall-clock cap"
                 break
-            if check_at is not None and n_boxes >= check_at:
-                # a quarter of the boxes spent without certifying a thousandth: the rest will not finish it
+            if check_at is not None and self.work >= check_at:
+                # a quarter of the work spent without certifying a thousandth: the rest will not finish it
                 if sum(done.values()) < 1e-3 * total:
                     stopped_by = "no progress"
                     break
@@ -275,7 +282,8 @@ class _Prover:
         total = total or 1.0
         return {"component": k, "certified": refuting is None and not heap, "stopped_by": stopped_by,
                 "fraction": sum(done.values()) / total, "exact_fraction": (done["exact"] + done["infeasible"]) / total,
-                "boxes": n_boxes, "open_boxes": len(heap), "refuting_box": refuting, "smallest_gap": smallest_gap,
+                "boxes": n_boxes, "work": self.work - work0, "open_boxes": len(heap), "refuting_box": refuting,
+                "smallest_gap": smallest_gap,
                 "variables": [self.names[j] for j in self.split_vars[k]],
                 "frozen": [self.names[j] for j in sorted(self.frozen[k])]}
 
@@ -317,12 +325,13 @@ def prove_inequality(claim, settings: ProofSettings | None = None, constants=Non
         return info
     comps = []
     refuting = None
-    used = 0
+    used, used_boxes = 0, 0
     for k in range(pv.m):
         left = pv.m - k
         deadline = time.perf_counter() + max(0.0, (settings.seconds - (time.perf_counter() - t0)) / left)
-        c = pv.component(k, deadline, (settings.max_boxes - used) // left)
-        used += c["boxes"]
+        c = pv.component(k, deadline, (settings.max_work - used) // left, (settings.max_boxes - used_boxes) // left)
+        used += c["work"]
+        used_boxes += c["boxes"]
         if c["refuting_box"] is not None:
             refuting = (c["refuting_box"], k)
         comps.append(c)
@@ -333,6 +342,7 @@ def prove_inequality(claim, settings: ProofSettings | None = None, constants=Non
     info.update(
         attempted=True,
         boxes=sum(c["boxes"] for c in comps),
+        work=sum(c["work"] for c in comps),
         open_boxes=sum(c["open_boxes"] for c in comps),
         seconds=round(time.perf_counter() - t0, 3),
         certified_fraction=max(0.0, 1.0 - miss),
@@ -354,7 +364,7 @@ def prove_inequality(claim, settings: ProofSettings | None = None, constants=Non
             f", open bounds down to gap coordinate {min(gap_vars):g}" if gap_vars else "")
     else:
         why = sorted({c.get("stopped_by") for c in comps if c.get("stopped_by")})
-        info["reason"] = (f"budget exhausted ({settings.max_boxes} boxes" + (f", {settings.seconds:g} s cap" if
+        info["reason"] = (f"budget exhausted ({settings.max_work:.3g} instruction evaluations" + (f", {settings.seconds:g} s cap" if
                           "wall-clock cap" in why else "") + f"; stopped by: {', '.join(why)}) with "
                           f"{info['open_boxes']} boxes undecided")
         if "wall-clock cap" in why:
