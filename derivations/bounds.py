@@ -81,6 +81,38 @@ def error_domain(Nb, name="z1, z2"):
     return Domain([z1, z2], shells=shells, pins=pins, name=name), z1.symbol, z2.symbol
 
 
+# eq34-impl at z2 = 0: V2_dot = -z1^T K1 z1 while -alpha V2 + beta -> -infinity as log(1/g_x)/2 grows, once
+# beta is small. beta >= min over W* of [d1 |f - W*^T S|^2 + sigma |W*|^2]/2 (ridge regression, W_hat = W*); a
+# random search over z1_y, z1_psi and t (40000 states, x axis at its barrier, d1 at its lower bound) minimised
+# the required log(1/g_x) = 2 (z1^T K1 z1 + beta_min)/alpha - log terms of the other axes: 321 at the state
+# below, so the claim is false for g_x < ~e^-321 ~ 1e-140, inside the stated domain g >= 1e-300.
+WITNESS_34 = {"z1_y": 0.31016680, "z1_psi": 0.03278639, "t": 45.37529554, "g_x": 1e-300}
+
+
+def eq34_witness(d, dom, sigma) -> Pin:
+    """The barrier-near point where eq34-impl is false in exact arithmetic (see WITNESS_34): z2 = 0, z1 on the x
+    barrier at gap 1e-300, W_hat = W* = the ridge minimiser of beta at that state, d1 at its lower bound."""
+    offsets, i = {}, 0
+    for v in dom.variables:
+        offsets[v.name] = (i, v.size)
+        i += v.size
+    x = np.zeros(dom.size)
+    Nb = np.asarray(d.Nb, dtype=float)
+    x[0], x[1], x[2] = Nb[0] * (1 - 1e-12), WITNESS_34["z1_y"], WITNESS_34["z1_psi"]
+    x[offsets["t"][0]] = WITNESS_34["t"]
+    d1 = float(dom["d1"].lo[0])
+    x[offsets["d1"][0]] = d1
+    F = ca.Function("eq34_witness", [dom.x], [dom.apply(nn_error(d, dom["W_star"].symbol)), dom.apply(d.S)])
+    f, S = (np.asarray(v, dtype=float).ravel() for v in F(x))
+    blocks = []
+    for j, n in enumerate(d.rbf.nodes):  # argmin_w d1 |f_j - w.S_j|^2 + sigma_j |w|^2
+        s = S[:n]
+        blocks.append(d1 * f[j] * s / (float(sigma[j]) + d1 * float(s @ s)))
+    w = np.concatenate(blocks)
+    return Pin("witness", {"z1": [0.0, WITNESS_34["z1_y"], WITNESS_34["z1_psi"]], "z2": 0.0, "t": WITNESS_34["t"],
+                           "W_hat": w, "W_star": w, "d1": d1}, gaps={"z1": {0: WITNESS_34["g_x"]}})
+
+
 def claims(ctx):
     sc = ctx.scenario
     Nb = ca.DM(sc.Nb)
@@ -254,6 +286,8 @@ def claims(ctx):
         dom34 = dom34.with_(extra_vars=[ws, d1v], extra_assume=extra_assume,
                             extra_pins=[Pin("W~=0", {"W_star": 0.0, "W_hat": 0.0})],
                             drop_pins=("z2=0",) if variant == "corrected" else ())
+        if variant == "corrected-impl":
+            dom34 = dom34.with_(extra_pins=[eq34_witness(d, dom34, sigma)])
         W_star, dd1 = ws.symbol, d1v.symbol
         V2 = augmented_v2(d, W_star, gamma)
         v_dot = d.vessel.v_dot(d.tau)

@@ -112,8 +112,12 @@ def _counterexample_text(ce: dict) -> str:
     g = (" (gap coordinates: " + ", ".join(f"{k} g = {v['g']:.3g}" for k, v in gaps.items()) + ")") if gaps else ""
     pc = ce.get("precision_check") or {}
     surv = f"; survives {pc.get('bits')}-bit ball arithmetic" if pc else ""
-    return (f"Counterexample ({ce.get('method')}): " + "; ".join(pts) + g
-            + f": violation {_short(ce.get('violation'))} > tolerance {_short(ce.get('tolerance'))}{surv}.")
+    if ce.get("method") == "sampling:barrier-near":
+        cmp_ = (f": violation {_short(ce.get('violation'))} > 0 in exact (ball) arithmetic, beyond double precision "
+                f"(the double-precision tolerance, {_short(ce.get('tolerance'))}, does not apply there)")
+    else:
+        cmp_ = f": violation {_short(ce.get('violation'))} > tolerance {_short(ce.get('tolerance'))}"
+    return f"Counterexample ({ce.get('method')}): " + "; ".join(pts) + g + cmp_ + f"{surv}."
 
 
 def verification_sections(ver: dict | None) -> tuple[str, str]:

@@ -85,7 +85,7 @@ def test_committed_report_is_complete_and_consistent(committed):
                 ("eq34-beta-constant", "printed"), ("eq20-pinv-lipschitz", "printed")):
         assert verdicts[key] == "refuted", key
     assert verdicts[("eq13-bound-diagonal-K1", "minimal")] != "refuted"
-    assert verdicts[("eq34-impl", "corrected")] != "proved"
+    assert verdicts[("eq34-impl", "corrected")] == "refuted"  # by the barrier-near witness, in exact arithmetic
     ver = json.loads((PAPER / "verification" / "verification.json").read_text())
     assert sum(ver["summary"].values()) == len(ver["claims"]) and set(ver["summary"]) == {"proved", "refuted", "not-refuted"}
     learning = json.loads((PAPER / "learning.json").read_text())

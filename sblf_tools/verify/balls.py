@@ -34,10 +34,11 @@ def precision(bits: int):
 
 
 def prec_for_gap(g_min: float, base: int = 128) -> int:
-    """Bits that keep ``base`` bits of a quantity of relative size ``g_min`` (e.g. 1 - z^2/Nb^2)."""
+    """Bits that keep ``base`` bits next to a barrier at gap ``g_min`` (1 - z^2/Nb^2): Lyapunov derivatives there
+    hold terms ~1/g^2 that cancel to O(1), so twice ``-log2(g)`` bits go to the cancellation."""
     if not g_min or g_min >= 1:
         return base
-    return int(base + max(0.0, -math.log2(g_min)) + 16)
+    return int(base + 2 * max(0.0, -math.log2(g_min)) + 16)
 
 
 def ball(x: float) -> arb:

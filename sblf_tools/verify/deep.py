@@ -37,6 +37,8 @@ def _deep_sampling(claim, groups: dict, settings, big: bool, constants=None):
     t0 = time.perf_counter()
     pts = deep_points(dom, groups, n, settings.seed + zlib.crc32(claim.id.encode()) % 1000 + 31)
     worst = None
+    exact_false = None  # a point where the claim is false in exact arithmetic, by less than its tolerance
+    n_exact_false = 0
     per_group = {}
     for gname, plist in pts.items():
         nv, wrel, gmin = 0, -math.inf, math.inf
@@ -48,14 +50,26 @@ def _deep_sampling(claim, groups: dict, settings, big: bool, constants=None):
             for k, (v, t) in enumerate(zip(ev["viol"], ev["tol"])):
                 fin = v.is_finite() and t.is_finite()
                 rel = float(v.mid()) / max(float(t.mid()), 1e-300) if fin else math.inf
-                violates = bool(fin and lower(v) > upper(t))
+                # beyond double precision the double-rounding tolerance does not apply: the ball itself is the
+                # error bound, and a violation ball entirely above 0 is a violation in exact arithmetic
+                violates = bool(fin and lower(v) > 0)
                 nv += violates
+                if violates and not lower(v) > upper(t):
+                    n_exact_false += 1
+                    if exact_false is None or lower(v) > exact_false["violation"][0]:
+                        exact_false = {"group": gname, "component": k, "violation": [lower(v), upper(v)],
+                                       "tolerance": [lower(t), upper(t)], "point": _unpack(dom, p.x),
+                                       "gap_coordinates": p.record(dom)}
                 wrel = max(wrel, rel)
                 if worst is None or (violates, rel) > (worst["violates"], worst["rel"]):
                     worst = {"violates": violates, "rel": rel, "point": p, "comp": k, "group": gname,
                              "viol": float(v.mid()) if fin else math.inf, "tol": float(t.mid()) if fin else math.nan}
         per_group[gname] = {"points": len(plist), "violations": int(nv), "worst_relative": _f(wrel),
                             "smallest_gap": _f(gmin)}
+    info["rule"] = ("a barrier-near point violates the claim when its violation ball lies above 0 (exact arithmetic: "
+                    "the double-precision tolerance does not apply beyond double precision)")
+    if exact_false is not None:
+        info["violations_below_double_tolerance"] = {"points": n_exact_false, "largest": exact_false}
     info.update(ran=True, variables=deep_vars, points=sum(len(v) for v in pts.values()), groups=per_group,
                 worst_relative=_f(worst["rel"]) if worst else None,
                 found_violation=bool(worst and worst["violates"]), seconds=round(time.perf_counter() - t0, 3))
@@ -67,6 +81,7 @@ def _deep_record(claim, w: dict) -> dict:
     return {"point": _unpack(claim.domain, p.x), "gap_coordinates": p.record(claim.domain), "component": w["comp"],
             "violation": _f(w["viol"]), "tolerance": _f(w["tol"]), "relative": _f(w["rel"]),
             "method": "sampling:barrier-near", "group": w["group"],
+            "threshold": "0: beyond double precision the violation is judged in exact (ball) arithmetic",
             "violation_set": "barrier-near: beyond double precision (the point is given in gap coordinates)"}
 
 

@@ -190,6 +190,9 @@ class Pin:
     values: Mapping[str, Any]
     base: tuple | None = None
     n: int | None = None  # per base group (default: Settings.pin_n)
+    # a point beyond double precision: {var name: {component: g}} puts those components at gap coordinate g
+    # (upper side); such a pin is one point, evaluated in ball arithmetic only (group "deep:pin:<name>")
+    gaps: Mapping[str, Mapping[int, float]] | None = None
 
 
 class Domain:

@@ -226,11 +226,19 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
     for mm in methods:
         if mm.get("method") == "trajectory" and "error" in mm:
             weaknesses.append(f"trajectory method failed to run ({mm['error']}): not evidence")
+    ef = deep_info.get("violations_below_double_tolerance")
+    if ef:
+        lg = ef["largest"]
+        notes.append(
+            f"beyond double precision the claim is false in exact arithmetic at {ef['points']} barrier-near point(s) "
+            f"by less than its double-precision tolerance: lhs - rhs in [{lg['violation'][0]:.6g}, "
+            f"{lg['violation'][1]:.6g}] (ball arithmetic) against {lg['tolerance'][0]:.3g} at {lg['group']}; that "
+            f"tolerance is sized for double rounding of the cancelling terms, which balls do not have")
     cands = [(name, point_of(w.x), w.comp) for name, w in fails]
     cands += [(m, point_of(x), k) for _, m, x, k in sorted(extra_cands, key=lambda c: -c[0])[:9]]
     if deep_worst is not None and deep_worst["violates"]:
         cands.append(("sampling:barrier-near", deep_worst["point"], deep_worst["comp"]))
-    survived, checks = refute(bc, cands) if cands else (None, [])
+    survived, checks = refute(bc, cands, exact_methods=("sampling:barrier-near",)) if cands else (None, [])
     violation_set, margin, proof = None, None, None
     artefacts = [c for c in checks if c["outcome"] == "artefact"]
     if artefacts:

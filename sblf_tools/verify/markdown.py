@@ -185,9 +185,10 @@ def write_markdown(path, payload: dict, total_seconds: float | None = None) -> N
                 f"{k}: g = {v['g']:.3g} (side {v['side']:+d})" for k, v in cex["gap_coordinates"].items()) + ".")
         pc = cex.get("precision_check")
         if pc:
+            thr = ("0 (exact arithmetic: beyond double precision the double-precision tolerance does not apply)"
+                   if str(pc.get("threshold", "")).startswith("0") else f"tolerance {_fmt(pc['tolerance'][1], 6)}")
             lines.append(f"- survives re-evaluation in {pc.get('bits')}-bit ball arithmetic: violation in "
-                         f"[{_fmt(pc['violation'][0], 6)}, {_fmt(pc['violation'][1], 6)}] > tolerance "
-                         f"{_fmt(pc['tolerance'][1], 6)}.")
+                         f"[{_fmt(pc['violation'][0], 6)}, {_fmt(pc['violation'][1], 6)}] > {thr}.")
             if cex.get("violation_set"):
                 lines.append(f"- violation set: {cex['violation_set']}.")
         for n in p.get("notes", []):

@@ -111,12 +111,14 @@ def _interval(b: arb) -> list:
     return [lo if math.isfinite(lo) else None, hi if math.isfinite(hi) else None]
 
 
-def recheck(bc: BallClaim, p: PrecisePoint, comp: int | None = None, bits=RECHECK_BITS) -> dict:
+def recheck(bc: BallClaim, p: PrecisePoint, comp: int | None = None, bits=RECHECK_BITS, exact: bool = False) -> dict:
     """Re-evaluate a counterexample in ball arithmetic at increasing precision.
 
     ``outcome``: ``survives`` (violation ball > tolerance ball: the claim is false at this exact point),
     ``artefact`` (violation ball <= tolerance ball: the double-precision violation was rounding),
     ``outside-assumptions`` (an assumption g(x) >= 0 is violated at the exact point) or ``undetermined``.
+    ``exact``: the threshold is 0 instead of the tolerance (a point beyond double precision, where the
+    double-rounding tolerance has no meaning): ``survives`` when the violation ball lies above 0.
     """
     last = None
     for b in bits:
@@ -129,14 +131,14 @@ def recheck(bc: BallClaim, p: PrecisePoint, comp: int | None = None, bits=RECHEC
             v, t = ev["viol"][k], ev["tol"][k]
             if not (v.is_finite() and t.is_finite()):
                 continue
-            if lower(v) > upper(t):
+            if lower(v) > (0.0 if exact else upper(t)):
                 best = {"outcome": "survives", "bits": b, "component": k, "violation": _interval(v),
-                        "tolerance": _interval(t)}
+                        "tolerance": _interval(t), "threshold": "0 (exact arithmetic)" if exact else "tolerance"}
                 break
         if best is not None:
             return best
         decided_below = all(ev["viol"][k].is_finite() and ev["tol"][k].is_finite()
-                            and upper(ev["viol"][k]) <= lower(ev["tol"][k]) for k in comps)
+                            and upper(ev["viol"][k]) <= (0.0 if exact else lower(ev["tol"][k])) for k in comps)
         k0 = comps[0] if comp is None else comp
         last = {"bits": b, "component": k0, "violation": _interval(ev["viol"][k0]), "tolerance": _interval(ev["tol"][k0])}
         if decided_below:

@@ -86,6 +86,8 @@ def sample_domain(domain: Domain, settings: Settings, log2: int | None = None, s
         offsets[var.name] = (i, var.size)
         i += var.size
     for p in domain.pins:
+        if p.gaps:
+            continue  # a barrier-near pin: ball arithmetic only (deep_points)
         base = p.base or tuple(groups)
         n = p.n or settings.pin_n
         cols = []
@@ -133,6 +135,22 @@ def deep_points(domain: Domain, groups: dict, n: int, seed: int) -> dict:
         i += var.size
     out: dict = {}
     rng = np.random.default_rng(seed)
+    for p in domain.pins:  # barrier-near pins: exact points beyond double precision (e.g. a witness)
+        if not p.gaps or "main" not in groups:
+            continue
+        x = groups["main"][:, 0].copy()
+        for name, value in p.values.items():
+            j, sz = offsets[name]
+            x[j : j + sz] = _as_col(value, sz, f"pin '{p.name}' value of '{name}'")
+        gaps = {}
+        for name, comps in p.gaps.items():
+            var = domain[name]
+            j0, _ = offsets[name]
+            c, h = (var.hi + var.lo) / 2, (var.hi - var.lo) / 2
+            for k, g in comps.items():
+                gaps[j0 + int(k)] = (1, float(g))
+                x[j0 + int(k)] = c[int(k)] + h[int(k)] * math.sqrt(1.0 - float(g))
+        out[f"deep:pin:{p.name}"] = [PrecisePoint(x, gaps)]
     for sh in domain.shells:
         X = groups.get(f"shell:{sh.name}")
         if X is None or X.shape[1] == 0:
@@ -160,7 +178,7 @@ def deep_points(domain: Domain, groups: dict, n: int, seed: int) -> dict:
             pts.append(PrecisePoint(x, gaps))
         out[f"deep:{sh.name}"] = pts
         for p in domain.pins:
-            if p.base is not None and sh.name not in p.base:
+            if p.gaps or (p.base is not None and sh.name not in p.base):
                 continue
             if any(k in deep_bands for k in p.values):
                 continue  # a pin on the deep variable itself would undo the gap coordinate

@@ -27,9 +27,10 @@ __all__ = ["VERDICTS", "refute", "prove"]
 VERDICTS = ("proved", "refuted", "not-refuted")
 
 
-def refute(bc: BallClaim | None, candidates: list) -> tuple[dict | None, list]:
+def refute(bc: BallClaim | None, candidates: list, exact_methods=()) -> tuple[dict | None, list]:
     """Re-evaluate candidate counterexamples ``(method, PrecisePoint, component)`` in ball arithmetic;
-    the first that survives refutes. Returns (the surviving check, all checks)."""
+    the first that survives refutes. Returns (the surviving check, all checks). Candidates of ``exact_methods``
+    (barrier-near points, beyond double precision) survive when the violation ball lies above 0."""
     checks = []
     if bc is None:
         return None, checks
@@ -40,7 +41,7 @@ def refute(bc: BallClaim | None, candidates: list) -> tuple[dict | None, list]:
             continue
         seen.append(key)
         try:
-            res = recheck(bc, p, comp)
+            res = recheck(bc, p, comp, exact=method in exact_methods)
         except Exception as exc:  # noqa: BLE001 - a re-evaluation that fails decides nothing
             res = {"outcome": "undetermined", "error": f"{type(exc).__name__}: {exc}"}
         res["method"] = method
