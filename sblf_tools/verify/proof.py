@@ -3,7 +3,9 @@
 The claim's residual ``r = lhs - rhs`` (``rhs - lhs`` for ``>=``) and tolerance ``tol = atol + rtol |scale|``
 are enclosed over boxes of the domain by walking the claim's own instruction list in arb balls
 (:mod:`balls`, :mod:`tape`). A box is *certified* for a component when ``sup r <= inf tol`` (the claim, as
-the verifier states it, holds at every point of the box), and *exactly* certified when ``sup r <= 0``. Boxes
+the verifier states it, holds at every point of the box), and *exactly* certified when ``sup r <= 0``; a box
+that reaches beyond double precision (gap coordinate below ``DOUBLE_GAP``) must be certified exactly, as a
+barrier-near counterexample is judged in exact arithmetic. Boxes
 that are not certified are split (the widest normalised coordinate) until every box is certified, a box
 refutes the claim (``inf r > sup tol`` with every assumption certainly satisfied: every point of it is a
 counterexample), or the budget ends; then the certified fraction of the domain is reported.
@@ -32,6 +34,7 @@ import numpy as np
 from flint import arb
 
 from .balls import gap_to_value, hull, lower, prec_for_gap, precision, upper
+from .domains import DOUBLE_GAP
 from .precise import BallClaim
 from .tape import UnsupportedOp, run, tape_of
 
@@ -173,6 +176,9 @@ class _Prover:
                 out.add(j)
         return out
 
+    def _beyond_double(self, box) -> bool:
+        return any(self.seg(j, si)[0].startswith("layer") and lo < DOUBLE_GAP for j, (si, lo, hi) in enumerate(box))
+
     def _bits(self, box) -> int:
         gaps = [lo for j, (si, lo, hi) in enumerate(box) if self.seg(j, si)[0].startswith("layer")]
         return prec_for_gap(min(gaps), self.settings.bits) if gaps else self.settings.bits
@@ -193,10 +199,14 @@ class _Prover:
                 r = run(self.tapes[k], [pts], self.bc.arith)[0]
                 self.work += self.tapes[k].n_instructions
             rk, tk = r[0], tol[0]
-            if rk.is_finite() and upper(rk) <= lower(tk):
+            # beyond double precision (a layer box reaching below DOUBLE_GAP) the claim is certified in exact
+            # arithmetic, sup r <= 0: the double-rounding tolerance has no meaning there (as for refutation)
+            thr = 0.0 if self._beyond_double(box) else lower(tk)
+            if rk.is_finite() and upper(rk) <= thr:
                 return "exact" if upper(rk) <= 0 else "certified"
             feasible = all(lower(a) >= 0 for a in assume)
-            if feasible and rk.is_finite() and tk.is_finite() and lower(rk) > upper(tk):
+            if feasible and rk.is_finite() and tk.is_finite() and lower(rk) > (0.0 if thr == 0.0 and
+                                                                               self._beyond_double(box) else upper(tk)):
                 return "refutes"
             if self.jac is not None:
                 mids = list(balls)
@@ -212,7 +222,7 @@ class _Prover:
                 enc = rm
                 for j in self.split_vars[k]:
                     enc = enc + J[j] * (balls[j] - mids[j])
-                if enc.is_finite() and upper(enc) <= lower(tk):
+                if enc.is_finite() and upper(enc) <= thr:
                     return "exact" if upper(enc) <= 0 else "certified"
             return None
 
