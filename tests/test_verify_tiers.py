@@ -204,3 +204,24 @@ def test_results_do_not_depend_on_the_number_of_workers(tmp_path):
     assert [c["verdict"] for c in out[1]] == [c["verdict"] for c in out[2]]
     for a, b in zip(out[1], out[2]):  # the proof's budget is boxes, not seconds: identical evidence too
         assert a == b, a["id"]
+
+
+def test_recheck_judges_points_beyond_double_precision_exactly(tmp_path, capsys):
+    """A barrier-near counterexample (gap coordinates) re-runs from the npz and survives in exact arithmetic."""
+    f = tmp_path / "deep.py"
+    f.write_text(
+        "import casadi as ca\n"
+        "from sblf_tools.verify import Claim, Domain, Var, Shell, near_bound\n"
+        "def claims(ctx):\n"
+        "    z = ca.SX.sym('z')\n"
+        f"    dom = Domain([Var.of(z, -{NB}, {NB}, name='z', gap=1e-300)], shells=[Shell('b', {{'z': near_bound((1e-300, 1e-2))}})])\n"
+        f"    u = (z / {NB}) ** 2\n"
+        "    return [Claim('deep35', 'V1 <= 35 u', -ca.log1p(-u), 35 * u, dom, kind='inequality', scale=35 * u)]\n")
+    out = tmp_path / "v"
+    assert main(["verify", "--claims-file", str(f), "--out", str(out), "--quiet", "--samples-log2", "8", "--starts", "1",
+                 "--no-proof"]) == 0
+    capsys.readouterr()
+    assert main(["verify", "--recheck", str(out), "--claims-file", str(f)]) == 0
+    table = capsys.readouterr().out
+    row = next(line for line in table.splitlines() if line.startswith("deep35"))
+    assert "survives" in row and "gap coords" in row

@@ -104,9 +104,11 @@ def _cmd_recheck(args) -> int:
     from .recheck import recheck_dir
 
     rows = recheck_dir(args.recheck, args.config, args.claims_file)
-    print(f"{'claim':<24s} {'variant':<10s} {'double':>12s} {'128+ bit':>30s}  outcome")
+    print("violation/threshold: double precision (threshold: the tolerance) and >= 128-bit balls (threshold: the "
+          "tolerance, or 0 for points beyond double precision)")
+    print(f"{'claim':<24s} {'variant':<10s} {'double':>20s} {'128+ bit':>30s}  outcome")
     for r in rows:
-        print(f"{r['id']:<24s} {r['variant']:<10s} {r['double']:>12s} {r['ball']:>30s}  {r['outcome']}")
+        print(f"{r['id']:<24s} {r['variant']:<10s} {r['double']:>20s} {r['ball']:>30s}  {r['outcome']}")
     return 0
 
 

@@ -53,8 +53,10 @@ def recheck_dir(dir_, config_file=None, claims_files=None) -> list[dict]:
         ev = c.evaluate(x[:, None], 1)
         r, viol, tol = c.residual(ev)
         dbl = f"{float(viol[comp, 0]):.3g}/{float(tol[comp, 0]):.3g}" if not gaps else "n/a (gap coords)"
-        res = recheck(BallClaim(c, ctx.exact_constants()), PrecisePoint(x, gaps), comp)
+        # a point in gap coordinates lies beyond double precision: judged in exact arithmetic (threshold 0)
+        res = recheck(BallClaim(c, ctx.exact_constants()), PrecisePoint(x, gaps), comp, exact=bool(gaps))
         v, t = res.get("violation", [None, None]), res.get("tolerance", [None, None])
-        ball = f"{v[0]:.4g}/{t[1]:.4g} @{res.get('bits')}b" if v and v[0] is not None and t[1] is not None else "-"
+        thr = "0" if gaps else (f"{t[1]:.4g}" if t and t[1] is not None else "?")
+        ball = f"{v[0]:.4g}/{thr} @{res.get('bits')}b" if v and v[0] is not None else "-"
         rows.append({"id": cid, "variant": variant, "double": dbl, "ball": ball, "outcome": res["outcome"]})
     return rows

@@ -75,7 +75,7 @@ def prove(claim, settings: ProofSettings, constants=None) -> dict:
     ex["seconds"] = round(time.perf_counter() - t0, 3)
     if ex.get("zero") is True:
         what = ("the residual lhs - rhs is identically zero" if claim.kind == "identity"
-                else "the margin rhs - lhs is identically zero (the inequality holds with equality)")
+                else "the margin rhs - lhs is identically zero (the inequality is an equality)")
         return {"proved": True, "certificate": "exact", "exact": ex, "statement": what}
     out = {"proved": False, "exact": ex}
     if claim.kind == "identity":
