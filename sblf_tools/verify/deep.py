@@ -85,7 +85,7 @@ def _deep_record(claim, w: dict) -> dict:
             "violation_set": "barrier-near: beyond double precision (the point is given in gap coordinates)"}
 
 
-def _full_vector(claim, cex: dict, deep_worst, w) -> dict:
+def _full_vector(deep_worst, w) -> dict:
     """The complete counterexample (every variable, gap coordinates) for counterexamples.npz."""
     if deep_worst is not None:
         p = deep_worst["point"]

@@ -266,7 +266,7 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
             cex["violation_set"] = violation_set
         cex["found_by"] = [n for n, _ in fails] + (["sampling:barrier-near"] if deep_worst and deep_worst["violates"] else [])
         cex["precision_check"] = survived
-        cex["vector"] = _full_vector(claim, cex, deep_worst if decided == "sampling:barrier-near" else None,
+        cex["vector"] = _full_vector(deep_worst if decided == "sampling:barrier-near" else None,
                                      None if decided == "sampling:barrier-near" else w)
     else:
         cex = None

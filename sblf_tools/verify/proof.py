@@ -201,12 +201,12 @@ class _Prover:
             rk, tk = r[0], tol[0]
             # beyond double precision (a layer box reaching below DOUBLE_GAP) the claim is certified in exact
             # arithmetic, sup r <= 0: the double-rounding tolerance has no meaning there (as for refutation)
-            thr = 0.0 if self._beyond_double(box) else lower(tk)
+            beyond = self._beyond_double(box)
+            thr = 0.0 if beyond else lower(tk)
             if rk.is_finite() and upper(rk) <= thr:
                 return "exact" if upper(rk) <= 0 else "certified"
             feasible = all(lower(a) >= 0 for a in assume)
-            if feasible and rk.is_finite() and tk.is_finite() and lower(rk) > (0.0 if thr == 0.0 and
-                                                                               self._beyond_double(box) else upper(tk)):
+            if feasible and rk.is_finite() and tk.is_finite() and lower(rk) > (0.0 if beyond else upper(tk)):
                 return "refutes"
             if self.jac is not None:
                 mids = list(balls)

@@ -52,7 +52,8 @@ def refute(bc: BallClaim | None, candidates: list, exact_methods=()) -> tuple[di
     return None, checks
 
 
-def _residual_function(claim, margin: bool) -> ca.Function:
+def _residual_function(claim) -> ca.Function:
+    """lhs - rhs of the claim as one SX Function of the domain variables (what the exact test replays)."""
     lhs, rhs = ca.vec(claim._lhs), ca.vec(claim._rhs)
     r = lhs - rhs
     return ca.Function("residual_" + claim.function().name(), [claim.domain.x], [ca.densify(r)])
@@ -64,11 +65,9 @@ def prove(claim, settings: ProofSettings, constants=None) -> dict:
     from .exact import certify_zero
 
     t0 = time.perf_counter()
-    f = _residual_function(claim, margin=claim.kind == "inequality")
+    f = _residual_function(claim)
     try:
-        ex = certify_zero(f, trials=2, seed=0, **({"constants": constants} if constants is not None else {}))
-    except TypeError:
-        ex = certify_zero(f, trials=2, seed=0)
+        ex = certify_zero(f, trials=2, seed=0, constants=constants)
     except Exception as exc:  # noqa: BLE001
         ex = {"zero": None, "reason": f"{type(exc).__name__}: {exc}"}
     ex = {k: v for k, v in ex.items() if k != "components" or v}
