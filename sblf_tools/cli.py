@@ -24,8 +24,7 @@ from .config import (
 __all__ = ["main", "build_parser", "add_design_args", "add_integrator_args", "reference_options_from_args"]
 
 
-class UsageError(Exception):
-    """Bad command-line input (exit code 2, no traceback)."""
+from .errors import UsageError  # noqa: E402  (re-exported: bad input, exit code 2)
 
 
 def _user_config(args) -> dict:

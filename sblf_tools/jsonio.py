@@ -55,6 +55,6 @@ def dumps_strict(payload: dict, indent: int | None = 2) -> str:
 def write_json_atomic(path: str | os.PathLike, payload: dict) -> None:
     """Write strict JSON to ``path`` through a temporary file in the same directory, then rename."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(dumps_strict(payload))
     os.replace(tmp, path)
