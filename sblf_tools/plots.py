@@ -98,19 +98,36 @@ def _three_axes(title: str, ylabel: str):
 
 
 def _stop_label(run: SavedRun) -> str:
+    """The legend entry of the dotted stop line: where the run stopped, why, and its verdict."""
     v = run.record.get("verdict", {})
     status = run.record.get("status")
+    t_end = float(run.arrays["t"][-1])
     if status == "barrier":
         art = v.get("fixed_step_artefact")
         what = {True: "artefact: the reference solution does not cross", False: "confirmed by the reference solution",
                 None: "not re-checked / undecided"}[art]
-        return f"fixed-step barrier stop ({what}); verdict {v.get('class', '?')}"
-    return f"run stopped: {status}; verdict {v.get('class', '?')}"
+        why = f"fixed-step barrier stop, {what}"
+    else:
+        why = str(status)
+    return f"run stopped (t = {t_end:.6g} s): {why}; verdict {v.get('class', '?')}"
 
 
 def _mark_stop(ax, run: SavedRun) -> None:
     if run.record.get("status") != "completed":
         ax.axvline(run.arrays["t"][-1], color="k", lw=0.8, ls=":", label=_stop_label(run))
+
+
+def _shared_legend(fig, axes, fontsize: float = 7):
+    """One legend below the panels holding every labelled artist of all panels, each label once (the barrier
+    and stop lines are drawn, and labelled, on every panel); below, so that it never hides a curve."""
+    seen: dict[str, object] = {}
+    for ax in axes:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            seen.setdefault(label, handle)
+    labels = list(seen)
+    ncol = len(labels) if sum(len(lab) for lab in labels) <= 90 else 1
+    return fig.legend(list(seen.values()), labels, loc="outside lower center", ncol=max(ncol, 1), fontsize=fontsize,
+                      frameon=False)
 
 
 def _plot_components(run: SavedRun, key: str, title: str, ylabel: str, units, reference: str | None = None,
@@ -125,7 +142,8 @@ def _plot_components(run: SavedRun, key: str, title: str, ylabel: str, units, re
             ax.plot(t, run.arrays[reference][:, i], color="k", lw=0.9, ls="--", label=reference)
         if barrier:
             for sign in (1, -1):
-                ax.axhline(sign * run.Nb[i], color="k", ls="--", lw=0.9, label=r"barrier $\pm N_{b1}$" if sign > 0 else None)
+                ax.axhline(sign * run.Nb[i], color="k", ls="--", lw=0.9,
+                           label=r"barrier $\pm N_{b1}$" if sign > 0 else None)
         if constraint:
             for sign in (1, -1):
                 ax.axhline(sign * run.Nc1[i], color="0.4", ls="-.", lw=0.9,
@@ -133,7 +151,7 @@ def _plot_components(run: SavedRun, key: str, title: str, ylabel: str, units, re
         ax.set_ylabel(f"{ylabel} {st['label']} [{units[i]}]")
         _mark_stop(ax, run)
     if reference is not None or barrier or constraint or run.record.get("status") != "completed":
-        axes[0].legend(loc="upper right", fontsize=7)
+        _shared_legend(fig, axes)
     return fig
 
 
@@ -169,7 +187,7 @@ def plot_lyapunov(run: SavedRun):
     ax.set_xlabel("t [s]")
     ax.set_ylabel("V [-]")
     ax.set_title(f"Lyapunov functions: {run.title}")
-    ax.legend(fontsize=8)
+    _shared_legend(fig, [ax])
     return fig
 
 
