@@ -182,7 +182,8 @@ def plot_lyapunov(run: SavedRun):
     for name, style in (("V1", "-"), ("V2", "--")):
         y = np.asarray(run.arrays[name], float)
         ok = np.isfinite(y) & (y > 0)
-        ax.semilogy(t[ok], y[ok], ls=style, color="k", lw=1.0, label=name if name == "V1" else r"V1 + $\frac{1}{2}z_2^T M z_2$")
+        ax.semilogy(t[ok], y[ok], ls=style, color="k", lw=1.0,
+                    label=name if name == "V1" else r"V1 + $\frac{1}{2}z_2^T M z_2$")
     _mark_stop(ax, run)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("V [-]")
@@ -241,8 +242,10 @@ def plot_dt_study(study: dict):
     fixed = study["fixed_step"]
     dts = np.array([r["dt"] for r in fixed])
     fig, axes = plt.subplots(1, 2, figsize=(8.0, 3.2), constrained_layout=True)
-    axes[0].loglog(dts, [max(r["closest_gap_psi_before_stop"], 1e-16) for r in fixed], "o-", label="RK4: closest gap before its stop")
-    axes[1].loglog(dts, [r["peak_abs_tau_before_stop"][2] for r in fixed], "o-", label="RK4: peak |tau_psi| before its stop")
+    axes[0].loglog(dts, [max(r["closest_gap_psi_before_stop"], 1e-16) for r in fixed], "o-",
+                   label="RK4: closest gap before its stop")
+    axes[1].loglog(dts, [r["peak_abs_tau_before_stop"][2] for r in fixed], "o-",
+                   label="RK4: peak |tau_psi| before its stop")
     for r in study["reference_to_graze"]:
         lab = f"reference {r['method']} rtol {r['rtol']:g}"
         axes[0].axhline(r["min_gap"][2], ls="--", lw=0.9, label=lab)

@@ -9,6 +9,9 @@ deterministic).
 
 from __future__ import annotations
 
+import sys
+import time
+
 import numpy as np
 
 from .reference_integrator import ReferenceOptions
@@ -87,26 +90,78 @@ def _reference_row(options: ReferenceOptions, t_final: float, backend: str) -> t
     return row, series
 
 
-def barrier_study(backend: str = "c") -> tuple[dict, dict]:
+def _fmt_num(x: float) -> str:
+    """1e-3, 2.5e-4, 0.875: the shortest readable form of a step or a time."""
+    if x != 0 and (abs(x) < 1e-2 or abs(x) >= 1e4):
+        mantissa, exponent = f"{x:.6e}".split("e")
+        return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
+    return f"{x:.6g}"
+
+
+def _say(quiet: bool, study: str, k: int, n: int, what: str, outcome: str, t0: float) -> None:
+    """One progress line per finished row, on stderr: ``  dt study [2/10]: RK4 dt = 1e-3 s: ... (3.1 s)``."""
+    if not quiet:
+        print(f"  {study} [{k}/{n}]: {what}: {outcome} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr,
+              flush=True)
+
+
+def _fixed_outcome(row: dict) -> str:
+    if row["status"] == "barrier":
+        return f"RK4 stopped at the {row['stop_axis']} barrier at t = {_fmt_num(row['stop_t'])} s"
+    return (f"{row['status']}, closest psi gap {row['closest_gap_psi_before_stop']:.3g} "
+            f"at t = {_fmt_num(row['closest_gap_psi_t'])} s")
+
+
+def _reference_outcome(row: dict) -> str:
+    if row["stop_t"] is not None:
+        return f"{row['class']} at t = {_fmt_num(row['stop_t'])} s ({row['stop_axis']})"
+    gap = row["min_gap"][2]
+    return f"{row['class']}, closest psi gap {gap:.3g}" if gap is not None else row["class"]
+
+
+def barrier_study(backend: str = "c", *, quiet: bool = True) -> tuple[dict, dict]:
     """The printed adaptive law from the paper's initial state: fixed-step RK4 at BARRIER_STUDY_DT against the
     reference solution (three method/tolerance settings) over GRAZE_HORIZON, and to the breakdown.
 
+    Parameters
+    ----------
+    backend : str
+        ``"c"`` or ``"casadi"``, for both the fixed-step runs and the reference right-hand side.
+    quiet : bool
+        False: one line per finished run on stderr (what was run, how it ended, its wall time).
+
     Returns (payload for barrier_study.json, series for the approach figure).
     """
+    n_rows = len(BARRIER_STUDY_DT) + len(REFERENCE_VARIANTS) + 2
+    k = 0
     fixed, series = [], {}
     for dt in BARRIER_STUDY_DT:
+        t0 = time.perf_counter()
         row, s = _fixed_row(dt, backend)
         fixed.append(row)
+        k += 1
+        _say(quiet, "dt study", k, n_rows, f"RK4 dt = {_fmt_num(dt)} s to t = {_fmt_num(GRAZE_HORIZON)} s",
+             _fixed_outcome(row), t0)
         if dt in (1e-3, 1.25e-4):
             series[f"RK4 dt = {dt:g} s"] = s
     reference = []
     for opt in REFERENCE_VARIANTS:
+        t0 = time.perf_counter()
         row, s = _reference_row(opt, GRAZE_HORIZON, backend)
         reference.append(row)
+        k += 1
+        _say(quiet, "dt study", k, n_rows,
+             f"reference {opt.method} rtol {_fmt_num(opt.rtol)} to t = {_fmt_num(GRAZE_HORIZON)} s",
+             _reference_outcome(row), t0)
     breakdown = []
     for opt in (REFERENCE_VARIANTS[0], REFERENCE_VARIANTS[2]):
+        t0 = time.perf_counter()
         row, s = _reference_row(opt, BREAKDOWN_HORIZON, backend)
         breakdown.append(row)
+        k += 1
+        _say(quiet, "dt study", k, n_rows,
+             f"reference {opt.method} rtol {_fmt_num(opt.rtol)} to t = {_fmt_num(BREAKDOWN_HORIZON)} s",
+             _reference_outcome(row), t0)
         if opt.method == "DOP853":
             series[f"reference {opt.method} rtol {opt.rtol:g}"] = s
     payload = {"law": "sblf-nn", "variant": "printed", "scenario": "paper", "fixed_step": fixed,
@@ -132,14 +187,20 @@ def actuator_limits(parameter_set: str = "skjetne2005") -> np.ndarray:
 
 
 def actuator_study(backend: str = "c", designs=(("sblf-nn", "printed", "paper"),
-                                                ("sblf-nn", "printed", "paper-high-gain"))) -> dict:
-    """Each design under |tau_i| <= s tau_c,i for s in ACTUATOR_SCALES, by the reference integrator."""
+                                                ("sblf-nn", "printed", "paper-high-gain")), *,
+                   quiet: bool = True) -> dict:
+    """Each design under |tau_i| <= s tau_c,i for s in ACTUATOR_SCALES, by the reference integrator.
+
+    ``quiet=False``: one line per finished run on stderr (design, limit, verdict, wall time).
+    """
     from .run import run_reference
 
     base = actuator_limits()
     rows = []
+    n_rows = len(designs) * len(ACTUATOR_SCALES)
     for law, variant, scenario in designs:
         for s in ACTUATOR_SCALES:
+            t0 = time.perf_counter()
             limit = [float(v) for v in s * base]
             prep = _prep({"actuator": {"tau_max": limit}, "sim": {"t_final": ACTUATOR_HORIZON}}, law, variant, scenario)
             result = run_reference(prep, backend)
@@ -148,6 +209,12 @@ def actuator_study(backend: str = "c", designs=(("sblf-nn", "printed", "paper"),
             rows.append({"law": law, "variant": variant, "scenario": scenario, "scale": s, "tau_max": limit,
                          "class": v["class"], "t": v["t"], "axis": v["axis"], "min_gap": v["min_gap"],
                          "closest_gap": min(gaps) if gaps else None, "peak_abs_tau_commanded": v["peak_abs_tau"]})
+            r = rows[-1]
+            outcome = (f"{r['class']} at t = {_fmt_num(r['t'])} s ({r['axis']})" if r["t"] is not None else
+                       r["class"] + (f", closest gap {r['closest_gap']:.3g}" if r["closest_gap"] is not None else ""))
+            _say(quiet, "actuator study", len(rows), n_rows,
+                 f"{law} {variant}, {scenario}, |tau_i| <= {s:g} tau_c,i to t = {_fmt_num(ACTUATOR_HORIZON)} s",
+                 outcome, t0)
     return {"tau_c": [float(v) for v in base], "tau_c_rule": "diag(M) x 9.81 (1 g of the model ship)",
             "horizon_s": ACTUATOR_HORIZON, "rows": rows}
 

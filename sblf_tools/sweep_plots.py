@@ -151,7 +151,8 @@ def heatmap_figures(params, rows: list[dict]) -> dict:
         cmap.set_bad("0.85")  # cells without a number: light grey, black text
         finite = grid[np.isfinite(grid)]
         norm = mcolors.Normalize(*(finite.min(), finite.max()) if finite.size else (0.0, 1.0))
-        fig, ax = plt.subplots(figsize=(max(3.6, 1.6 + 0.9 * len(xs)), max(2.8, 1.3 + 0.7 * len(ys))), constrained_layout=True)
+        size = (max(3.6, 1.6 + 0.9 * len(xs)), max(2.8, 1.3 + 0.7 * len(ys)))
+        fig, ax = plt.subplots(figsize=size, constrained_layout=True)
         im = ax.imshow(np.ma.masked_invalid(grid), origin="lower", aspect="auto", cmap=cmap, norm=norm)
         ax.set_xticks(range(len(xs)), [str(x) for x in xs])
         ax.set_xlabel(keys[0])
@@ -175,8 +176,8 @@ def heatmap_figures(params, rows: list[dict]) -> dict:
         cbar = fig.colorbar(im, ax=ax)
         cbar.set_label(label, fontsize=8)
         cbar.ax.ticklabel_format(useOffset=False)  # ratios next to 1 read as themselves, not as "+1" offsets
-        note = ("\nhatched: verdict not kept" + (" or ratio >= 1" if qname == "max_ratio" else "")) if any_marked else ""
-        ax.set_title(f"{_TITLES[qname]}{note}", fontsize=8)
+        note = "\nhatched: verdict not kept" + (" or ratio >= 1" if qname == "max_ratio" else "")
+        ax.set_title(_TITLES[qname] + (note if any_marked else ""), fontsize=8)
         figures[qname] = fig
     return figures
 
