@@ -55,7 +55,8 @@ from .context import (
 from .domains import Band, ClaimError, ClaimsFileError, Domain, Pin, Shell, Var, magnitude_band, near_bound, near_zero
 from .engine import preflight, verify_claim, verify_claims
 from .loading import default_claim_files, default_claims_dir, load_claims_file, select_claims
-from .markdown import write_json, write_markdown
+from .markdown import write_markdown
+from .output import write_json
 from .results import ClaimResult
 
 __all__ = [

@@ -245,10 +245,11 @@ class Claim:
 
 
 def _tolerance(value, name: str, label: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ClaimError(f"{label}: {name} = {value!r} is not a number; valid: a finite number >= 0") from None
+    # a bool or a string is a mistake, even where float() would accept it (True -> 1.0, "1e-8" -> 1e-8)
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ClaimError(f"{label}: {name} = {value!r} is not a number ({type(value).__name__}); valid: a finite "
+                         f"number >= 0")
+    v = float(value)
     if not (np.isfinite(v) and v >= 0.0):
         raise ClaimError(f"{label}: {name} = {value!r} is out of range; valid: a finite number >= 0")
     return v

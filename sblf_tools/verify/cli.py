@@ -9,64 +9,118 @@ import time
 from pathlib import Path
 from typing import Callable, Sequence
 
-from ..config import ConfigError, load_toml
+from ..config import load_toml
+from ..errors import UsageError
+from ..outdir import claim
+from ..provenance import TIMINGS_FILE, write_timings
 from .claims import Claim
 from .context import Context, Settings
 from .engine import preflight, verify_claims
 from .loading import default_claim_files, display_path, load_claims_file, select_claims
-from .markdown import write_json, write_markdown
+from .markdown import claims_title, plural, write_markdown
+from .output import claim_timings, write_json
 from .tiers import VERDICTS
 
 __all__ = ["run_verify", "register_cli", "summary_counts"]
 
+MAX_WORKERS = 256
+
 
 def run_verify(out_dir, config_file: str | None = None, patterns: str | None = None, claims_files: Sequence | None = None,
                settings: Settings | None = None, log: Callable[[str], None] | None = None, user_config: dict | None = None,
-               workers: int = 1):
-    """Load, select, verify and write: what ``sblf verify`` does. Returns (payload, results)."""
+               workers: int = 1, force: bool = False):
+    """Load, select, verify and write: what ``sblf verify`` does. Returns (payload, results).
+
+    ``out_dir`` is claimed first (:func:`sblf_tools.outdir.claim`, refused with a UsageError before any work);
+    a directory this call created is removed again when loading or checking the claims fails.
+    """
     t_start = time.perf_counter()
-    user = load_toml(config_file) if config_file else (user_config or {})
-    ctx = Context(user, settings)
-    files = [Path(f) for f in claims_files] if claims_files else default_claim_files()
-    claims = []
-    for f in files:
-        claims += load_claims_file(f, ctx)
-    selected = select_claims(claims, patterns)
-    # refuse bad claims before the long work: compile each and check its domain
-    for c in selected:
-        if isinstance(c, Claim):
-            preflight(c, ctx.settings)
-    os.makedirs(out_dir, exist_ok=True)
+    created = _first_missing(Path(out_dir))
+    out = claim(out_dir, "verify", force=force)
+    try:
+        user = load_toml(config_file) if config_file else (user_config or {})
+        ctx = Context(user, settings)
+        files = [Path(f) for f in claims_files] if claims_files else default_claim_files()
+        claims = []
+        for f in files:
+            claims += load_claims_file(f, ctx)
+        selected = select_claims(claims, patterns)
+        # refuse bad claims before the long work: compile each and check its domain
+        for c in selected:
+            if isinstance(c, Claim):
+                preflight(c, ctx.settings)
+    except BaseException:
+        _remove_if_empty(out.path, created)
+        raise
+    shown = [display_path(f) for f in files]
+    n_workers = min(workers, len(selected)) if workers > 1 and len(selected) > 1 else 1
     if log:
-        log(f"sblf verify: {len(selected)} claims from {', '.join(str(f) for f in files)}")
+        log(f"sblf verify: {plural(len(selected), 'claim')} from {', '.join(shown)} ({plural(n_workers, 'worker')})")
     results = verify_claims(selected, ctx, log, workers=workers)
+    display = {str(Path(f).resolve()): d for f, d in zip(files, shown)}
+    payload = write_json(out.file("verification.json"), results, ctx,
+                         {"claims_files": shown, "patterns": patterns}, display=display)
+    out.record("counterexamples.npz")
+    title = None if not claims_files else claims_title(shown)
+    write_markdown(out.file("verification.md"), payload, title=title)
     total = time.perf_counter() - t_start
-    payload = write_json(Path(out_dir) / "verification.json", results, ctx,
-                         {"claims_files": [display_path(f) for f in files], "patterns": patterns,
-                          "total_seconds": round(total, 2)})
-    write_markdown(Path(out_dir) / "verification.md", payload, total)
+    write_timings(out.path, "verify", {"total_seconds": round(total, 2), "workers": n_workers,
+                                       "claims": claim_timings([r.asdict() for r in results])})
+    out.record(TIMINGS_FILE)
+    out.finish()
     return payload, results
 
 
+def _first_missing(path: Path) -> Path | None:
+    """The outermost ancestor of ``path`` (or itself) that does not exist yet: what claiming it creates."""
+    missing = None
+    for p in [path, *path.parents]:
+        if p.exists():
+            break
+        missing = p
+    return missing
+
+
+def _remove_if_empty(path: Path, created: Path | None) -> None:
+    """Remove the directories claiming ``path`` created (only while they are empty)."""
+    if created is None:
+        return
+    for p in [path, *path.parents]:
+        try:
+            p.rmdir()
+        except OSError:
+            return
+        if p == created.absolute() or p == created:
+            return
+
+
 def _check_settings(args) -> None:
-    """Refuse bad numbers before any work (exit 2 with the value and the valid range)."""
+    """Refuse bad arguments before any work (exit 2 with the value and what is valid)."""
     def bad(flag, value, valid):
-        raise ConfigError(f"{flag} = {value!r} is out of range; valid: {valid}")
+        raise UsageError(f"{flag} = {value!r} is out of range; valid: {valid}")
 
     if not 4 <= args.samples_log2 <= 20:
-        bad("--samples-log2", args.samples_log2, "4 ... 20")
+        bad("--samples-log2", args.samples_log2, "an integer 4 ... 20")
     if args.starts < 0:
-        bad("--starts", args.starts, ">= 0")
+        bad("--starts", args.starts, "an integer >= 0")
+    if not 0 <= args.seed < 2**63:
+        bad("--seed", args.seed, "an integer 0 ... 2**63 - 1")
     if not (math.isfinite(args.horizon) and args.horizon > 0):
         bad("--horizon", args.horizon, "a finite number of seconds > 0")
     if args.ic_samples < 1:
-        bad("--ic-samples", args.ic_samples, ">= 1")
+        bad("--ic-samples", args.ic_samples, "an integer >= 1")
     if not (math.isfinite(args.prove_budget) and args.prove_budget > 0):
         bad("--prove-budget", args.prove_budget, "a finite number of seconds > 0")
     if args.prove_work < 1:
-        bad("--prove-work", args.prove_work, ">= 1")
-    if args.workers < 1:
-        bad("--workers", args.workers, ">= 1")
+        bad("--prove-work", args.prove_work, "an integer >= 1")
+    if not 1 <= args.workers <= MAX_WORKERS:
+        bad("--workers", args.workers, f"an integer 1 ... {MAX_WORKERS}")
+    if args.claims is not None and not [p for p in args.claims.split(",") if p.strip()]:
+        raise UsageError(f"--claims {args.claims!r} holds no pattern; valid: comma-separated id patterns, e.g. "
+                         f"'eq13,eq2*' or 'eq19:corrected'")
+    for f in args.claims_file or []:
+        if not f.strip():
+            raise UsageError("--claims-file '' names no file; valid: a claims module FILE.py")
 
 
 def summary_counts(results) -> dict:
@@ -78,7 +132,7 @@ def _cmd_verify(args) -> int:
     if args.recheck:
         return _cmd_recheck(args)
     if not args.out:
-        raise ConfigError("--out DIR is required (or --recheck DIR)")
+        raise UsageError("--out DIR is required (or --recheck DIR); valid: a new or sblf-written directory")
     _check_settings(args)
     settings = Settings(
         samples_log2=args.samples_log2, starts=args.starts, seed=args.seed, trajectory=not args.no_trajectory,
@@ -86,13 +140,17 @@ def _cmd_verify(args) -> int:
         prove_work=args.prove_work,
     )
     log = None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
+    t0 = time.perf_counter()
     payload, results = run_verify(args.out, args.config, args.claims, args.claims_file, settings, log,
-                                  workers=args.workers)
+                                  workers=args.workers, force=args.force)
     counts = summary_counts(results)
     if not args.quiet:
-        print(f"{len(results)} claims: " + ", ".join(f"{n} {v}" for v, n in counts.items())
+        capped = [c["id"] + ":" + c["variant"] for c in payload["claims"] if c.get("reproducible") is False]
+        print(f"{plural(len(results), 'claim')}: " + ", ".join(f"{n} {v}" for v, n in counts.items())
               + f"; wrote {args.out}/verification.json and {args.out}/verification.md "
-              f"({payload['config']['total_seconds']:.1f} s)", file=sys.stderr)
+              f"({time.perf_counter() - t0:.1f} s; wall times in {args.out}/{TIMINGS_FILE})"
+              + (f"; not reproducible (a wall-clock cap ended the work): {', '.join(capped)}" if capped else ""),
+              file=sys.stderr)
     if args.strict == "refuted":
         return 1 if counts["refuted"] else 0
     if args.strict == "not-refuted":
@@ -121,7 +179,10 @@ def register_cli(subparsers) -> None:
     p.add_argument("--claims", metavar="PATTERN", help="comma-separated id patterns, e.g. 'eq13,eq2*' or 'eq19:corrected'")
     p.add_argument("--claims-file", metavar="FILE.py", action="append",
                    help="claims module (defines claims(ctx) or CLAIMS); repeatable; replaces the default set")
-    p.add_argument("--out", metavar="DIR", help="output directory (required unless --recheck)")
+    p.add_argument("--out", metavar="DIR", help="output directory (required unless --recheck); refused when it holds "
+                                                "files sblf did not write, unless --force")
+    p.add_argument("--force", action="store_true",
+                   help="write into an --out that holds other files (same-named files are replaced, no other touched)")
     p.add_argument("--samples-log2", type=int, default=Settings.samples_log2, metavar="M",
                    help="main Sobol set of 2**M points per claim (default %(default)s)")
     p.add_argument("--starts", type=int, default=Settings.starts, help="optimizer starts per claim (default %(default)s)")

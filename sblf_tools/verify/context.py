@@ -41,7 +41,7 @@ class Settings:
     big_deep_samples: int = 16
     prove: bool = True  # attempt a certificate for every claim not refuted
     prove_work: int = 10_000_000  # ball-arithmetic instructions per claim for the branch and bound (--prove-work)
-    prove_budget: float = 60.0  # s per claim, a wall-clock cap on the branch and bound (--prove-budget)
+    prove_budget: float = 300.0  # s per claim, a wall-clock safety cap on the branch and bound (--prove-budget)
 
     def proof_settings(self):
         from .proof import ProofSettings

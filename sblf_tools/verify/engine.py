@@ -359,16 +359,27 @@ def verify_claims(claims: Sequence, ctx: Context, log=None, workers: int = 1) ->
                                             -(claims[k].horizon if isinstance(claims[k], TrajectoryClaim) else 0),
                                             -(claims[k].function().n_instructions() if isinstance(claims[k], Claim) else 0)))
     results: dict = {}
-    with mp.get_context("fork").Pool(min(workers, n)) as pool:
+    with mp.get_context("fork").Pool(min(workers, n), initializer=_worker_signals) as pool:
         for k, payload in pool.imap_unordered(_verify_index, order, chunksize=1):
             results[k] = DetachedResult(*payload)
             if log:
                 log(f"[{len(results)}/{n}]" + results[k].line)
+        pool.close()  # a clean exit: the workers end on their own, not by the terminate() of the with block
+        pool.join()
     _POOL_STATE = None
     return [results[k] for k in range(n)]
 
 
 _POOL_STATE = None
+
+
+def _worker_signals() -> None:
+    """Workers leave Ctrl-C to the parent (which ends the pool) and die quietly on SIGTERM, whatever handlers
+    they inherited from the command line."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _verify_index(k: int):

@@ -1,10 +1,18 @@
-"""Claims files: loading, default set (derivations/), selection by id pattern."""
+"""Claims files: loading, default set (derivations/), selection by id pattern, display paths.
+
+A claims file that cannot be used ends the command with one line (exit 2) naming the file, what it did or
+returned and what is valid, before any verification work: missing, a directory, not UTF-8, a syntax error, an
+exception or ``sys.exit`` at import or inside ``claims(ctx)``, no ``claims``/``CLAIMS``, a result that is not a
+list of claims, an item that is not a claim, an id defined twice.
+"""
 
 from __future__ import annotations
 
 import fnmatch
 import importlib.util
+import os
 import traceback
+import types
 import zlib
 from pathlib import Path
 from typing import Sequence
@@ -13,7 +21,11 @@ from .claims import Claim, TrajectoryClaim, _safe
 from .context import Context
 from .domains import ClaimError, ClaimsFileError
 
-__all__ = ["load_claims_file", "default_claims_dir", "default_claim_files", "select_claims"]
+__all__ = ["load_claims_file", "default_claims_dir", "default_claim_files", "select_claims", "display_path",
+           "one_line"]
+
+VALID_FILE = "a UTF-8 Python file defining claims(ctx) -> list of verify.Claim / verify.TrajectoryClaim, or CLAIMS = [...]"
+VALID_ITEMS = "a list (or tuple) of verify.Claim / verify.TrajectoryClaim objects"
 
 
 def default_claims_dir() -> Path:
@@ -33,48 +45,105 @@ def default_claim_files() -> list[Path]:
     return files
 
 
-def load_claims_file(path, ctx: Context) -> list:
-    """Import ``path`` as a module and collect its claims (``claims(ctx)`` or ``CLAIMS``)."""
-    path = Path(path)
+def one_line(text, limit: int = 300) -> str:
+    """``text`` on one line (whitespace runs collapsed), cut at ``limit`` characters."""
+    s = " ".join(str(text).split())
+    return s if len(s) <= limit else s[: limit - 3] + "..."
+
+
+def _describe(value) -> str:
+    """What a claims file returned, for an error message: its type and a short repr."""
+    return f"{type(value).__name__} {one_line(repr(value), 60)}"
+
+
+def _read_source(path: Path, shown: str) -> str:
+    if not path.exists():
+        raise ClaimsFileError(f"claims file {shown} not found; valid: {VALID_FILE}")
+    if path.is_dir():
+        raise ClaimsFileError(f"claims file {shown} is a directory; valid: {VALID_FILE}")
     if not path.is_file():
-        raise ClaimsFileError(f"claims file not found: {path}")
+        raise ClaimsFileError(f"claims file {shown} is not a regular file; valid: {VALID_FILE}")
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ClaimsFileError(f"claims file {shown} cannot be read ({exc.strerror or exc}); valid: {VALID_FILE}") from None
+    try:
+        source = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ClaimsFileError(f"claims file {shown} is not UTF-8 text (byte {exc.start}); valid: {VALID_FILE}") from None
+    try:
+        compile(source, str(path), "exec")
+    except SyntaxError as exc:
+        raise ClaimsFileError(f"claims file {shown}: syntax error at line {exc.lineno}: {one_line(exc.msg)}; "
+                              f"valid: {VALID_FILE}") from None
+    except ValueError as exc:  # e.g. null bytes
+        raise ClaimsFileError(f"claims file {shown} cannot be compiled ({one_line(exc)}); valid: {VALID_FILE}") from None
+    return source
+
+
+def _failure(shown: str, path: Path, what: str, exc: BaseException) -> ClaimsFileError:
+    if isinstance(exc, SystemExit):
+        return ClaimsFileError(f"claims file {shown}: {what} called sys.exit({exc.code!r}){_where(exc, path)}; valid: "
+                               f"{VALID_FILE}, without exiting")
+    if isinstance(exc, ClaimError):
+        return ClaimsFileError(f"claims file {shown}: {one_line(exc)}")
+    return ClaimsFileError(f"claims file {shown}: {what} failed: {type(exc).__name__}: {one_line(exc)}"
+                           f"{_where(exc, path)}")
+
+
+def load_claims_file(path, ctx: Context) -> list:
+    """Import ``path`` as a module and collect its claims (``claims(ctx)`` or ``CLAIMS``).
+
+    Every way a file can fail raises :class:`ClaimsFileError` with one line naming the file (as given).
+    """
+    shown = str(path)
+    path = Path(path)
+    _read_source(path, shown)
     name = f"sblf_claims_{_safe(path.stem)}_{zlib.crc32(str(path.resolve()).encode())}"
     spec = importlib.util.spec_from_file_location(name, str(path))
     if spec is None or spec.loader is None:
-        raise ClaimsFileError(f"claims file {path}: cannot be imported as a Python module")
+        raise ClaimsFileError(f"claims file {shown} cannot be imported as a Python module; valid: {VALID_FILE}")
     module = importlib.util.module_from_spec(spec)
     try:
-        source = path.read_text()
-        compile(source, str(path), "exec")
-    except SyntaxError as exc:
-        raise ClaimsFileError(f"claims file {path}: syntax error at line {exc.lineno}: {exc.msg}") from None
-    try:
         spec.loader.exec_module(module)
-    except ClaimError as exc:
-        raise ClaimsFileError(f"claims file {path}: {exc}") from None
-    except Exception as exc:  # noqa: BLE001
-        raise ClaimsFileError(f"claims file {path}: import failed: {type(exc).__name__}: {exc}{_where(exc, path)}") from None
-    if hasattr(module, "claims") and callable(module.claims):
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - any failure of the user's file is reported, not raised
+        raise _failure(shown, path, "import", exc) from None
+    fn = getattr(module, "claims", None)
+    if fn is not None:
+        if not callable(fn):
+            raise ClaimsFileError(f"claims file {shown}: claims is a {type(fn).__name__}, not a function; valid: "
+                                  f"def claims(ctx): return [...] (or a module-level CLAIMS list)")
         try:
-            items = module.claims(ctx)
-        except ClaimError as exc:
-            raise ClaimsFileError(f"claims file {path}: {exc}") from None
-        except Exception as exc:  # noqa: BLE001
-            raise ClaimsFileError(
-                f"claims file {path}: claims(ctx) failed: {type(exc).__name__}: {exc}{_where(exc, path)}"
-            ) from None
+            items = fn(ctx)
+        except (Exception, SystemExit) as exc:  # noqa: BLE001
+            raise _failure(shown, path, "claims(ctx)", exc) from None
+        what = "claims(ctx) returned"
     elif hasattr(module, "CLAIMS"):
-        items = module.CLAIMS
+        items, what = module.CLAIMS, "CLAIMS is"
     else:
-        raise ClaimsFileError(f"claims file {path}: defines neither claims(ctx) nor CLAIMS")
-    out = []
-    for i, c in enumerate(list(items or [])):
+        raise ClaimsFileError(f"claims file {shown} defines neither claims(ctx) nor CLAIMS; valid: {VALID_FILE}")
+    if isinstance(items, types.GeneratorType):
+        try:
+            items = list(items)
+        except (Exception, SystemExit) as exc:  # noqa: BLE001
+            raise _failure(shown, path, "claims(ctx)", exc) from None
+    if not isinstance(items, (list, tuple)):
+        raise ClaimsFileError(f"claims file {shown}: {what} a {_describe(items)}; valid: {VALID_ITEMS}")
+    out, seen = [], {}
+    for i, c in enumerate(items):
         if not isinstance(c, (Claim, TrajectoryClaim)):
-            raise ClaimsFileError(f"claims file {path}: item {i} is a {type(c).__name__}, not a verify.Claim")
+            raise ClaimsFileError(f"claims file {shown}: item {i} of {what.split()[0]} is a {_describe(c)}, not a claim; "
+                                  f"valid: {VALID_ITEMS}")
+        key = (c.id, c.variant)
+        if key in seen:
+            raise ClaimsFileError(f"claims file {shown}: claim '{c.id}' ({c.variant}) is defined twice (items {seen[key]} "
+                                  f"and {i}); valid: one claim per id and variant")
+        seen[key] = i
         c.source = c.source or display_path(path)
         out.append(c)
     if not out:
-        raise ClaimsFileError(f"claims file {path}: no claims")
+        raise ClaimsFileError(f"claims file {shown}: {what} an empty {type(items).__name__}; valid: {VALID_ITEMS}, "
+                              f"at least one")
     return out
 
 
@@ -90,23 +159,45 @@ def select_claims(claims: Sequence, patterns: str | None) -> list:
     for c in claims:
         key = (c.id, c.variant)
         if key in seen:
-            raise ClaimError(f"claim '{c.id}' ({c.variant}) is defined twice ({seen[key]} and {c.source})")
+            raise ClaimError(f"claim '{c.id}' ({c.variant}) is defined twice ({seen[key]} and {c.source}); valid: "
+                             f"one claim per id and variant over all claims files")
         seen[key] = c.source
-    if not patterns:
+    if patterns is None:
         return list(claims)
     pats = [p.strip() for p in patterns.split(",") if p.strip()]
+    if not pats:
+        raise ClaimError(f"--claims {patterns!r} holds no pattern; valid: comma-separated id patterns, e.g. "
+                         f"'eq13,eq2*' or 'eq19:corrected'")
     out = [c for c in claims if any(fnmatch.fnmatchcase(c.id, p) or fnmatch.fnmatchcase(f"{c.id}:{c.variant}", p) for p in pats)]
     if not out:
         ids = ", ".join(sorted({c.id for c in claims}))
-        raise ClaimError(f"--claims {patterns!r} matches no claim; ids: {ids}")
+        raise ClaimError(f"--claims {patterns!r} matches no claim; ids: {one_line(ids, 400)}")
     return out
 
 
+def _project_root() -> Path:
+    return Path(__file__).resolve().parents[2]  # sblf_tools/verify/loading.py -> project root
+
+
 def display_path(path) -> str:
-    """``path`` relative to the project root when it lies inside it (committed outputs hold no absolute
-    paths), else as given."""
-    root = Path(__file__).resolve().parents[2]  # sblf_tools/verify/loading.py -> project root
+    """How outputs name a claims file: never an absolute path.
+
+    A file of the default set (``derivations/``) is named relative to the project root (the same whatever the
+    working directory, so that the committed report regenerates byte for byte); any other file relative to the
+    working directory when it lies below it, else by its file name.
+    """
+    p = Path(path).resolve()
     try:
-        return Path(path).resolve().relative_to(root).as_posix()
+        return p.relative_to(default_claims_dir().parent).as_posix() if p.parent == default_claims_dir() else \
+            p.relative_to(Path(os.getcwd()).resolve()).as_posix()
     except ValueError:
-        return str(path)
+        return p.name
+
+
+def find_claims_file(recorded: str) -> Path:
+    """The file a display path names: below the working directory, else below the project root (recheck)."""
+    for base in (Path(os.getcwd()), _project_root()):
+        candidate = base / recorded
+        if candidate.is_file():
+            return candidate
+    return Path(recorded)

@@ -1,100 +1,62 @@
-"""verification.json and verification.md."""
+"""verification.md: the verdicts table, the errata and every claim in detail, from the JSON payload.
+
+Robust to any value being None or NaN (the JSON writes non-finite numbers as null): a missing number is
+printed ``n/a``, never a crash after the verdicts are known.
+"""
 
 from __future__ import annotations
 
-import json
+import math
 import os
 from pathlib import Path
-from typing import Sequence
 
-import numpy as np
+from .output import write_json
 
-from .context import Context
-from .results import ClaimResult, _f
+__all__ = ["write_json", "write_markdown", "claims_title", "plural", "DEFAULT_TITLE"]
 
-__all__ = ["write_json", "write_markdown"]
+DEFAULT_TITLE = "Verification of the derivation (Zhao, He, Ge 2014)"
 
 
-def _json_safe(obj):
-    if isinstance(obj, dict):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _json_safe(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        return _f(obj)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.bool_,)):
-        return bool(obj)
-    return obj
+def plural(n, word: str, many: str | None = None) -> str:
+    """``"1 claim"``, ``"2 claims"`` (``many`` for irregular plurals)."""
+    try:
+        one = int(n) == 1
+    except (TypeError, ValueError):
+        one = False
+    return f"{n} {word if one else (many or word + 's')}"
 
 
-def write_counterexamples(path, results: Sequence[ClaimResult]) -> int:
-    """Full counterexample vectors by claim, for ``sblf verify --recheck`` (npz; atomic)."""
-    arrays = {}
-    for r in results:
-        vec = r.vector()
-        if vec is None:
-            continue
-        key = f"{r.claim.id}|{r.claim.variant}"
-        arrays[key + "|x"] = np.asarray(vec["x"], dtype=float)
-        arrays[key + "|gaps"] = np.array([[j, s, g] for j, (s, g) in sorted(vec["gaps"].items())],
-                                         dtype=float).reshape(-1, 3)
-        arrays[key + "|component"] = np.array([vec["component"]])
-    path = Path(path)
-    tmp = path.with_name("." + path.name + ".tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
-    return len(arrays) // 3
-
-
-def write_json(path, results: Sequence[ClaimResult], ctx: Context, extra: dict | None = None) -> dict:
-    from ..simulate import versions
-    from .tiers import VERDICTS
-
-    n_vec = write_counterexamples(Path(path).with_name("counterexamples.npz"), results)
-    cm = ctx.exact_constants()
-    payload = {
-        "summary": {v: sum(r.verdict == v for r in results) for v in VERDICTS},
-        "verdicts": {
-            "proved": "a certificate covers the whole stated domain (exact zero test of the residual, or ball "
-                      "arithmetic on every box)",
-            "refuted": "a counterexample that survives re-evaluation of the claim's graph in >= 128-bit ball arithmetic",
-            "not-refuted": "sampling, search (and trajectories) found no counterexample; no certificate (see evidence)",
-        },
-        "claims": [r.asdict() for r in results],
-        "counterexamples_file": "counterexamples.npz" if n_vec else None,
-        "versions": versions(),
-        "config": {"scenario": ctx.config, "verify": ctx.settings.asdict(),
-                   "exact_constants": cm.records() if cm is not None else [], **(extra or {})},
-    }
-    payload = _json_safe(payload)
-    path = Path(path)
-    tmp = path.with_name("." + path.name + ".tmp")
-    with open(tmp, "w") as fh:
-        json.dump(payload, fh, indent=2)
-        fh.write("\n")
-    os.replace(tmp, path)
-    return payload
+def _num(x, spec: str = ".3g") -> str:
+    """``x`` formatted with ``spec``, or ``n/a`` when it is not a finite number."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return "n/a" if x is None else str(x)
+    if isinstance(x, float) and not math.isfinite(x):
+        return "n/a" if math.isnan(x) else ("inf" if x > 0 else "-inf")
+    try:
+        return format(x, spec)
+    except (TypeError, ValueError):
+        return str(x)
 
 
 def _fmt(x, digits: int = 3) -> str:
-    if x is None:
-        return "n/a"
-    if isinstance(x, float):
-        return f"{x:.{digits}g}"
+    if isinstance(x, float) or x is None:
+        return _num(x, f".{digits}g")
     return str(x)
 
 
-def _fmt_point(p: dict) -> str:
+def _pct(x) -> str:
+    return _num(100 * x, ".4g") if isinstance(x, (int, float)) and not isinstance(x, bool) else "n/a"
+
+
+def _fmt_point(p) -> str:
+    if not isinstance(p, dict):
+        return str(p)
     parts = []
     for k, v in p.items():
         if isinstance(v, list):
-            parts.append(f"{k} = [" + ", ".join(f"{a:.6g}" for a in v) + "]")
+            parts.append(f"{k} = [" + ", ".join(_num(a, ".6g") for a in v) + "]")
         elif isinstance(v, dict):
-            parts.append(f"{k}: n = {v['n']}, |.| = {v['norm']:.4g}")
+            parts.append(f"{k}: n = {v.get('n')}, |.| = {_num(v.get('norm'), '.4g')}")
         else:
             parts.append(f"{k} = {v}")
     return "; ".join(parts)
@@ -106,27 +68,35 @@ def _proof_line(pr: dict) -> str:
     if pr.get("proved"):
         if pr.get("certificate") == "exact":
             return (f"Certificate (exact): {pr.get('statement')}; GF(p) evaluation, p of {ex.get('prime_bits')} bits, "
-                    f"{ex.get('points')} points, {ex.get('choices', 0)} branch choices; probability that it is wrong "
-                    f"<= 2^{_fmt(ex.get('log2_error_bound'), 4)}.")
-        return (f"Certificate (ball arithmetic): {pr.get('statement')}; {bb.get('boxes')} boxes in {bb.get('seconds')} s, "
-                f"exact (sup r <= 0) on {_fmt(100 * (bb.get('exact_fraction') or 0), 4)} % of the domain, the rest within "
-                f"the claim's tolerance.")
+                    f"{plural(ex.get('points'), 'point')}, {plural(ex.get('choices', 0), 'branch choice')}; probability "
+                    f"that it is wrong <= 2^{_fmt(ex.get('log2_error_bound'), 4)}.")
+        return (f"Certificate (ball arithmetic): {pr.get('statement')}; {plural(bb.get('boxes'), 'box', 'boxes')}, "
+                f"{_num(bb.get('work'), ',')} instruction evaluations, exact (sup r <= 0) on "
+                f"{_pct(bb.get('exact_fraction') or 0)} % of the domain, the rest within the claim's tolerance.")
     parts = [f"No certificate: {pr.get('reason')}."]
     if bb.get("attempted"):
-        parts.append(f"Ball arithmetic certified {_fmt(100 * (bb.get('certified_fraction') or 0), 4)} % of the domain "
-                     f"({bb.get('boxes')} boxes, {bb.get('seconds')} s).")
+        parts.append(f"Ball arithmetic certified {_pct(bb.get('certified_fraction') or 0)} % of the domain "
+                     f"({plural(bb.get('boxes'), 'box', 'boxes')}, {_num(bb.get('work'), ',')} instruction evaluations).")
     return " ".join(parts)
 
 
-def write_markdown(path, payload: dict, total_seconds: float | None = None) -> None:
-    claims = payload["claims"]
-    v = payload["versions"]
-    lines = [
-        "# Verification of the derivation (Zhao, He, Ge 2014)",
+def claims_title(files) -> str:
+    """The heading of a report on a user's claims files (their display paths)."""
+    names = [f"`{f}`" for f in files or []]
+    if not names:
+        return "Verification of claims"
+    listed = names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+    return f"Verification of the claims in {listed}"
+
+
+def _header(payload: dict, title: str) -> list:
+    v = payload.get("versions") or {}
+    src = str(v.get("source_hash") or "n/a")[:12]
+    return [
+        f"# {title}",
         "",
-        f"`sblf verify` -- sblf_tools {v.get('sblf_tools')} (git {str(v.get('git_commit'))[:10]}), CasADi {v.get('casadi')}, "
-        f"numpy {v.get('numpy')}, Python {v.get('python')}."
-        + (f" Total {total_seconds:.1f} s." if total_seconds is not None else ""),
+        f"`sblf verify` -- sblf_tools {v.get('sblf_tools')} (source hash {src}), CasADi {v.get('casadi')}, numpy "
+        f"{v.get('numpy')}, scipy {v.get('scipy')}, python-flint {v.get('python-flint')}. Wall times: `timings.json`.",
         "",
         "Verdicts: **proved** = a certificate covers the whole stated domain (the residual lhs - rhs is exactly zero "
         "as a rational function, by evaluation in GF(p) at random points with a Schwartz-Zippel bound; or an "
@@ -137,141 +107,171 @@ def write_markdown(path, payload: dict, total_seconds: float | None = None) -> N
         "certificate was obtained: evidence, not proof. A residual is a violation when it exceeds "
         "atol + rtol * scale (scale = |lhs| + |rhs| unless stated); rtol, atol per claim below.",
         "",
-        "Counts: " + ", ".join(f"{n} {v}" for v, n in payload.get("summary", {}).items()) + ".",
-        "",
-        "## Verdicts",
-        "",
-        "| id | variant | kind | verdict | worst violation | rel. to tol | decided by | samples | starts | s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "Counts: " + ", ".join(f"{n} {k}" for k, n in (payload.get("summary") or {}).items()) + ".",
     ]
+
+
+def _table(claims: list) -> list:
+    lines = ["", "## Verdicts", "",
+             "| id | variant | kind | verdict | worst violation | rel. to tol | decided by | samples | starts |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for c in claims:
         rel = None
-        if c["counterexample"]:
-            rel = c["counterexample"].get("relative")
-        elif c.get("smallest_margin") and "relative_to_tolerance" in c["smallest_margin"]:
-            rel = c["smallest_margin"]["relative_to_tolerance"]
-        verdict = f"**{c['verdict']}**" if c["verdict"] in ("refuted", "proved") else c["verdict"]
-        if c.get("verdict_detail") and c["verdict"] == "not-refuted":
-            verdict += f" ({c['verdict_detail'].split(':')[0]})"
-        lines.append(
-            f"| {c['id']} | {c['variant']} | {c['kind']} | {verdict} | {_fmt(c['worst_violation'])} | {_fmt(rel)} | "
-            f"{c['decided_by']} | {c['samples']} | {c['optimizer_starts']} | {c['seconds']:.2f} |"
-        )
-    # errata
+        cex, margin = c.get("counterexample"), c.get("smallest_margin")
+        if cex:
+            rel = cex.get("relative")
+        elif margin and "relative_to_tolerance" in margin:
+            rel = margin.get("relative_to_tolerance")
+        verdict = f"**{c.get('verdict')}**" if c.get("verdict") in ("refuted", "proved") else str(c.get("verdict"))
+        if c.get("verdict_detail") and c.get("verdict") == "not-refuted":
+            verdict += f" ({str(c['verdict_detail']).split(':')[0]})"
+        if c.get("reproducible") is False:
+            verdict += " (wall-clock cap: not reproducible)"
+        lines.append(f"| {c.get('id')} | {c.get('variant')} | {c.get('kind')} | {verdict} | "
+                     f"{_fmt(c.get('worst_violation'))} | {_fmt(rel)} | {c.get('decided_by')} | {c.get('samples')} | "
+                     f"{c.get('optimizer_starts')} |")
+    return lines
+
+
+def _counterexample_lines(p: dict) -> list:
+    lines = []
+    cex = p.get("counterexample") or {}
+    if "point" in cex:
+        comp = cex.get("component")
+        where = f" (component {comp})" if p.get("shape") != [1, 1] and comp is not None else ""
+        lines.append(f"- refuted ({cex.get('method')}, {cex.get('group', '')}): at {_fmt_point(cex['point'])}{where}: "
+                     f"lhs = {_fmt(cex.get('lhs'), 8)}, rhs = {_fmt(cex.get('rhs'), 8)}, violation = "
+                     f"{_fmt(cex.get('violation'), 4)} (tolerance {_fmt(cex.get('tolerance'), 3)}).")
+    gaps = cex.get("gap_coordinates")
+    if isinstance(gaps, dict) and gaps:
+        lines.append("- barrier-near point, gap coordinates g = 1 - r^2: " + ", ".join(
+            f"{k}: g = {_num((v or {}).get('g'), '.3g')} (side {_num((v or {}).get('side'), '+d')})"
+            for k, v in gaps.items()) + ".")
+    pc = cex.get("precision_check")
+    if pc:
+        tol = pc.get("tolerance") or [None, None]
+        viol = pc.get("violation") or [None, None]
+        thr = ("0 (exact arithmetic: beyond double precision the double-precision tolerance does not apply)"
+               if str(pc.get("threshold", "")).startswith("0") else f"tolerance {_fmt(tol[-1], 6)}")
+        lines.append(f"- survives re-evaluation in {pc.get('bits')}-bit ball arithmetic: violation in "
+                     f"[{_fmt(viol[0], 6)}, {_fmt(viol[-1], 6)}] > {thr}.")
+        if cex.get("violation_set"):
+            lines.append(f"- violation set: {cex['violation_set']}.")
+    return lines
+
+
+def _errata(claims: list) -> list:
     by_id: dict = {}
     for c in claims:
-        by_id.setdefault(c["id"], {})[c["variant"]] = c
-    lines += ["", "## Errata found and their corrections", ""]
+        by_id.setdefault(c.get("id"), {})[c.get("variant")] = c
+    lines = ["", "## Errata found and their corrections", ""]
     n_err = 0
     for cid, vs in by_id.items():
         p = vs.get("printed")
-        if p is None or p["verdict"] != "refuted":
+        if p is None or p.get("verdict") != "refuted":
             continue
         n_err += 1
-        lines.append(f"### {cid}: {p.get('title') or ''}".rstrip(": "))
-        lines.append("")
-        lines.append(f"Printed: ${p['statement']}$")
-        lines.append("")
-        cex = p["counterexample"] or {}
-        if "point" in cex:
-            lines.append(
-                f"- refuted ({cex.get('method')}, {cex.get('group', '')}): at {_fmt_point(cex['point'])}"
-                f"{' (component %d)' % cex['component'] if p['shape'] != [1, 1] and 'component' in cex else ''}: "
-                f"lhs = {_fmt(cex.get('lhs'), 8)}, rhs = {_fmt(cex.get('rhs'), 8)}, violation = {_fmt(cex.get('violation'), 4)} "
-                f"(tolerance {_fmt(cex.get('tolerance'), 3)})."
-            )
-        if cex.get("gap_coordinates"):
-            lines.append("- barrier-near point, gap coordinates g = 1 - r^2: " + ", ".join(
-                f"{k}: g = {v['g']:.3g} (side {v['side']:+d})" for k, v in cex["gap_coordinates"].items()) + ".")
-        pc = cex.get("precision_check")
-        if pc:
-            thr = ("0 (exact arithmetic: beyond double precision the double-precision tolerance does not apply)"
-                   if str(pc.get("threshold", "")).startswith("0") else f"tolerance {_fmt(pc['tolerance'][1], 6)}")
-            lines.append(f"- survives re-evaluation in {pc.get('bits')}-bit ball arithmetic: violation in "
-                         f"[{_fmt(pc['violation'][0], 6)}, {_fmt(pc['violation'][1], 6)}] > {thr}.")
-            if cex.get("violation_set"):
-                lines.append(f"- violation set: {cex['violation_set']}.")
-        for n in p.get("notes", []):
-            lines.append(f"- {n}")
+        lines += [f"### {cid}: {p.get('title') or ''}".rstrip(": "), "", f"Printed: ${p.get('statement')}$", ""]
+        lines += _counterexample_lines(p)
+        lines += [f"- {n}" for n in p.get("notes") or []]
         cor = vs.get("corrected")
+        lines.append("")
         if cor is not None:
-            lines.append("")
-            lines.append(f"Corrected: ${cor['statement']}$ -- **{cor['verdict']}**"
-                         + (f" (smallest margin {_fmt(cor['smallest_margin'].get('value'))})"
-                            if cor.get("smallest_margin") and cor["smallest_margin"].get("value") is not None else ""))
-            for n in cor.get("notes", []):
-                lines.append(f"- {n}")
+            m = cor.get("smallest_margin") or {}
+            lines.append(f"Corrected: ${cor.get('statement')}$ -- **{cor.get('verdict')}**"
+                         + (f" (smallest margin {_fmt(m.get('value'))})" if m.get("value") is not None else ""))
+            lines += [f"- {n}" for n in cor.get("notes") or []]
         else:
-            lines.append("")
             lines.append("No corrected statement in this claim set.")
         lines.append("")
     if n_err == 0:
         lines.append("No printed claim is refuted.")
-    lines += ["", "## Claims in detail", ""]
+    return lines
+
+
+def _method_line(mm: dict) -> str:
+    desc = mm.get("method")
+    if mm.get("ran") is False:
+        return f"- {desc}: not run -- {mm.get('reason')}"
+    if desc == "trajectory" and "fd_check" in mm:
+        fd = mm.get("fd_check") or {}
+        return (f"- trajectory ({mm.get('law')}/{mm.get('variant')}, {plural(mm.get('points'), 'state')}, "
+                f"{mm.get('simulation')}): worst rel. {_fmt(mm.get('worst_relative'))}; V_dot vs FD of V: max "
+                f"error/allowance {_fmt(fd.get('max_error_over_allowance'))} (max rel. error "
+                f"{_fmt(fd.get('max_rel_error'))}), consistent: {fd.get('consistent')}")
+    if desc == "trajectory" and "refinement" in mm:
+        return (f"- trajectory: horizon {mm.get('horizon_s')} s, dt {mm.get('dt_s')} s, refinements: "
+                + ", ".join(f"dt {_num((r or {}).get('dt_s'), 'g')}: crossing at {(r or {}).get('first_violation_t')}"
+                            for r in mm.get("refinement") or []))
+    if desc == "trajectory":
+        return (f"- trajectory ({mm.get('law')}/{mm.get('variant')}, {plural(mm.get('points'), 'state')}): worst rel. "
+                f"{_fmt(mm.get('worst_relative'))}" + (f" -- {mm['error']}" if "error" in mm else ""))
+    if desc == "sampling:barrier-near":
+        gaps = [g.get("smallest_gap") for g in (mm.get("groups") or {}).values() if isinstance(g, dict)]
+        gaps = [g for g in gaps if isinstance(g, (int, float)) and not isinstance(g, bool) and math.isfinite(g)]
+        return (f"- barrier-near sampling (ball arithmetic, gap coordinates): {plural(mm.get('points'), 'point')}, "
+                f"worst rel. {_fmt(mm.get('worst_relative'))}, smallest gap {_fmt(min(gaps) if gaps else None)}")
+    if desc == "optimizer":
+        return (f"- optimizer: {plural(mm.get('starts'), 'start')}, {mm.get('improved')} improved on their start, "
+                f"worst rel. {_fmt(mm.get('worst_relative'))}, statuses {mm.get('statuses')}")
+    return (f"- {desc}: {plural(mm.get('points'), 'point')}, worst rel. {_fmt(mm.get('worst_relative'))}"
+            + (f", {plural(mm.get('violations'), 'violating run')}" if "violations" in mm else ""))
+
+
+def _margin_line(m: dict) -> str | None:
+    w = m.get("where")
+    where = _fmt_point(w) if isinstance(w, dict) and w and all(isinstance(vv, (list, dict)) for vv in w.values()) else w
+    if "value" in m:
+        return f"Smallest margin rhs - lhs = {_fmt(m.get('value'))} at {where} ({m.get('group')})."
+    if "largest_abs_residual" in m:
+        return (f"Largest |lhs - rhs| = {_fmt(m.get('largest_abs_residual'))} "
+                f"({_fmt(m.get('relative_to_tolerance'))} of the tolerance) at {where} ({m.get('group')}).")
+    return None
+
+
+def _details(claims: list) -> list:
+    lines = ["", "## Claims in detail", ""]
     for c in claims:
-        lines.append(f"### {c['id']} ({c['variant']}) -- {c['verdict']}")
-        lines.append("")
+        lines += [f"### {c.get('id')} ({c.get('variant')}) -- {c.get('verdict')}", ""]
         if c.get("title"):
-            lines.append(f"{c['title']}.")
-            lines.append("")
-        lines.append(f"${c['statement']}$")
-        lines.append("")
-        lines.append("Domain: " + "; ".join(c.get("domain", [])))
-        tol = c.get("tolerance", {})
+            lines += [f"{c['title']}.", ""]
+        lines += [f"${c.get('statement')}$", "", "Domain: " + "; ".join(str(d) for d in c.get("domain") or [])]
+        tol = c.get("tolerance") or {}
         if "rtol" in tol:
-            lines.append(f"Tolerance: rtol = {tol['rtol']:g}, atol = {tol['atol']:g} ({tol['rule']}).")
+            lines.append(f"Tolerance: rtol = {_num(tol.get('rtol'), 'g')}, atol = {_num(tol.get('atol'), 'g')} "
+                         f"({tol.get('rule')}).")
         if c.get("verdict_detail"):
             lines.append(f"Verdict detail: {c['verdict_detail']}.")
-        pr = c.get("proof")
-        if pr:
-            lines.append(_proof_line(pr))
+        if c.get("reproducible") is False:
+            lines.append("Not reproducible: a wall-clock cap, not a work count, ended part of this claim's work "
+                         "(raise --prove-budget); on another machine or under another load the evidence may differ.")
+        if isinstance(c.get("proof"), dict) and c["proof"]:
+            lines.append(_proof_line(c["proof"]))
         for chk in c.get("precision_checks") or []:
-            if chk.get("outcome") == "artefact":
+            if isinstance(chk, dict) and chk.get("outcome") == "artefact":
                 lines.append(f"- floating-point artefact: the {chk.get('method')} violation does not survive "
-                             f"{chk.get('bits')}-bit ball arithmetic (violation {_fmt((chk.get('violation') or [None])[1])} "
+                             f"{chk.get('bits')}-bit ball arithmetic (violation {_fmt((chk.get('violation') or [None])[-1])} "
                              f"<= tolerance {_fmt((chk.get('tolerance') or [None])[0])}).")
-        for w in c.get("weaknesses") or []:
-            lines.append(f"- weakness of the evidence: {w}")
-        if c["verdict"] != "refuted" and c.get("smallest_margin"):
-            m = c["smallest_margin"]
-            where = _fmt_point(m["where"]) if isinstance(m.get("where"), dict) and m["where"] and all(
-                isinstance(vv, (list, dict)) for vv in m["where"].values()) else m.get("where")
-            if "value" in m:
-                lines.append(f"Smallest margin rhs - lhs = {_fmt(m['value'])} at {where} ({m.get('group')}).")
-            else:
-                lines.append(f"Largest |lhs - rhs| = {_fmt(m['largest_abs_residual'])} "
-                             f"({_fmt(m['relative_to_tolerance'])} of the tolerance) at {where} ({m.get('group')}).")
-        for mm in c["methods"]:
-            desc = mm.get("method")
-            if mm.get("ran") is False:
-                lines.append(f"- {desc}: not run -- {mm.get('reason')}")
-                continue
-            if desc == "trajectory" and "fd_check" in mm:
-                fd = mm["fd_check"]
-                lines.append(f"- trajectory ({mm.get('law')}/{mm.get('variant')}, {mm.get('points')} states, "
-                             f"{mm.get('simulation')}): worst rel. {_fmt(mm.get('worst_relative'))}; V_dot vs FD of V: "
-                             f"max error/allowance {_fmt(fd.get('max_error_over_allowance'))} (max rel. error "
-                             f"{_fmt(fd.get('max_rel_error'))}), consistent: {fd.get('consistent')}")
-            elif desc == "trajectory" and "refinement" in mm:
-                lines.append(f"- trajectory: horizon {mm.get('horizon_s')} s, dt {mm.get('dt_s')} s, refinements: "
-                             + ", ".join(f"dt {r['dt_s']:g}: crossing at {r.get('first_violation_t')}" for r in mm["refinement"]))
-            elif desc == "trajectory":
-                lines.append(f"- trajectory ({mm.get('law')}/{mm.get('variant')}, {mm.get('points')} states): worst rel. "
-                             f"{_fmt(mm.get('worst_relative'))}" + (f" -- {mm['error']}" if "error" in mm else ""))
-            elif desc == "sampling:barrier-near":
-                lines.append(f"- barrier-near sampling (ball arithmetic, gap coordinates): {mm.get('points')} points, "
-                             f"worst rel. {_fmt(mm.get('worst_relative'))}, smallest gap "
-                             f"{_fmt(min((g.get('smallest_gap') or 1.0) for g in mm.get('groups', {}).values()) if mm.get('groups') else None)}")
-            elif desc == "optimizer":
-                lines.append(f"- optimizer: {mm.get('starts')} starts, {mm.get('improved')} improved on their start, "
-                             f"worst rel. {_fmt(mm.get('worst_relative'))}, statuses {mm.get('statuses')}")
-            else:
-                lines.append(f"- {desc}: {mm.get('points')} points, worst rel. {_fmt(mm.get('worst_relative'))}"
-                             + (f", {mm.get('violations')} violating runs" if "violations" in mm else ""))
-        for n in c.get("notes", []):
-            lines.append(f"- note: {n}")
+        lines += [f"- weakness of the evidence: {w}" for w in c.get("weaknesses") or []]
+        if c.get("verdict") != "refuted" and isinstance(c.get("smallest_margin"), dict):
+            line = _margin_line(c["smallest_margin"])
+            if line:
+                lines.append(line)
+        lines += [_method_line(mm) for mm in c.get("methods") or [] if isinstance(mm, dict)]
+        lines += [f"- note: {n}" for n in c.get("notes") or []]
         lines.append("")
+    return lines
+
+
+def write_markdown(path, payload: dict, title: str | None = None) -> None:
+    """Write ``verification.md`` from the payload of :func:`write_json` (nothing machine-dependent).
+
+    ``title``: the report's heading (default :data:`DEFAULT_TITLE`, the paper's derivation); a user's claims
+    files give ``"Verification of the claims in ..."`` (see :func:`claims_title`).
+    """
+    claims = [c for c in payload.get("claims") or [] if isinstance(c, dict)]
+    lines = _header(payload, title or DEFAULT_TITLE) + _table(claims) + _errata(claims) + _details(claims)
     path = Path(path)
     tmp = path.with_name("." + path.name + ".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
+    tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
     os.replace(tmp, path)

@@ -48,7 +48,9 @@ class ProofSettings:
     max_work: int = 10_000_000  # per claim (--prove-work): instructions evaluated in balls; the budget that
     # decides (a count, not a time, so that results are reproducible on any machine)
     max_boxes: int = 400_000
-    seconds: float = 60.0  # per claim, a wall-clock cap (--prove-budget); recorded when it, not the work, stops
+    # per claim, a wall-clock safety cap (--prove-budget), ~40x the longest proof of the default claims (7 s on 2
+    # cores): the work count ends every proof of the default set; when the cap does, the result says so
+    seconds: float = 300.0
     max_instructions: int = 20_000  # larger claims are not attempted (reported as such)
     max_vars: int = 16
     mean_value_vars: int = 12  # mean-value form for claims with at most this many variables
@@ -361,6 +363,7 @@ def prove_inequality(claim, settings: ProofSettings | None = None, constants=Non
         smallest_gap_certified=min(gaps) if gaps else None,
         precision_bits=settings.bits,
         components=[{k: v for k, v in c.items() if k != "refuting_box"} for c in comps],
+        reproducible=True,  # False below when the wall clock, not the work budget, ended it
     )
     if refuting is not None:
         box, k = refuting
@@ -377,8 +380,7 @@ def prove_inequality(claim, settings: ProofSettings | None = None, constants=Non
         info["reason"] = (f"budget exhausted ({settings.max_work:.3g} instruction evaluations" + (f", {settings.seconds:g} s cap" if
                           "wall-clock cap" in why else "") + f"; stopped by: {', '.join(why)}) with "
                           f"{info['open_boxes']} boxes undecided")
-        if "wall-clock cap" in why:
-            info["reproducible"] = False  # the wall clock, not the box budget, ended it
+        info["reproducible"] = "wall-clock cap" not in why
     return info
 
 

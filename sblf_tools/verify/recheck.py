@@ -10,7 +10,7 @@ import numpy as np
 from ..config import ConfigError
 from .claims import Claim
 from .context import Context
-from .loading import default_claim_files, load_claims_file
+from .loading import default_claim_files, find_claims_file, load_claims_file
 from .precise import BallClaim, PrecisePoint, recheck
 
 __all__ = ["recheck_dir"]
@@ -34,8 +34,8 @@ def recheck_dir(dir_, config_file=None, claims_files=None) -> list[dict]:
     dir_ = Path(dir_)
     payload, data = _load(dir_)
     ctx = Context(payload.get("config", {}).get("scenario"))
-    root = Path(__file__).resolve().parents[2]
-    files = claims_files or [root / f for f in payload.get("config", {}).get("claims_files", [])] or default_claim_files()
+    recorded = payload.get("config", {}).get("claims_files", [])
+    files = claims_files or [find_claims_file(f) for f in recorded] or default_claim_files()
     claims = {}
     for f in files:
         for c in load_claims_file(f, ctx):

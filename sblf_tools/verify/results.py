@@ -66,6 +66,26 @@ class ClaimResult:
         """The full counterexample (for counterexamples.npz), or None."""
         return (self.counterexample or {}).get("vector")
 
+    def wall_capped(self) -> list[str]:
+        """The parts of the work that a wall-clock cap, not a work count, ended (empty: reproducible)."""
+        out = []
+        bb = (self.proof or {}).get("branch_and_bound") or {}
+        if bb.get("reproducible") is False:
+            out.append("proof (--prove-budget)")
+        for m in self.methods:
+            if any("CpuTime" in k or "WallTime" in k for k in (m.get("statuses") or {})):
+                out.append("optimizer (IPOPT time cap)")
+            for run in m.get("runs") or []:
+                reason = str(((run.get("info") or {}).get("reference_stop") or {}).get("reason", ""))
+                if "wall time" in reason:
+                    out.append("trajectory (reference integrator wall-time budget)")
+                    break
+        return out
+
+    def reproducible(self) -> bool:
+        """True when work counts, not wall clocks, decided everything (the record is the same on any machine)."""
+        return not self.wall_capped()
+
     def asdict(self) -> dict:
         c = self.claim
         dom = getattr(c, "domain", None) or getattr(c, "initial", None)
@@ -87,6 +107,7 @@ class ClaimResult:
             "methods": self.methods,
             "seconds": round(float(self.seconds), 3),
             "decided_by": self.decided_by,
+            "reproducible": self.reproducible(),
             "title": c.title,
             "tolerance": {"rtol": c.rtol, "atol": c.atol,
                           "rule": "violation if residual > atol + rtol * scale; scale = "

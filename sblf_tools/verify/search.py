@@ -36,7 +36,8 @@ def _build_solver(claim: Claim, settings: Settings, n_iter: int):
         "ipopt.bound_push": 1e-10,
         "ipopt.bound_frac": 1e-10,
         "ipopt.mu_strategy": "adaptive",
-        "ipopt.max_cpu_time": 10.0,
+        # a runaway guard only (~80x the slowest start of the default claims): max_iter, a count, ends the search
+        "ipopt.max_cpu_time": 120.0,
         "error_on_fail": False,
     })
     if n > settings.exact_hessian_max_vars:
