@@ -29,8 +29,20 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
+from .api_checks import (
+    check_array,
+    check_choice,
+    check_law,
+    check_reference,
+    check_reference_start,
+    check_scenario,
+    check_variant,
+    check_vessel,
+    show,
+)
 from .barrier import barrier_gap, quadratic_v1, sblf_v1
-from .config import LAWS, VARIANTS, Scenario
+from .config import Scenario
+from .errors import UsageError
 from .rbf import RBFLayer, build_rbf, gaussian_basis
 from .reference import Reference, paper_reference
 from .vessel import Vessel, build_vessel
@@ -73,15 +85,18 @@ def pinv_exact(z2: ca.SX) -> ca.SX:
 
 def pinv_row(z2: ca.SX, mode: str, delta: float) -> ca.SX:
     """(z2^T)^dagger, exact (discontinuous at 0) or regularised z2 / (|z2|^2 + delta)."""
+    check_choice(mode, "pinv mode", ("exact", "regularised"))
     if mode == "exact":
         return pinv_exact(z2)
-    if mode == "regularised":
-        return z2 / (ca.dot(z2, z2) + delta)
-    raise ValueError(f"pinv mode {mode!r}; valid: exact, regularised")
+    if not isinstance(delta, (ca.SX, ca.MX)):  # a runtime parameter is checked as Scenario.pinv_delta
+        check_array(delta, "delta", (), lo=0.0, what="a finite number > 0 [(m/s)^2] for mode 'regularised'")
+    return z2 / (ca.dot(z2, z2) + delta)
 
 
 def alpha1_expr(law: str, variant: str, J, z1, eta_d_dot, K1, Nb) -> ca.SX:
     """Virtual control alpha1, eq. (12), per law and variant."""
+    check_law(law)
+    check_variant(variant)
     if law.startswith("quad"):
         return J.T @ (-K1 @ z1 + eta_d_dot)
     if variant in ("printed", "minimal"):
@@ -105,6 +120,8 @@ def alpha1_dot_expr(alpha1, eta, v, t, J) -> ca.SX:
 
 def coupling_expr(law: str, variant: str, J, z1, Nb) -> ca.SX:
     """The term of (18)/(20) that cancels the z1-z2 coupling of (13) (enters tau with a minus sign)."""
+    check_law(law)
+    check_variant(variant)
     if law.startswith("quad"):
         return J.T @ z1
     lam = barrier_gap(z1, Nb)
@@ -161,6 +178,9 @@ class Design:
         """This design with p replaced by numbers (default: the scenario's) in every expression."""
         if not self.is_parametric:
             return self
+        if p_value is not None:
+            check_array(p_value, "p_value", (int(self.p.shape[0]),), exact=False,
+                        what=f"{int(self.p.shape[0])} finite numbers in PARAM_LAYOUT order")
         value = ca.DM(self.p_value if p_value is None else np.asarray(p_value, dtype=float))
         names = [n for n in _EXPR_FIELDS]
         exprs = [getattr(self, n) for n in names] + [self.Nb_expr, self.extras["coupling"]]
@@ -257,14 +277,22 @@ def build_design(
     ``parametric=False`` (default) substitutes the scenario's numbers, so every expression depends
     on t, eta, v, W only; ``parametric=True`` keeps p free (``Design.p``, value ``Design.p_value``).
     """
-    if law not in LAWS:
-        raise ValueError(f"law {law!r}; valid: {', '.join(LAWS)}")
-    if variant not in VARIANTS:
-        raise ValueError(f"variant {variant!r}; valid: {', '.join(VARIANTS)}")
+    # Every argument is checked before any symbolic work (api_checks: one-line errors naming the argument).
+    check_scenario(scenario, paper_reference=reference is None)
+    check_law(law)
+    check_variant(variant)
+    if not isinstance(parametric, bool):
+        raise UsageError(f"parametric = {show(parametric)} is not valid; valid: True or False")
     if interpretation is None:
         interpretation = Interpretation(eq20_y_denominator=scenario.eq20_y_denominator)
-    if interpretation.eq20_y_denominator not in ("y", "psi"):
-        raise ValueError(f"eq20_y_denominator {interpretation.eq20_y_denominator!r}; valid: y, psi")
+    elif not isinstance(interpretation, Interpretation):
+        raise UsageError(f"interpretation = {show(interpretation)} is not valid; valid: None or an Interpretation")
+    check_choice(interpretation.eq20_y_denominator, "interpretation.eq20_y_denominator", ("y", "psi"))
+    if vessel is not None:
+        check_vessel(vessel)
+    if reference is not None:
+        check_reference(reference)
+        check_reference_start(scenario, reference)
     vessel = vessel if vessel is not None else build_vessel(scenario)
     eta, v, t = vessel.eta, vessel.v, vessel.t
     if reference is None:

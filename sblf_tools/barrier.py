@@ -8,11 +8,15 @@ from __future__ import annotations
 
 import casadi as ca
 
+from .api_checks import check_bound, check_int, show
+from .errors import UsageError
+
 __all__ = ["sblf_scalar", "ablf_scalar", "sblf_v1", "quadratic_v1", "barrier_gap"]
 
 
 def sblf_scalar(x, Nb):
     """eq. (2): log(Nb^2 / (Nb^2 - x^2)) = -log1p(-(x/Nb)^2), defined for |x| < Nb."""
+    check_bound(Nb, "Nb", x)
     return -ca.log1p(-(x / Nb) ** 2)
 
 
@@ -22,12 +26,16 @@ def ablf_scalar(x, Na, Nb, p: int = 1):
     Note eq. (3) prints exponent 2 where Tee, Ge, Tay (2009) use 2p; we follow the printed 2.
     Both branches are evaluated (CasADi if_else), so outside (-Na, Nb) the result is NaN.
     """
+    check_bound(Na, "Na", x)
+    check_bound(Nb, "Nb", x)
+    check_int(p, "p", 1)
     q = x > 0
     return ca.if_else(q, sblf_scalar(x, Nb) / (2 * p), sblf_scalar(x, Na) / (2 * p))
 
 
 def sblf_v1(z1, Nb):
     """eq. (8): V1 = sum_i 1/2 log(Nb_i^2 / (Nb_i^2 - z1_i^2)) (identical to eq. (9))."""
+    check_bound(Nb, "Nb", z1)
     return 0.5 * ca.sum1(sblf_scalar(z1, Nb))
 
 
@@ -38,9 +46,12 @@ def barrier_gap(z1, Nb):
     gap keeps full relative accuracy, where Nb^2 - z1^2 would cancel to an absolute error of one ulp of Nb^2;
     and it has no folded constant Nb^2 (a rounded double whose zero sits ~1e-17 away from V1's barrier).
     """
+    check_bound(Nb, "Nb", z1)
     return (Nb - z1) * (Nb + z1)
 
 
 def quadratic_v1(z1):
     """V1 = 1/2 z1^T z1, the Lyapunov function of the design "without constraints" (Figs. 6-9)."""
+    if not isinstance(z1, (ca.SX, ca.MX, ca.DM)) or z1.shape[1] != 1:
+        raise UsageError(f"z1 = {show(z1)} is not valid; valid: a CasADi column vector (SX, MX or DM, n x 1)")
     return 0.5 * ca.dot(z1, z1)

@@ -11,7 +11,9 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from .api_checks import check_array, check_number, show
 from .backstepping import Design
+from .errors import UsageError
 
 __all__ = ["ClosedLoop", "build_closed_loop", "saturate", "OUTPUT_NAMES", "state_labels"]
 
@@ -108,14 +110,21 @@ class ClosedLoop:
         return fns
 
     def initial_state(self, eta0, v0, W0: float = 0.0) -> np.ndarray:
+        check_array(eta0, "eta0", (3,), exact=False)
+        check_array(v0, "v0", (3,), exact=False)
+        check_number(W0, "W0")
         n_w = int(self.design.W.shape[0])
         return np.concatenate([np.asarray(eta0, float), np.asarray(v0, float), np.full(n_w, float(W0))])
 
 
 def saturate(tau: ca.SX, tau_max: np.ndarray | None) -> ca.SX:
     """Per-axis actuator saturation min(max(tau_i, -tau_max_i), tau_max_i); ``tau`` itself for no limit."""
+    if not isinstance(tau, (ca.SX, ca.MX)) or tau.shape != (3, 1):
+        raise UsageError(f"tau = {show(tau)} is not valid; valid: a 3x1 CasADi SX or MX expression")
     if tau_max is None:
         return tau
+    check_array(tau_max, "tau_max", (3,), lo=0.0, exact=False,
+                what="None (no limit) or 3 finite numbers > 0 [N, N, N m]")
     limit = ca.DM(np.asarray(tau_max, dtype=float).reshape(3, 1))
     return ca.fmin(ca.fmax(tau, -limit), limit)
 
@@ -126,6 +135,8 @@ def build_closed_loop(design: Design) -> ClosedLoop:
     The plant sees the saturated torque (``design.tau_max``); the adaptation law (21) and the monitors
     see the commanded one, as an implementation that clips at the actuator would.
     """
+    if not isinstance(design, Design):
+        raise UsageError(f"design = {show(design)} is not valid; valid: a Design from build_design")
     vessel = design.vessel
     x = ca.vertcat(design.eta, design.v, design.W)
     tau_applied = saturate(design.tau, design.tau_max)

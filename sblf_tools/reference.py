@@ -7,6 +7,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .api_checks import as_sx, check_symbol, foreign_symbols, show
+from .errors import UsageError
+
 __all__ = ["Reference", "reference_from_expr", "paper_reference", "paper_reference_closed_form", "PAPER_AMPLITUDE"]
 
 # max_t |eta_d,i(t)| of eq. (35), exactly (each component is a pure sinusoid): Assumption 2's A0 must be
@@ -32,13 +35,21 @@ class Reference:
 
 
 def reference_from_expr(t: ca.SX, eta_d: ca.SX, name: str = "custom") -> Reference:
-    """Any reference given as a CasADi SX expression of the scalar symbol ``t`` (3x1)."""
-    eta_d = ca.SX(eta_d)
+    """Any reference given as a CasADi SX expression of the scalar symbol ``t`` (3x1).
+
+    Raises UsageError for a ``t`` that is not a scalar SX symbol, an ``eta_d`` that is not 3x1 or depends on
+    other symbols. Finiteness at t = 0 and the barrier at t = 0 are checked by ``build_design``.
+    """
+    check_symbol(t, "t", 1)
+    if not isinstance(name, str) or not name:
+        raise UsageError(f"name = {show(name)} is not valid; valid: a non-empty string")
+    eta_d = as_sx(eta_d, "eta_d", "a 3x1 CasADi SX expression of t")
     if eta_d.shape != (3, 1):
-        raise ValueError(f"eta_d must be a 3x1 expression of t, got shape {eta_d.shape}")
-    free = [s for s in ca.symvar(eta_d) if not ca.is_equal(s, t)]
+        raise UsageError(f"eta_d has shape {eta_d.shape[0]}x{eta_d.shape[1]}; valid: a 3x1 expression of t")
+    free = foreign_symbols(eta_d, [t])
     if free:
-        raise ValueError(f"eta_d may depend on t only; free symbols: {[str(s) for s in free]}")
+        raise UsageError(f"eta_d depends on symbols other than t, free symbols: {', '.join(free)}; valid: a 3x1 "
+                         f"expression of t only (a symbol named t created elsewhere is a different symbol)")
     eta_d_dot = ca.jacobian(eta_d, t)
     eta_d_ddot = ca.jacobian(eta_d_dot, t)
     return Reference(name, t, eta_d, eta_d_dot, eta_d_ddot)

@@ -13,6 +13,9 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
+from .api_checks import check_array, check_choice, check_mass_matrix, check_symbol, show, vessel_term
+from .errors import UsageError
+
 __all__ = [
     "CybershipCoefficients",
     "CYBERSHIP_II",
@@ -131,6 +134,32 @@ def _sinusoid(t: ca.SX, amplitude, frequency, phase) -> ca.SX:
     return ca.vertcat(*[amplitude[i] * ca.sin(frequency[i] * t + phase[i]) for i in range(3)])
 
 
+def _check_disturbance(disturbance) -> None:
+    if disturbance is None:
+        return
+    valid = "None or (amplitude, frequency, phase), each 3 finite numbers [N, N, N m], [rad/s], [rad]"
+    if isinstance(disturbance, (str, bytes)) or not hasattr(disturbance, "__len__") or len(disturbance) != 3:
+        raise UsageError(f"disturbance = {show(disturbance)} is not valid; valid: {valid}")
+    for i, (part, label) in enumerate(zip(disturbance, ("amplitude", "frequency", "phase"))):
+        check_array(part, f"disturbance[{i}] ({label})", (3,), exact=False)
+
+
+def _check_coefficients(c) -> None:
+    if not isinstance(c, CybershipCoefficients):
+        raise UsageError(f"coefficients = {show(c)} is not valid; valid: a CybershipCoefficients (e.g. "
+                         f"dataclasses.replace(CYBERSHIP_II, Xu=...))")
+    for name, value in vars(c).items():
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not np.isfinite(value):
+            raise UsageError(f"coefficients.{name} = {show(value)} is not valid; valid: a finite number")
+
+
+def _check_symbols(symbols) -> tuple[ca.SX, ca.SX, ca.SX]:
+    if not isinstance(symbols, (tuple, list)) or len(symbols) != 3:
+        raise UsageError(f"symbols = {show(symbols)} is not valid; valid: None or (eta, v, t), SX symbols 3x1, 3x1, 1x1")
+    return (check_symbol(symbols[0], "symbols[0] (eta)", 3), check_symbol(symbols[1], "symbols[1] (v)", 3),
+            check_symbol(symbols[2], "symbols[2] (t)", 1))
+
+
 def build_cybership(
     parameter_set: str = "skjetne2005",
     disturbance: tuple | None = None,
@@ -142,9 +171,10 @@ def build_cybership(
     ``disturbance`` = (amplitude, frequency, phase) selects the bounded sinusoid
     d_i = a_i sin(w_i t + phi_i); None gives d = 0 (the paper prints no disturbance).
     """
-    if parameter_set not in PARAMETER_SETS:
-        raise ValueError(f"parameter_set = {parameter_set!r}; valid: {', '.join(PARAMETER_SETS)}")
-    eta, v, t = symbols if symbols is not None else _symbols()
+    check_choice(parameter_set, "parameter_set", tuple(PARAMETER_SETS))
+    _check_disturbance(disturbance)
+    _check_coefficients(coefficients)
+    eta, v, t = _check_symbols(symbols) if symbols is not None else _symbols()
     c = coefficients
     M = PARAMETER_SETS[parameter_set]()
     u, vv, r = v[0], v[1], v[2]
@@ -191,11 +221,21 @@ def custom_vessel(
     d: Callable[[ca.SX, ca.SX, ca.SX], ca.SX] | None = None,
     name: str = "custom",
 ) -> Vessel:
-    """A user-supplied vessel: constant SPD ``M`` and callables building C(v), D(v), g(eta), d(eta, v, t)."""
-    M = np.asarray(M, dtype=float)
-    if M.shape != (3, 3) or not np.allclose(M, M.T) or np.linalg.eigvalsh(M).min() <= 0:
-        raise ValueError(f"M must be a symmetric positive definite 3x3 matrix, got {M.tolist()}")
+    """A user-supplied vessel: constant SPD ``M`` and callables building C(v), D(v), g(eta), d(eta, v, t).
+
+    Checked before use (:mod:`~sblf_tools.api_checks`, UsageError): M finite, symmetric, positive definite
+    with cond(M) <= ``api_checks.M_COND_LIMIT``; each callable returns a 3x3 (C, D) or 3x1 (g, d) SX
+    expression of its own arguments only, finite at ``api_checks.SAMPLE_POINTS``.
+    """
+    M = check_mass_matrix(M, "M")
+    if not isinstance(name, str) or not name:
+        raise UsageError(f"name = {show(name)} is not valid; valid: a non-empty string")
     eta, v, t = _symbols()
+    syms = (eta, v, t)
+    C_expr = vessel_term(C, "C", {"v": v}, (3, 3), syms)
+    D_expr = vessel_term(D, "D", {"v": v}, (3, 3), syms)
+    g_expr = vessel_term(g, "g", {"eta": eta}, (3, 1), syms) if g is not None else ca.SX.zeros(3, 1)
+    d_expr = vessel_term(d, "d", {"eta": eta, "v": v, "t": t}, (3, 1), syms) if d is not None else ca.SX.zeros(3, 1)
     return Vessel(
         name=name,
         eta=eta,
@@ -203,16 +243,20 @@ def custom_vessel(
         t=t,
         M=M,
         J=rotation(eta[2]),
-        C=ca.SX(C(v)),
-        D=ca.SX(D(v)),
-        g=ca.SX(g(eta)) if g is not None else ca.SX.zeros(3, 1),
-        d=ca.SX(d(eta, v, t)) if d is not None else ca.SX.zeros(3, 1),
+        C=C_expr,
+        D=D_expr,
+        g=g_expr,
+        d=d_expr,
         info={"parameter_set": "custom", "M": M.tolist()},
     )
 
 
 def build_vessel(scenario) -> Vessel:
     """The vessel a :class:`~sblf_tools.config.Scenario` describes."""
+    from .config import Scenario
+
+    if not isinstance(scenario, Scenario):
+        raise UsageError(f"scenario = {show(scenario)} is not a Scenario; valid: a sblf_tools.config.Scenario")
     disturbance = None
     if scenario.disturbance_model == "sinusoid":
         disturbance = (
