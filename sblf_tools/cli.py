@@ -21,7 +21,7 @@ from .config import (
     scenario_overlay,
 )
 
-__all__ = ["main", "build_parser", "add_design_args", "add_integrator_args", "reference_options_from_args"]
+__all__ = ["main", "build_parser", "add_force_arg", "add_design_args", "add_integrator_args", "reference_options_from_args"]
 
 
 from .errors import UsageError  # noqa: E402  (re-exported: bad input, exit code 2)
@@ -80,11 +80,16 @@ def add_integrator_args(parser: argparse.ArgumentParser, integrator: bool = True
 
 
 def _cmd_simulate(args) -> int:
+    from . import interrupt
+    from .outdir import claim
     from .run import prepare, run
     from .verdict import summary_line
 
     ref_options = reference_options_from_args(args)
-    prep = prepare(_user_config(args), args.law, args.variant)  # validates first
+    user = _user_config(args)
+    resolve(user)  # the configuration first, then the output directory: both before any work
+    out = claim(args.out, "simulate", force=args.force)
+    prep = prepare(user, args.law, args.variant)
     backend = _select_backend(args.backend, quiet=args.quiet)
     if not args.quiet:
         sc = prep.scenario
@@ -98,14 +103,18 @@ def _cmd_simulate(args) -> int:
 
             print(f"  loading the compiled library (a first build takes ~10 s; cached in {cache_root()})",
                   file=sys.stderr)
-    result, _ = run(prep, backend=backend, out_dir=args.out, quiet=args.quiet, integrator=args.integrator,
-                    recheck=not args.no_recheck, reference_options=ref_options)
+    with interrupt.guard():  # SIGINT/SIGTERM: the run stops at the next chunk and its partial trajectory is written
+        result, record = run(prep, backend=backend, out_dir=args.out, quiet=args.quiet, integrator=args.integrator,
+                             recheck=not args.no_recheck, reference_options=ref_options)
+        stopped_by = interrupt.requested()
+    out.record(*record["files"])
+    out.finish()
     m = result.metrics
     verdict = result.extra["verdict"]
     if not args.quiet:
         z1_end = result.arrays["z1"][-1]
         violated = m["constraint_violated"]
-        kept = ("violated" if violated else "kept") if violated is not None else "undecided (unresolved)"
+        kept = ("violated" if violated else "kept") if violated is not None else f"undecided ({verdict['class']})"
         recheck = result.extra.get("recheck")
         recheck_txt = f"\n  re-check: {recheck['message']}" if recheck else ""
         print(
@@ -115,9 +124,12 @@ def _cmd_simulate(args) -> int:
             f"max_t |eta_i|/Nc1_i = {_vec(m.get('max_eta_ratio', [None] * 3))} (x, y, psi); constraint {kept}\n"
             f"  rms z1 over the last 10% = {_vec(m['rms_z1_tail'])}; max |tau| = {_vec(m['max_abs_tau'])}; "
             f"wall {result.wall_s:.2f} s\n"
-            f"  wrote {args.out}/trajectory.npz and {args.out}/run.json",
+            f"  wrote {', '.join(f'{args.out}/{f}' for f in record['files'])}",
             file=sys.stderr,
         )
+    if stopped_by:
+        print(f"sblf: interrupted by {stopped_by}; the partial trajectory is in {args.out}", file=sys.stderr)
+        return 130
     return 0 if verdict["class"] == "kept" and result.status == "completed" else 3
 
 
@@ -149,30 +161,61 @@ def _cmd_config_show(args) -> int:
 
 def add_design_args(parser: argparse.ArgumentParser, scenario: bool = True) -> None:
     """--law, --variant, [--scenario,] --config: how every subcommand names the design it works on."""
-    parser.add_argument("--law", choices=LAWS, default="sblf-nn")
-    parser.add_argument("--variant", choices=VARIANTS, default="printed")
+    parser.add_argument("--law", choices=LAWS, default="sblf-nn",
+                        help="sblf-ideal: model-based law (18); sblf-nn: adaptive law (20)-(21); quad-*: the same "
+                             "without constraints (V1 = z1^T z1 / 2)")
+    parser.add_argument("--variant", choices=VARIANTS, default="printed",
+                        help="printed: as in the paper; minimal: corrected coupling term; corrected: the laws under "
+                             "which the printed Lyapunov identities hold")
     if scenario:
         parser.add_argument("--scenario", choices=tuple(SCENARIOS), default="paper",
                             help="named scenario the config file (if any) is applied on top of")
     parser.add_argument("--config", metavar="FILE.toml", help="scenario file (see `sblf config show`)")
 
 
+def add_force_arg(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--force", action="store_true",
+                        help="write into an --out that holds files sblf did not write (same-named files are "
+                             "replaced; no other file is touched or deleted)")
+
+
+class _DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows "(default: X)" where there is a default to show (not for flags, nor for None = "from the config")."""
+
+    def _get_help_string(self, action):
+        if action.default in (None, False, argparse.SUPPRESS) or action.help is None:
+            return action.help
+        return super()._get_help_string(action)
+
+
+class _Parser(argparse.ArgumentParser):
+    """Every (sub)command shows its defaults in --help."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", _DefaultsFormatter)
+        super().__init__(*args, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    from . import __version__
+
+    parser = _Parser(
         prog="sblf",
         description="SBLF backstepping with adaptive NNs (Zhao, He, Ge 2014): simulate, verify, generate C.",
     )
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser.add_argument("--version", action="version", version=f"sblf_tools {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     sim = sub.add_parser("simulate", help="closed-loop simulation (fixed-step, or the reference integrator) with a verdict")
     add_design_args(sim)
     sim.add_argument("--t-final", type=float, metavar="S", help="horizon in s (overrides sim.t_final)")
-    sim.add_argument("--dt", type=float, metavar="S", help="fixed step in s (overrides sim.dt)")
+    sim.add_argument("--dt", type=float, metavar="S", help="fixed step in s (overrides sim.dt; must divide the horizon)")
     sim.add_argument("--backend", choices=("c", "casadi"), default=None,
                      help="c (compiled, default where a compiler exists) or casadi (VM)")
     add_integrator_args(sim)
     sim.add_argument("--quiet", action="store_true", help="no progress on stderr")
     sim.add_argument("--out", required=True, metavar="DIR")
+    add_force_arg(sim)
     sim.set_defaults(func=_cmd_simulate)
 
     cfg = sub.add_parser("config", help="scenario configuration")
@@ -206,9 +249,19 @@ def _extensions():
     return registrars
 
 
+def _sigterm_as_interrupt(signum, frame):  # noqa: ARG001
+    raise KeyboardInterrupt  # clean-up (compiler process groups, sweep workers) runs as for Ctrl-C
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+    import threading
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     try:
         return int(args.func(args) or 0)
     except (ConfigError, UsageError) as exc:
@@ -217,6 +270,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("sblf: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # the file system failed under a running command (disk full, permissions changed)
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        print(f"sblf: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

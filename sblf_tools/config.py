@@ -15,6 +15,18 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .config_checks import (  # noqa: F401  (validators of single values, re-exported)
+    _CHOICES,
+    ConfigError,
+    _choice,
+    _int,
+    _positive_vector,
+    _scalar,
+    _spd,
+    _tau_max,
+    _vector,
+)
+
 try:  # Python >= 3.11
     import tomllib
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
@@ -36,10 +48,6 @@ __all__ = [
 
 LAWS = ("sblf-ideal", "sblf-nn", "quad-ideal", "quad-nn")
 VARIANTS = ("printed", "corrected", "minimal")
-
-
-class ConfigError(ValueError):
-    """A configuration value outside its valid range (message names key, value, range)."""
 
 
 def default_config() -> dict[str, Any]:
@@ -162,17 +170,6 @@ def scenario_overlay(name: str) -> dict:
     return copy.deepcopy({k: v for k, v in SCENARIOS[name].items() if not k.startswith("_")})
 
 
-_CHOICES = {
-    ("vessel", "parameter_set"): ("skjetne2005", "m23-1.0115"),
-    ("disturbance", "model"): ("none", "sinusoid"),
-    ("reference", "kind"): ("paper-eq35",),
-    ("nn", "centres"): ("random-pm1", "corners-pm1", "random-box"),
-    ("pinv", "mode"): ("regularised", "exact"),
-    ("sim", "method"): ("rk4", "euler"),
-    ("interpretation", "eq20_y_denominator"): ("y", "psi"),
-}
-
-
 def _merge(base: dict, user: Mapping, path: str = "") -> dict:
     out = copy.deepcopy(base)
     for key, value in user.items():
@@ -189,67 +186,6 @@ def _merge(base: dict, user: Mapping, path: str = "") -> dict:
                 raise ConfigError(f"'{dotted}' must be a value, not a table")
             out[key] = copy.deepcopy(value)
     return out
-
-
-def _vector(cfg: dict, section: str, key: str, n: int = 3) -> np.ndarray:
-    value = cfg[section][key]
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ConfigError(f"'{section}.{key}' must be a list of {n} numbers, got {value!r}") from None
-    if arr.shape != (n,):
-        raise ConfigError(
-            f"'{section}.{key}' must have shape ({n},), got shape {arr.shape}: {value!r}"
-        )
-    if not np.all(np.isfinite(arr)):
-        raise ConfigError(f"'{section}.{key}' must be finite, got {value!r}")
-    return arr
-
-
-def _scalar(cfg: dict, section: str, key: str, lo: float | None = None, strict: bool = True) -> float:
-    value = cfg[section][key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"'{section}.{key}' must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ConfigError(f"'{section}.{key}' must be finite, got {value!r}")
-    if lo is not None and (value <= lo if strict else value < lo):
-        rel = ">" if strict else ">="
-        raise ConfigError(f"'{section}.{key}' = {value!r} is out of range; valid: {section}.{key} {rel} {lo}")
-    return value
-
-
-def _spd(cfg: dict, key: str) -> np.ndarray:
-    value = cfg["gains"][key]
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ConfigError(f"'gains.{key}' must be a 3x3 matrix (or 3 diagonal entries), got {value!r}") from None
-    if arr.shape == (3,):
-        arr = np.diag(arr)
-    if arr.shape != (3, 3):
-        raise ConfigError(
-            f"'gains.{key}' must be a 3x3 matrix (or 3 diagonal entries), got shape {arr.shape}: {value!r}"
-        )
-    if not np.all(np.isfinite(arr)):
-        raise ConfigError(f"'gains.{key}' must be finite, got {value!r}")
-    if not np.allclose(arr, arr.T, rtol=0.0, atol=1e-12 * max(1.0, np.abs(arr).max())):
-        raise ConfigError(f"'gains.{key}' = {arr.tolist()} is not symmetric; valid: {key} = {key}^T > 0")
-    eig = np.linalg.eigvalsh(arr)
-    if eig.min() <= 0.0:
-        raise ConfigError(
-            f"'gains.{key}' = {arr.tolist()} is not positive definite (eigenvalues {eig.tolist()}); "
-            f"valid: {key} = {key}^T with all eigenvalues > 0"
-        )
-    return arr
-
-
-def _choice(cfg: dict, section: str, key: str) -> str:
-    value = cfg[section][key]
-    valid = _CHOICES[(section, key)]
-    if value not in valid:
-        raise ConfigError(f"'{section}.{key}' = {value!r} is not valid; valid: {', '.join(valid)}")
-    return value
 
 
 @dataclass(frozen=True)
@@ -293,32 +229,6 @@ class Scenario:
         return int(round(self.t_final / self.dt))
 
 
-def _positive_vector(cfg: dict, section: str, key: str, n: int) -> np.ndarray:
-    arr = _vector(cfg, section, key, n)
-    if np.any(arr <= 0.0):
-        raise ConfigError(f"'{section}.{key}' = {arr.tolist()} is out of range; valid: {n} numbers > 0")
-    return arr
-
-
-def _tau_max(cfg: dict) -> np.ndarray | None:
-    value = cfg["actuator"]["tau_max"]
-    if isinstance(value, (list, tuple)) and len(value) == 0:
-        return None
-    arr = _vector(cfg, "actuator", "tau_max")
-    if np.any(arr <= 0.0):
-        raise ConfigError(
-            f"'actuator.tau_max' = {arr.tolist()} is out of range; valid: [] (no limit) or 3 numbers > 0 [N, N, N m]"
-        )
-    return arr
-
-
-def _int(cfg: dict, section: str, key: str, lo: int) -> int:
-    value = cfg[section][key]
-    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-        raise ConfigError(f"'{section}.{key}' = {value!r} is out of range; valid: an integer >= {lo}")
-    return int(value)
-
-
 def scenario_from_config(cfg: dict) -> Scenario:
     """Validate a fully merged configuration and turn it into a :class:`Scenario`."""
     seed = cfg["seed"]
@@ -350,8 +260,11 @@ def scenario_from_config(cfg: dict) -> Scenario:
         or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in nodes)
     ):
         raise ConfigError(f"'nn.nodes' = {cfg['nn']['nodes']!r} is out of range; valid: 3 integers >= 1 (or one)")
-    gamma = _vector(cfg, "nn", "gamma")
-    sigma = _vector(cfg, "nn", "sigma")
+    if max(nodes) > MAX_NODES:
+        raise ConfigError(f"'nn.nodes' = {cfg['nn']['nodes']!r} is out of range; valid: 1 to {MAX_NODES} nodes per "
+                          f"output (the closed loop carries 6 + sum(nodes) states and its generated C grows with them)")
+    gamma = _vector(cfg, "nn", "gamma", broadcast=True)
+    sigma = _vector(cfg, "nn", "sigma", broadcast=True)
     for name, arr in (("gamma", gamma), ("sigma", sigma)):
         if np.any(arr <= 0.0):
             raise ConfigError(f"'nn.{name}' = {arr.tolist()} is out of range; valid: every entry > 0")
@@ -416,15 +329,46 @@ def scenario_from_config(cfg: dict) -> Scenario:
                 f"barrier; valid: |z1_{axis}(0)| < Nb1[{axis}] = {sc.Nb[i]:.6g}, i.e. eta0[{i}] in "
                 f"({eta_d0[i] - sc.Nb[i]:.6g}, {eta_d0[i] + sc.Nb[i]:.6g})"
             )
+    _check_time_grid(sc)
+    return sc
+
+
+# Budgets of one run, checked before any work (a horizon of 1e12 s or a step of 1e-300 s would otherwise
+# fill the memory with stored rows until the machine gives up).
+MAX_STEPS = 10**8  # ~50 min of the paper's 1542-state loop at ~30 us per RK4 step (benchmarks/RESULTS.md)
+MAX_STORED_ROWS = 2 * 10**6  # trajectory.npz rows: ~45 doubles each, ~0.7 GB in memory
+MAX_NODES = 4096  # RBF nodes per output
+
+
+def _check_time_grid(sc: Scenario) -> None:
+    """dt must divide t_final (t_k = k dt end exactly at the horizon); steps and stored rows within budget."""
     if sc.dt > sc.t_final:
         raise ConfigError(f"'sim.dt' = {sc.dt!r} is out of range; valid: 0 < dt <= sim.t_final = {sc.t_final!r}")
-    return sc
+    steps = sc.t_final / sc.dt
+    if steps > MAX_STEPS:
+        raise ConfigError(
+            f"sim.t_final / sim.dt = {sc.t_final!r} / {sc.dt!r} = {steps:.4g} steps exceeds the budget of one run; "
+            f"valid: at most {MAX_STEPS:.0e} steps (a shorter horizon or a larger dt)")
+    n = round(steps)
+    if abs(steps - n) > 1e-9 * max(1.0, steps):
+        lo, hi = max(1, math.floor(steps)) * sc.dt, math.ceil(steps) * sc.dt
+        raise ConfigError(
+            f"'sim.t_final' = {sc.t_final!r} is not a whole number of steps of 'sim.dt' = {sc.dt!r} "
+            f"({steps:.6g} steps); valid: t_final = k dt for an integer k, e.g. {lo:.6g} or {hi:.6g} s")
+    rows = n // sc.store_every + 2
+    if rows > MAX_STORED_ROWS:
+        raise ConfigError(
+            f"{n} steps stored every {sc.store_every} give {rows} trajectory rows, beyond the budget of "
+            f"{MAX_STORED_ROWS:.0e}; valid: sim.store_every >= {math.ceil(n / (MAX_STORED_ROWS - 2))} (or fewer steps)")
 
 
 def resolve(user: Mapping | None = None, overrides: Mapping | None = None) -> tuple[dict, Scenario]:
     """Merge ``user`` then ``overrides`` into the defaults; validate; return (config, scenario)."""
     cfg = default_config()
-    for layer in (user, overrides):
+    for name, layer in (("user configuration", user), ("overrides", overrides)):
+        if layer is not None and not isinstance(layer, Mapping):
+            raise ConfigError(f"the {name} must be a mapping of sections (e.g. {{'sim': {{'t_final': 10.0}}}}), "
+                              f"got {type(layer).__name__} {layer!r:.60}")
         if layer:
             cfg = _merge(cfg, layer)
     return cfg, scenario_from_config(cfg)
@@ -436,9 +380,15 @@ def load_toml(path: str) -> dict:
         with open(path, "rb") as fh:
             return tomllib.load(fh)
     except FileNotFoundError:
-        raise ConfigError(f"config file not found: {path}") from None
+        raise ConfigError(f"config file not found: {path}; valid: a TOML file (see `sblf config show`)") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config file {path} is a directory; valid: a TOML file (see `sblf config show`)") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"config file {path} is not UTF-8 text (byte {exc.start}); valid: a UTF-8 TOML file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"config file {path} cannot be read ({exc.strerror or exc}); valid: a readable TOML file") from None
 
 
 def _toml_value(value: Any) -> str:

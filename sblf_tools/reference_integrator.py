@@ -41,6 +41,7 @@ import numpy as np
 from scipy import optimize
 from scipy.integrate import BDF, DOP853, LSODA, RK45, Radau
 
+from . import interrupt
 from .closed_loop import ClosedLoop
 from .simulate import AXIS_KEYS, SimulationResult, evaluate_rows, finite_or_none, run_metrics
 
@@ -258,7 +259,7 @@ def integrate_reference(
     """Integrate ``loop`` from (0, x0) to ``t_final`` with error control; classify how it ends.
 
     Returns a :class:`~sblf_tools.simulate.SimulationResult` with the fixed-step path's arrays and
-    metrics, ``status`` in {completed, barrier, unresolved, diverged, nonfinite}, and in ``extra``:
+    metrics, ``status`` in {completed, barrier, unresolved, diverged, nonfinite, interrupted}, and in ``extra``:
     ``stop`` (t, axis, state, reason), ``integrator`` (options, step statistics), ``events``.
     """
     if not (np.isfinite(t_final) and t_final > 0):
@@ -441,6 +442,10 @@ def integrate_reference(
             progress(t_new, t_final)
         if solver.status == "finished":
             break
+        if interrupt.requested():
+            status, stop_t = "interrupted", t_new
+            reason = f"interrupted by {interrupt.requested()} at t = {t_new:.9g} s of {t_final:g} s"
+            break
     if status == "unresolved" and solver.status == "failed":
         stop_t = t_last
     if store_t[-1] != t_last:
@@ -479,7 +484,6 @@ def integrate_reference(
         "smallest_step_t": h_min_t,
         "near_contact_rows": n_near,
         "stored_rows": int(keep.sum()),
-        "wall_s": wall,
     }
     message = _message(status, stop, metrics, t_final)
     return SimulationResult(arrays, status, message, metrics, wall, f"reference ({options.method})",

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from . import interrupt
 from .backstepping import build_design
 from .closed_loop import ClosedLoop, build_closed_loop
 from .config import Scenario, resolve
+from .errors import UsageError
+from .provenance import TIMINGS_FILE, write_timings
 from .reference_integrator import (
     ReferenceOptions,
     RhsEvaluator,
@@ -43,6 +46,12 @@ def prepare(user_config: dict | None = None, law: str = "sblf-nn", variant: str 
     ``parametric=True`` keeps gains, barrier, NN rates and widths as runtime inputs p (one compiled
     library then serves a whole parameter sweep).
     """
+    from .config import LAWS, VARIANTS, ConfigError
+
+    if law not in LAWS:
+        raise ConfigError(f"law = {law!r} is not valid; valid: {', '.join(LAWS)}")
+    if variant not in VARIANTS:
+        raise ConfigError(f"variant = {variant!r} is not valid; valid: {', '.join(VARIANTS)}")
     config, scenario = resolve(user_config, overrides)
     loop = build_closed_loop(build_design(scenario, law, variant, parametric=parametric))
     return Prepared(config, scenario, law, variant, loop)
@@ -55,7 +64,7 @@ def make_backend(prep: Prepared, backend: str = "casadi"):
         from .codegen import CBackend  # compiled backend, see codegen/backend.py
 
         return CBackend(prep.loop, prep.scenario.method)
-    raise ValueError(f"backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    raise UsageError(f"backend = {backend!r} is not valid; valid: {', '.join(BACKENDS)}")
 
 
 def make_evaluator(prep: Prepared, backend) -> RhsEvaluator:
@@ -95,17 +104,20 @@ def run_reference(prep: Prepared, backend="casadi", options: ReferenceOptions | 
 
 def run(prep: Prepared, backend="casadi", out_dir: str | None = None, quiet: bool = True,
         integrator: str = "fixed", recheck: bool = True,
-        reference_options: ReferenceOptions | None = None, recheck_backend=None) -> tuple[SimulationResult, dict]:
+        reference_options: ReferenceOptions | None = None, recheck_backend=None,
+        timings: bool = True) -> tuple[SimulationResult, dict]:
     """Simulate ``prep`` and give the run its verdict; optionally write ``out_dir``.
 
     ``integrator="fixed"`` (default) runs the fixed-step simulator on ``backend`` (a name or a Backend
     object); a run that does not end ``kept`` is then re-examined by the reference integrator unless
     ``recheck=False`` (see :mod:`sblf_tools.verdict`); its right-hand side comes from ``recheck_backend``
     (default: ``backend``'s compiled library if it has one, else the CasADi VM). ``integrator="reference"``
-    runs the error-controlled reference integrator only.
+    runs the error-controlled reference integrator only. ``out_dir`` receives trajectory.npz and run.json
+    (deterministic) and, with ``timings=True``, the wall times in the untracked timings.json; the names
+    written are in ``record["files"]``.
     """
     if integrator not in INTEGRATORS:
-        raise ValueError(f"integrator {integrator!r}; valid: {', '.join(INTEGRATORS)}")
+        raise UsageError(f"integrator = {integrator!r} is not valid; valid: {', '.join(INTEGRATORS)}")
     sc = prep.scenario
     reference_options = reference_options or ReferenceOptions()
     record = {
@@ -137,7 +149,7 @@ def run(prep: Prepared, backend="casadi", out_dir: str | None = None, quiet: boo
         result.extra["integrator"] = {"name": "fixed", "method": sc.method, "dt": sc.dt, "backend": be.name,
                                       "steps": int(round(result.arrays["t"][-1] / sc.dt))}
         verdict = classify(result, fixed_label(prep, be.name), reference_options.near_gap)
-        if recheck and verdict["class"] != "kept":
+        if recheck and verdict["class"] not in ("kept", "interrupted") and not interrupt.requested():
             ref = run_reference(prep, be if recheck_backend is None else recheck_backend, reference_options, quiet=True)
             ref_end = ref.extra["stop"]["t"] if ref.status != "completed" else sc.t_final
             verdict = combine_with_recheck(verdict, ref.extra["verdict"], ref_end, sc.dt)
@@ -147,5 +159,10 @@ def run(prep: Prepared, backend="casadi", out_dir: str | None = None, quiet: boo
             result.extra["recheck_result"] = ref
         apply_verdict(result, verdict)
     if out_dir is not None:
-        write_run(out_dir, result, record)
+        files = write_run(out_dir, result, record)
+        if timings:
+            recheck_wall = getattr(result.extra.get("recheck_result"), "wall_s", None)
+            write_timings(out_dir, "run", {"wall_s": result.wall_s, "recheck_wall_s": recheck_wall})
+            files.append(TIMINGS_FILE)
+        record["files"] = files
     return result, record

@@ -7,21 +7,20 @@ becomes non-finite, exceeds the divergence limit, or (for barrier laws) |z1_i| >
 
 from __future__ import annotations
 
-import hashlib
 import os
-import platform
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Callable, Protocol
 
 import casadi as ca
 import numpy as np
 
+from . import interrupt
 from .closed_loop import OUTPUT_NAMES, ClosedLoop
+from .errors import UsageError
 from .jsonio import write_json_atomic
+from .provenance import source_hash, versions  # noqa: F401  (re-exported)
 
 __all__ = [
     "step_function",
@@ -171,45 +170,6 @@ class SimulationResult:
     extra: dict = field(default_factory=dict)
 
 
-def _git_commit() -> str | None:
-    here = os.path.dirname(os.path.abspath(__file__))
-    try:
-        out = subprocess.run(
-            ["git", "-C", here, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, check=True
-        )
-        return out.stdout.strip() or None
-    except Exception:
-        return None
-
-
-def source_hash(root: Path | None = None) -> str:
-    """SHA-256 over the package and derivations sources (what a result was computed with)."""
-    root = root or Path(__file__).resolve().parent.parent
-    h = hashlib.sha256()
-    files = sorted((root / "sblf_tools").rglob("*.py")) + sorted((root / "sblf_tools").rglob("*.in"))
-    files += sorted((root / "derivations").glob("*.py"))
-    for path in files:
-        h.update(path.relative_to(root).as_posix().encode())
-        h.update(b"\0")
-        h.update(path.read_bytes().replace(b"\r\n", b"\n"))
-        h.update(b"\0")
-    return h.hexdigest()
-
-
-def versions() -> dict:
-    from . import __version__
-
-    return {
-        "python": platform.python_version(),
-        "casadi": ca.__version__,
-        "numpy": np.__version__,
-        "sblf_tools": __version__,
-        "git_commit": _git_commit(),
-        "source_hash": source_hash(),
-        "platform": platform.platform(),
-    }
-
-
 def _stop_message(flag: int, index: int, t: float, loop: ClosedLoop, x: np.ndarray, ratio_row: np.ndarray | None) -> str:
     if flag == FLAG_BARRIER:
         Nb = loop.design.Nb
@@ -270,6 +230,7 @@ def simulate(
     constraint |eta| < Nc1) adds ``max_eta_ratio`` to the metrics. The last step taken is always
     stored, so ``z1(t_end)`` and the tail rms are those of the end of the run.
     """
+    _check_loop_arguments(dt, n_steps, store_every, divergence_limit, chunk_steps)
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (loop.n_states,):
         raise ValueError(f"x0 must have shape ({loop.n_states},), got {x0.shape}")
@@ -307,6 +268,8 @@ def simulate(
             progress(k * dt, n_steps * dt)
         if flag != FLAG_OK:
             break
+        if interrupt.requested() and k < n_steps:
+            break
     if parts[-1]["t"][-1] != k * dt:  # the last step taken is always stored
         store(np.array([k]), np.asarray(x)[None, :])
     wall = time.perf_counter() - t_start
@@ -316,7 +279,27 @@ def simulate(
     message = _stop_message(flag, index, k * dt, loop, x, last_ratio)
     metrics = run_metrics(arrays, max_ratio, max_ratio_k * dt, max_tau, first_violation_k, dt, Nc1)
     stop = stop_info(flag, index, k * dt, loop)
-    return SimulationResult(arrays, STATUS[flag], message, metrics, wall, backend.name, {"stop": stop})
+    status = STATUS[flag]
+    if flag == FLAG_OK and k < n_steps:  # stopped on request (SIGINT/SIGTERM inside interrupt.guard)
+        status = "interrupted"
+        message = (f"interrupted by {interrupt.requested()} at t = {k * dt:.6g} s of {n_steps * dt:.6g} s "
+                   f"({k} of {n_steps} steps); partial trajectory kept")
+        stop["reason"] = message
+    return SimulationResult(arrays, status, message, metrics, wall, backend.name, {"stop": stop})
+
+
+def _check_loop_arguments(dt, n_steps, store_every, divergence_limit, chunk_steps) -> None:
+    def integer(name, value, lo):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
+            raise UsageError(f"simulate: {name} = {value!r} is out of range; valid: an integer >= {lo}")
+
+    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating)) or not np.isfinite(dt) or dt <= 0:
+        raise UsageError(f"simulate: dt = {dt!r} is out of range; valid: a finite step in s > 0")
+    integer("n_steps", n_steps, 1)
+    integer("store_every", store_every, 1)
+    integer("chunk_steps", chunk_steps, 1)
+    if not isinstance(divergence_limit, (int, float, np.floating)) or not divergence_limit > 0:
+        raise UsageError(f"simulate: divergence_limit = {divergence_limit!r} is out of range; valid: a number > 0")
 
 
 def outputs_tau(loop: ClosedLoop, t: float, x: np.ndarray, extra: list) -> np.ndarray:
@@ -393,17 +376,25 @@ def windowed_rms(t: np.ndarray, z1: np.ndarray, window: float = RMS_WINDOW_S) ->
     return {"window_s": window, "t_start": starts, "rms": values}
 
 
-def write_run(out_dir: str, result: SimulationResult, record: dict) -> None:
-    """Write ``trajectory.npz`` and ``run.json`` (atomically: temp file, then rename)."""
+def save_npz_atomic(path: str, arrays: dict) -> None:
+    """``np.savez_compressed`` through a temporary file, then rename (numpy stamps its zip members with a
+    fixed date, so the same arrays give the same bytes)."""
+    tmp = os.path.join(os.path.dirname(path) or ".", f".{os.path.basename(path)}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+    os.replace(tmp, path)
+
+
+def write_run(out_dir: str, result: SimulationResult, record: dict) -> list[str]:
+    """Write ``trajectory.npz`` and ``run.json`` (atomically: temp file, then rename); return the names written.
+
+    Nothing machine-dependent goes into them: the wall time is ``result.wall_s`` (for ``timings.json``)."""
     os.makedirs(out_dir, exist_ok=True)
-    npz_tmp = os.path.join(out_dir, ".trajectory.npz.tmp")
-    with open(npz_tmp, "wb") as fh:
-        np.savez_compressed(fh, **result.arrays)
-    os.replace(npz_tmp, os.path.join(out_dir, "trajectory.npz"))
+    written = ["trajectory.npz", "run.json"]
+    save_npz_atomic(os.path.join(out_dir, "trajectory.npz"), result.arrays)
     payload = dict(record)
     payload.update(
         {
-            "wall_s": result.wall_s,
             "status": result.status,
             "message": result.message,
             "metrics": result.metrics,
@@ -415,11 +406,10 @@ def write_run(out_dir: str, result: SimulationResult, record: dict) -> None:
             payload[key] = result.extra[key]
     ref = result.extra.get("recheck_result")
     if ref is not None:  # the reference solution of a re-checked run, same columns as trajectory.npz
-        tmp = os.path.join(out_dir, ".recheck_trajectory.npz.tmp")
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **ref.arrays)
-        os.replace(tmp, os.path.join(out_dir, "recheck_trajectory.npz"))
+        save_npz_atomic(os.path.join(out_dir, "recheck_trajectory.npz"), ref.arrays)
+        written.append("recheck_trajectory.npz")
     write_json_atomic(os.path.join(out_dir, "run.json"), payload)
+    return written
 
 
 def progress_printer(stream=sys.stderr, every_s: float = 2.0) -> Callable[[float, float], None]:

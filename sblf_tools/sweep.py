@@ -15,7 +15,9 @@ import csv
 import hashlib
 import itertools
 import json
+import math
 import os
+import signal
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -57,19 +59,46 @@ def parse_param(spec: str) -> tuple[str, list]:
         raise ConfigError(f"--param {spec!r}: expected KEY=V1,V2,... (e.g. nn.gamma=0.01,0.1)")
     key, values = spec.split("=", 1)
     key = key.strip()
-    vals = [_parse_value(v) for v in values.split(",") if v.strip()]
+    items = values.split(",")
+    empty = [i + 1 for i, v in enumerate(items) if not v.strip()]
+    if empty and values.strip():
+        raise ConfigError(f"--param {spec!r}: empty value at position {empty[0]}; valid: KEY=V1,V2,... with "
+                          f"no empty item")
+    vals = [_parse_value(v) for v in items if v.strip()]
     if not vals:
-        raise ConfigError(f"--param {spec!r}: no values given")
+        raise ConfigError(f"--param {spec!r}: no values given; valid: KEY=V1,V2,...")
+    repeated = sorted({repr(v) for v in vals if vals.count(v) > 1})
+    if repeated:
+        raise ConfigError(f"--param {spec!r}: value {repeated[0]} given twice; valid: distinct values")
     if key in SCALE_KEYS:
         for v in vals:
-            if not isinstance(v, (int, float)) or v <= 0:
-                raise ConfigError(f"--param {key}: scale {v!r} is out of range; valid: a number > 0")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ConfigError(f"--param {key}: scale {v!r} is out of range; valid: a finite number > 0")
         return key, vals
     section, _, name = key.partition(".")
     defaults = default_config()
-    if section not in defaults or not isinstance(defaults[section], dict) or name not in defaults[section]:
-        raise ConfigError(f"--param {key!r}: unknown configuration key; see `sblf config show`")
+    top_level = not name and section in defaults and not isinstance(defaults[section], dict)
+    nested = isinstance(defaults.get(section), dict) and name in defaults[section]
+    if not (top_level or nested):
+        valid = sorted([k for k, v in defaults.items() if not isinstance(v, dict)]
+                       + [f"{s}.{k}" for s, t in defaults.items() if isinstance(t, dict) for k in t]
+                       + list(SCALE_KEYS))
+        raise ConfigError(f"--param {key!r}: unknown configuration key; valid: {', '.join(valid)} "
+                          f"(see `sblf config show`)")
     return key, vals
+
+
+def check_params(params: list[tuple[str, list]]) -> None:
+    """Each key swept once (a second --param of the same key would silently replace the first)."""
+    seen: set[str] = set()
+    for key, _ in params:
+        target = SCALE_KEYS.get(key, key)
+        if target in seen:
+            raise ConfigError(f"--param {key}: given twice (or together with the key it scales); valid: each key "
+                              f"once, all its values in one --param KEY=V1,V2,...")
+        seen.add(target)
+    if not params:
+        raise ConfigError("no --param given; valid: at least one --param KEY=V1,V2,...")
 
 
 def grid_points(params: list[tuple[str, list]]) -> list[dict]:
@@ -91,6 +120,9 @@ def apply_point(base: dict, point: dict) -> dict:
             if mat.shape == (3,):
                 mat = np.diag(mat)
             cfg.setdefault(section, {})[name] = (value * mat).tolist()
+            continue
+        if "." not in key:  # a top-level key (seed)
+            cfg[key] = value
             continue
         section, name = key.split(".", 1)
         default = defaults[section][name]
@@ -134,6 +166,7 @@ _WORKER: dict = {}
 
 
 def _worker_init(law: str, variant: str, backend: str, keep_trajectories: bool = True, recheck: bool = True) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent stops the pool
     _WORKER.update({"law": law, "variant": variant, "backend": backend, "loops": {}, "keep": keep_trajectories,
                     "recheck": recheck})
 
@@ -155,10 +188,16 @@ def _worker_run(point: dict, base: dict, out_dir: str) -> dict:
         prep0, backend = cache[key]
         prep = type(prep0)(config, scenario, prep0.law, prep0.variant, prep0.loop)
         backend.p_value = param_values(scenario)
-        result, record = run(prep, backend=backend, out_dir=os.path.join(out_dir, "points", row["id"]), quiet=True,
-                             recheck=_WORKER.get("recheck", True))
-        if not _WORKER.get("keep", True):
-            os.remove(os.path.join(out_dir, "points", row["id"], "trajectory.npz"))
+        pdir = os.path.join(out_dir, "points", row["id"])
+        for own in ("trajectory.npz", "recheck_trajectory.npz"):  # an earlier computation's, never a user's
+            if os.path.exists(os.path.join(pdir, own)):
+                os.remove(os.path.join(pdir, own))
+        result, record = run(prep, backend=backend, out_dir=pdir, quiet=True,
+                             recheck=_WORKER.get("recheck", True), timings=False)
+        files = [f for f in record["files"] if _WORKER.get("keep", True) or not f.endswith("trajectory.npz")]
+        for dropped in set(record["files"]) - set(files):
+            os.remove(os.path.join(pdir, dropped))
+        row["files"] = [f"points/{row['id']}/{f}" for f in files + ["point.json"]]
         # the point's parameters and fingerprint, for resume (written last: its presence marks "finished")
         tmp = os.path.join(out_dir, "points", row["id"], ".point.json.tmp")
         with open(tmp, "w") as fh:
@@ -166,16 +205,16 @@ def _worker_run(point: dict, base: dict, out_dir: str) -> dict:
                                                                      _WORKER.get("recheck", True))}, fh,
                       sort_keys=True)
         os.replace(tmp, os.path.join(out_dir, "points", row["id"], "point.json"))
-        row.update(_row_from_run(result.status, result.message, result.metrics, result.wall_s,
-                                 result.extra.get("verdict")))
+        row.update(_row_from_run(result.status, result.message, result.metrics, result.extra.get("verdict")))
     except ConfigError as exc:
-        row.update({"status": "failed", "message": f"invalid point: {exc}", "wall_s": time.perf_counter() - t0})
+        row.update({"status": "failed", "message": f"invalid point: {exc}"})
     except Exception as exc:  # one failing point never loses the others
-        row.update({"status": "failed", "message": f"{type(exc).__name__}: {exc}", "wall_s": time.perf_counter() - t0})
+        row.update({"status": "failed", "message": f"{type(exc).__name__}: {exc}"})
+    row["_wall_s"] = time.perf_counter() - t0  # machine-dependent: goes to timings.json only
     return row
 
 
-def _row_from_run(status: str, message: str, metrics: dict, wall_s: float, verdict: dict | None) -> dict:
+def _row_from_run(status: str, message: str, metrics: dict, verdict: dict | None) -> dict:
     """One results row. ``verdict`` (run.json's) decides: ``constraint_kept`` is True only for class
     ``kept``, False for crossed / diverged / nonfinite, None for unresolved (or a run without verdict)."""
     cls = verdict["class"] if verdict else None
@@ -192,7 +231,6 @@ def _row_from_run(status: str, message: str, metrics: dict, wall_s: float, verdi
         "first_crossing_t": metrics["first_violation_t"],
         "rms_z1_tail": metrics["rms_z1_tail"],
         "max_abs_tau": metrics["max_abs_tau"],
-        "wall_s": wall_s,
     }
 
 
@@ -205,11 +243,12 @@ def _finished(out_dir: str, point: dict, fingerprint: str) -> dict | None:
                 return None
         with open(os.path.join(pdir, "run.json")) as fh:
             rec = json.load(fh)
-    except (FileNotFoundError, json.JSONDecodeError):
+    except (OSError, ValueError, KeyError):
         return None
     row = {"id": point_id(point), "params": point}
-    row.update(_row_from_run(rec["status"], rec["message"], rec["metrics"], rec["wall_s"], rec.get("verdict")))
-    row["resumed"] = True
+    row.update(_row_from_run(rec["status"], rec["message"], rec["metrics"], rec.get("verdict")))
+    row["files"] = [f"points/{row['id']}/{f}" for f in sorted(os.listdir(pdir)) if not f.startswith(".")]
+    row["_resumed"] = True
     return row
 
 
@@ -225,20 +264,30 @@ def _progress(done: int, total: int, failed: int, start: float, stream=sys.stder
 
 def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str, out_dir: str,
               workers: int | None = None, backend: str = "casadi", quiet: bool = False,
-              keep_trajectories: bool = True, recheck: bool = True) -> list[dict]:
-    """Run the grid (resuming finished points) and write results.csv / results.json / heatmaps.
+              keep_trajectories: bool = True, recheck: bool = True, resume: bool = True,
+              force: bool = False) -> list[dict]:
+    """Run the grid (resuming finished points unless ``resume=False``) and write results.csv / results.json /
+    heatmaps.
 
     ``recheck`` (default): every point that does not end ``kept`` is re-examined by the reference
-    integrator, and its verdict class is the reference's (sblf_tools.verdict).
+    integrator, and its verdict class is the reference's (sblf_tools.verdict). ``out_dir`` is claimed
+    (sblf_tools.outdir): files sblf did not write there are refused unless ``force``, and never deleted.
+    Wall times go to ``out_dir/timings.json`` only, so results.json/csv are the same on every machine.
     """
+    from .outdir import claim
+
+    check_params(params)
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ConfigError(f"workers = {workers!r} is out of range; valid: an integer >= 1 (or None: all cores)")
     points = grid_points(params)
     for point in points:  # validate every point before any long work
         resolve(apply_point(base, point))
+    out = claim(out_dir, "sweep", force=force)
     os.makedirs(os.path.join(out_dir, "points"), exist_ok=True)
     rows: dict[str, dict] = {}
     todo = []
     for point in points:
-        done = _finished(out_dir, point, _fingerprint(point, base, law, variant, recheck))
+        done = _finished(out_dir, point, _fingerprint(point, base, law, variant, recheck)) if resume else None
         if done is not None:
             rows[done["id"]] = done
         else:
@@ -247,46 +296,73 @@ def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str
     start = time.perf_counter()
     failed = sum(1 for r in rows.values() if r["status"] == "failed")
     if not quiet:
-        print(f"sblf sweep: {len(points)} points ({len(rows)} already done), {workers} workers, backend {backend}",
-              file=sys.stderr)
+        print(f"sblf sweep: {_n(len(points), 'point')} ({len(rows)} already done), {_n(workers, 'worker')}, "
+              f"backend {backend}", file=sys.stderr)
     if todo:
-        with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
-                                 initargs=(law, variant, backend, keep_trajectories, recheck)) as pool:
+        pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
+                                   initargs=(law, variant, backend, keep_trajectories, recheck))
+        try:
             futures = [pool.submit(_worker_run, point, base, out_dir) for point in todo]
             for fut in as_completed(futures):
                 row = fut.result()
                 rows[row["id"]] = row
+                out.record(*row.get("files", ()))
                 failed += row["status"] == "failed"
                 if not quiet:
                     _progress(len(rows), len(points), failed, start)
+        except KeyboardInterrupt:
+            for proc in list(getattr(pool, "_processes", {}).values()):  # stop the points in flight now
+                proc.terminate()
+            pool.shutdown(wait=False, cancel_futures=True)
+            out.finish(remove_stale=False)
+            print(f"\nsblf sweep: interrupted; {len(rows)} of {len(points)} points are saved under {out_dir}/points "
+                  f"(the same command resumes from them)", file=sys.stderr)
+            raise
+        pool.shutdown()
     ordered = [rows[point_id(p)] for p in points]
-    _write_results(out_dir, params, ordered, law, variant, base)
-    return ordered
+    for r in ordered:
+        out.record(*r.get("files", ()))
+    out.record(*_write_results(out_dir, params, ordered, law, variant, base))
+    from .provenance import TIMINGS_FILE, write_timings
+
+    write_timings(out_dir, "sweep", {"points": {r["id"]: r.get("_wall_s") for r in ordered},
+                                     "resumed": sorted(r["id"] for r in ordered if r.get("_resumed")),
+                                     "total_s": time.perf_counter() - start}, merge=False)
+    out.record(TIMINGS_FILE)
+    out.finish()
+    return [{k: v for k, v in r.items() if not k.startswith("_") and k != "files"} for r in ordered]
 
 
-def _write_results(out_dir: str, params, rows: list[dict], law: str, variant: str, base: dict) -> None:
-    from .simulate import versions
+def _n(count: int, noun: str) -> str:
+    return f"{count} {noun}{'' if count == 1 else 's'}"
+
+
+def _write_results(out_dir: str, params, rows: list[dict], law: str, variant: str, base: dict) -> list[str]:
+    from .provenance import versions
 
     keys = [k for k, _ in params]
+    clean = [{k: v for k, v in r.items() if not k.startswith("_") and k != "files"} for r in rows]
     payload = {"law": law, "variant": variant, "params": {k: v for k, v in params}, "base_config": base,
-               "versions": versions(), "points": rows}
-    payload["counts"] = verdict_counts(rows)
+               "versions": versions(), "points": clean}
+    payload["counts"] = verdict_counts(clean)
     write_json_atomic(os.path.join(out_dir, "results.json"), payload)
-    tmp = os.path.join(out_dir, ".results.csv.tmp")
+    tmp = os.path.join(out_dir, f".results.csv.{os.getpid()}.tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["id", *keys, "status", "verdict", "fixed_step_artefact", "constraint_kept", "max_ratio",
                     "first_crossing_t",
-                    "rms_z1_x", "rms_z1_y", "rms_z1_psi", "max_tau_x", "max_tau_y", "max_tau_psi", "wall_s", "message"])
-        for r in rows:
+                    "rms_z1_x", "rms_z1_y", "rms_z1_psi", "max_tau_x", "max_tau_y", "max_tau_psi", "message"])
+        for r in clean:
             rms = r.get("rms_z1_tail") or [None] * 3
             tau = r.get("max_abs_tau") or [None] * 3
             w.writerow([r["id"], *[r["params"][k] for k in keys], r["status"], r.get("verdict"),
                         r.get("fixed_step_artefact"), r.get("constraint_kept"),
-                        r.get("max_ratio"), r.get("first_crossing_t"), *rms, *tau, round(r["wall_s"], 3), r["message"]])
+                        r.get("max_ratio"), r.get("first_crossing_t"), *rms, *tau, r["message"]])
     os.replace(tmp, os.path.join(out_dir, "results.csv"))
+    written = ["results.json", "results.csv"]
     if len(keys) >= 1:
-        heatmaps(out_dir, params, rows)
+        written += [os.path.relpath(f, out_dir) for f in heatmaps(out_dir, params, clean)]
+    return written
 
 
 def verdict_counts(rows: list[dict]) -> dict[str, int]:
@@ -310,14 +386,14 @@ def _cmd_sweep(args) -> int:
         base.setdefault("sim", {})["t_final"] = args.t_final
     backend = _select_backend(args.backend, quiet=args.quiet)
     rows = run_sweep(params, base, args.law, args.variant, args.out, workers=args.workers, backend=backend,
-                     quiet=args.quiet, recheck=not args.no_recheck)
+                     quiet=args.quiet, recheck=not args.no_recheck, resume=not args.no_resume, force=args.force)
     failed = [r for r in rows if r["status"] == "failed"]
     if not args.quiet:
         counts = verdict_counts(rows)
         text = ", ".join(f"{n} {c}" for c, n in counts.items() if n)
         artefacts = sum(1 for r in rows if r.get("fixed_step_artefact"))
         art = f" ({artefacts} fixed-step stops were artefacts of the step, re-checked)" if artefacts else ""
-        print(f"  {len(rows)} points: {text}{art}; wrote {args.out}/results.csv, results.json and heatmap_*.png/svg",
+        print(f"  {_n(len(rows), 'point')}: {text}{art}; wrote {args.out}/results.csv, results.json and heatmap_*.png/svg",
               file=sys.stderr)
         for r in failed:
             print(f"  failed {r['params']}: {r['message']}", file=sys.stderr)
@@ -338,6 +414,11 @@ def register_cli(sub) -> None:
     p.add_argument("--no-recheck", action="store_true",
                    help="do not re-examine points that stop with the reference integrator (verdicts then rest on "
                         "the fixed step alone)")
+    p.add_argument("--no-resume", action="store_true",
+                   help="recompute every point (default: reuse the points of DIR computed from the same configuration "
+                        "and code)")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--force", action="store_true",
+                   help="write into an --out that holds files sblf did not write (they are never deleted)")
     p.set_defaults(func=_cmd_sweep)

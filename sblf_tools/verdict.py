@@ -8,6 +8,8 @@ Classes (``verdict.class`` in run.json)
                 budget) before the horizon: in double precision nobody can say whether it crosses
 ``diverged``    some |state| exceeded sim.divergence_limit
 ``nonfinite``   a state became NaN or infinite
+``interrupted`` the run was stopped by SIGINT/SIGTERM before the horizon (partial trajectory kept; not
+                re-checked; says nothing about the constraint beyond the time reached)
 
 A fixed-step run that does not end ``kept`` is re-examined by the reference integrator
 (:mod:`sblf_tools.reference_integrator`) from t = 0: ``fixed_step_artefact`` is true when the reference
@@ -25,8 +27,9 @@ from .simulate import SimulationResult, finite_or_none
 
 __all__ = ["CLASSES", "classify", "combine_with_recheck", "apply_verdict", "constraint_violated", "summary_line"]
 
-CLASSES = ("kept", "crossed", "unresolved", "diverged", "nonfinite")
-_STATUS_CLASS = {"barrier": "crossed", "unresolved": "unresolved", "diverged": "diverged", "nonfinite": "nonfinite"}
+CLASSES = ("kept", "crossed", "unresolved", "diverged", "nonfinite", "interrupted")
+_STATUS_CLASS = {"barrier": "crossed", "unresolved": "unresolved", "diverged": "diverged", "nonfinite": "nonfinite",
+                 "interrupted": "interrupted"}
 
 
 def classify(result: SimulationResult, integrator: str, near_gap: float = 1e-3) -> dict:
@@ -35,12 +38,12 @@ def classify(result: SimulationResult, integrator: str, near_gap: float = 1e-3) 
     stop = result.extra.get("stop", {})
     cls = _STATUS_CLASS.get(result.status)
     axis, t = stop.get("axis"), stop.get("t")
-    if cls is None:  # completed: kept, unless a law without barrier stop went past a barrier
+    if cls in (None, "interrupted"):  # kept (or interrupted), unless a law without barrier stop went past one
         if m.get("first_violation_t") is not None:
             cls, t = "crossed", m["first_violation_t"]
             gaps = [g if g is not None else float("inf") for g in m["min_gap"]]
             axis = ("x", "y", "psi")[min(range(3), key=lambda i: gaps[i])]
-        else:
+        elif cls is None:
             cls, axis, t = "kept", None, None
     gaps = m.get("min_gap") or [None] * 3
     near = any(g is not None and 0.0 < g < near_gap for g in gaps)
@@ -97,7 +100,7 @@ def constraint_violated(verdict: dict) -> tuple[bool | None, str | None]:
         return True, None
     if cls == "kept":
         return False, None
-    return None, f"unresolved: {verdict.get('reason', '')}".strip()
+    return None, f"{cls}: {verdict.get('reason', '')}".strip()
 
 
 def apply_verdict(result: SimulationResult, verdict: dict) -> None:
@@ -117,8 +120,9 @@ def summary_line(verdict: dict) -> str:
     tau = ", ".join("-" if v is None else f"{v:.3g}" for v in verdict["peak_abs_tau"])
     where = ""
     if verdict["class"] != "kept":
-        what = verdict.get("axis") or verdict.get("state") or "?"
-        where = f" ({what} at t = {verdict['t']:.6g} s)" if verdict.get("t") is not None else f" ({what})"
+        what = verdict.get("axis") or verdict.get("state")
+        when = f"t = {verdict['t']:.6g} s" if verdict.get("t") is not None else None
+        where = " (" + " at ".join(p for p in (what, when) if p) + ")" if (what or when) else ""
     art = verdict.get("fixed_step_artefact")
     art_txt = "" if art is None else ("; the fixed-step stop is an ARTEFACT of the step" if art else
                                       "; the fixed-step stop is confirmed by the reference integrator")

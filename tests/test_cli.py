@@ -69,11 +69,14 @@ def test_simulate_writes_schema(tmp_path):
     for name, width in REQUIRED_ARRAYS.items():
         assert traj[name].shape == ((n,) if width == 1 else (n, width)), name
     run = json.loads((out / "run.json").read_text())
-    for key in ("law", "variant", "config", "versions", "seed", "wall_s", "status", "message", "metrics"):
+    for key in ("law", "variant", "config", "versions", "seed", "status", "message", "metrics"):
         assert key in run
+    assert "wall_s" not in run  # machine-dependent: timings.json only
+    timings = json.loads((out / "timings.json").read_text())
+    assert timings["run"]["wall_s"] > 0 and set(timings["environment"]) >= {"python", "platform", "git_commit"}
     assert run["law"] == "sblf-ideal" and run["variant"] == "printed" and run["status"] == "completed"
     assert run["config"]["sim"]["t_final"] == 2.0 and run["config"]["gains"]["K2"][1][1] == 1600.0
-    assert set(run["versions"]) >= {"python", "casadi", "numpy", "sblf_tools", "git_commit"}
+    assert set(run["versions"]) >= {"casadi", "numpy", "scipy", "sblf_tools", "source_hash"}
     m = run["metrics"]
     assert set(m) == {"max_ratio", "min_gap", "min_gap_t", "constraint_violated", "first_violation_t", "rms_z1_tail",
                       "rms_z1_windows", "max_abs_tau", "max_eta_ratio"}
