@@ -206,7 +206,7 @@ def test_patterns_select_and_duplicates_are_refused(ctx):
 # ---------------------------------------------------------------------------------------------------
 
 CLAIM_KEYS = {"id", "variant", "kind", "statement", "verdict", "worst_violation", "counterexample", "samples",
-              "optimizer_starts", "methods", "seconds"}
+              "optimizer_starts", "methods", "reproducible"}  # wall times: timings.json (test_verify_hardening)
 
 
 def test_cli_writes_the_verification_json_schema_and_markdown(tmp_path):
@@ -218,7 +218,7 @@ def test_cli_writes_the_verification_json_schema_and_markdown(tmp_path):
     assert set(payload) == {"summary", "verdicts", "claims", "counterexamples_file", "versions", "config"}
     assert set(payload["summary"]) == {"proved", "refuted", "not-refuted"}
     assert sum(payload["summary"].values()) == len(payload["claims"])
-    assert {"casadi", "numpy", "python", "sblf_tools"} <= set(payload["versions"])
+    assert {"casadi", "numpy", "scipy", "python-flint", "sblf_tools", "source_hash"} <= set(payload["versions"])
     assert payload["config"]["verify"]["samples_log2"] == 8
     assert "scenario" in payload["config"]
     by_id = {c["id"]: c for c in payload["claims"]}
@@ -228,7 +228,7 @@ def test_cli_writes_the_verification_json_schema_and_markdown(tmp_path):
         assert c["variant"] in ("printed", "corrected") and c["kind"] in ("identity", "inequality")
         assert c["verdict"] in ("proved", "refuted", "not-refuted")
         assert isinstance(c["samples"], int) and c["samples"] > 0
-        assert isinstance(c["optimizer_starts"], int) and isinstance(c["seconds"], float)
+        assert isinstance(c["optimizer_starts"], int) and "seconds" not in c
         assert {m["method"] for m in c["methods"]} >= {"sampling:sobol", "optimizer", "trajectory"}
         assert c["tolerance"]["rtol"] > 0
     assert by_id["mine1"]["verdict"] in ("proved", "not-refuted") and by_id["mine1"]["counterexample"] is None
@@ -238,6 +238,7 @@ def test_cli_writes_the_verification_json_schema_and_markdown(tmp_path):
     assert cex["lhs"] - cex["rhs"] == pytest.approx(cex["violation"])
     md = (out / "verification.md").read_text()
     assert "| mine2 | printed | inequality | **refuted** |" in md
+    assert md.startswith("# Verification of the claims in `mine.py`")  # a user's claims, not the paper
     assert " holds" not in md and "| holds" not in md  # the word is never used alone
     # the counterexample is saved whole and re-runs from the npz
     assert payload["counterexamples_file"] == "counterexamples.npz"

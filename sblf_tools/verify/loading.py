@@ -51,9 +51,15 @@ def one_line(text, limit: int = 300) -> str:
     return s if len(s) <= limit else s[: limit - 3] + "..."
 
 
+def _a(noun: str) -> str:
+    return ("an " if noun[:1].lower() in "aeiou" else "a ") + noun
+
+
 def _describe(value) -> str:
-    """What a claims file returned, for an error message: its type and a short repr."""
-    return f"{type(value).__name__} {one_line(repr(value), 60)}"
+    """What a claims file returned, for an error message: ``None``, or its type and a short repr."""
+    if value is None:
+        return "None"
+    return f"{_a(type(value).__name__)} ({one_line(repr(value), 60)})"
 
 
 def _read_source(path: Path, shown: str) -> str:
@@ -111,7 +117,7 @@ def load_claims_file(path, ctx: Context) -> list:
     fn = getattr(module, "claims", None)
     if fn is not None:
         if not callable(fn):
-            raise ClaimsFileError(f"claims file {shown}: claims is a {type(fn).__name__}, not a function; valid: "
+            raise ClaimsFileError(f"claims file {shown}: claims is {_describe(fn)}, not a function; valid: "
                                   f"def claims(ctx): return [...] (or a module-level CLAIMS list)")
         try:
             items = fn(ctx)
@@ -128,11 +134,11 @@ def load_claims_file(path, ctx: Context) -> list:
         except (Exception, SystemExit) as exc:  # noqa: BLE001
             raise _failure(shown, path, "claims(ctx)", exc) from None
     if not isinstance(items, (list, tuple)):
-        raise ClaimsFileError(f"claims file {shown}: {what} a {_describe(items)}; valid: {VALID_ITEMS}")
+        raise ClaimsFileError(f"claims file {shown}: {what} {_describe(items)}; valid: {VALID_ITEMS}")
     out, seen = [], {}
     for i, c in enumerate(items):
         if not isinstance(c, (Claim, TrajectoryClaim)):
-            raise ClaimsFileError(f"claims file {shown}: item {i} of {what.split()[0]} is a {_describe(c)}, not a claim; "
+            raise ClaimsFileError(f"claims file {shown}: item {i} of {what.split()[0]} is {_describe(c)}, not a claim; "
                                   f"valid: {VALID_ITEMS}")
         key = (c.id, c.variant)
         if key in seen:
@@ -142,7 +148,7 @@ def load_claims_file(path, ctx: Context) -> list:
         c.source = c.source or display_path(path)
         out.append(c)
     if not out:
-        raise ClaimsFileError(f"claims file {shown}: {what} an empty {type(items).__name__}; valid: {VALID_ITEMS}, "
+        raise ClaimsFileError(f"claims file {shown}: {what} {_a('empty ' + type(items).__name__)}; valid: {VALID_ITEMS}, "
                               f"at least one")
     return out
 

@@ -19,11 +19,9 @@ DEFAULT_TITLE = "Verification of the derivation (Zhao, He, Ge 2014)"
 
 def plural(n, word: str, many: str | None = None) -> str:
     """``"1 claim"``, ``"2 claims"`` (``many`` for irregular plurals)."""
-    try:
-        one = int(n) == 1
-    except (TypeError, ValueError):
-        one = False
-    return f"{n} {word if one else (many or word + 's')}"
+    one = isinstance(n, (int, float)) and not isinstance(n, bool) and n == 1
+    shown = n if isinstance(n, int) and not isinstance(n, bool) else _num(n, "g")
+    return f"{shown} {word if one else (many or word + 's')}"
 
 
 def _num(x, spec: str = ".3g") -> str:
@@ -67,15 +65,15 @@ def _proof_line(pr: dict) -> str:
     bb = pr.get("branch_and_bound") or {}
     if pr.get("proved"):
         if pr.get("certificate") == "exact":
-            return (f"Certificate (exact): {pr.get('statement')}; GF(p) evaluation, p of {ex.get('prime_bits')} bits, "
+            return (f"Certificate (exact): {pr.get('statement')}; GF(p) evaluation, p of {_num(ex.get('prime_bits'), 'd')} bits, "
                     f"{plural(ex.get('points'), 'point')}, {plural(ex.get('choices', 0), 'branch choice')}; probability "
                     f"that it is wrong <= 2^{_fmt(ex.get('log2_error_bound'), 4)}.")
         return (f"Certificate (ball arithmetic): {pr.get('statement')}; {plural(bb.get('boxes'), 'box', 'boxes')}, "
                 f"{_num(bb.get('work'), ',')} instruction evaluations, exact (sup r <= 0) on "
-                f"{_pct(bb.get('exact_fraction') or 0)} % of the domain, the rest within the claim's tolerance.")
+                f"{_pct(bb.get('exact_fraction'))} % of the domain, the rest within the claim's tolerance.")
     parts = [f"No certificate: {pr.get('reason')}."]
     if bb.get("attempted"):
-        parts.append(f"Ball arithmetic certified {_pct(bb.get('certified_fraction') or 0)} % of the domain "
+        parts.append(f"Ball arithmetic certified {_pct(bb.get('certified_fraction'))} % of the domain "
                      f"({plural(bb.get('boxes'), 'box', 'boxes')}, {_num(bb.get('work'), ',')} instruction evaluations).")
     return " ".join(parts)
 
@@ -153,7 +151,7 @@ def _counterexample_lines(p: dict) -> list:
         viol = pc.get("violation") or [None, None]
         thr = ("0 (exact arithmetic: beyond double precision the double-precision tolerance does not apply)"
                if str(pc.get("threshold", "")).startswith("0") else f"tolerance {_fmt(tol[-1], 6)}")
-        lines.append(f"- survives re-evaluation in {pc.get('bits')}-bit ball arithmetic: violation in "
+        lines.append(f"- survives re-evaluation in {_num(pc.get('bits'), 'd')}-bit ball arithmetic: violation in "
                      f"[{_fmt(viol[0], 6)}, {_fmt(viol[-1], 6)}] > {thr}.")
         if cex.get("violation_set"):
             lines.append(f"- violation set: {cex['violation_set']}.")
@@ -212,7 +210,7 @@ def _method_line(mm: dict) -> str:
         return (f"- barrier-near sampling (ball arithmetic, gap coordinates): {plural(mm.get('points'), 'point')}, "
                 f"worst rel. {_fmt(mm.get('worst_relative'))}, smallest gap {_fmt(min(gaps) if gaps else None)}")
     if desc == "optimizer":
-        return (f"- optimizer: {plural(mm.get('starts'), 'start')}, {mm.get('improved')} improved on their start, "
+        return (f"- optimizer: {plural(mm.get('starts'), 'start')}, {_num(mm.get('improved'), 'd')} improved on their start, "
                 f"worst rel. {_fmt(mm.get('worst_relative'))}, statuses {mm.get('statuses')}")
     return (f"- {desc}: {plural(mm.get('points'), 'point')}, worst rel. {_fmt(mm.get('worst_relative'))}"
             + (f", {plural(mm.get('violations'), 'violating run')}" if "violations" in mm else ""))
@@ -250,7 +248,7 @@ def _details(claims: list) -> list:
         for chk in c.get("precision_checks") or []:
             if isinstance(chk, dict) and chk.get("outcome") == "artefact":
                 lines.append(f"- floating-point artefact: the {chk.get('method')} violation does not survive "
-                             f"{chk.get('bits')}-bit ball arithmetic (violation {_fmt((chk.get('violation') or [None])[-1])} "
+                             f"{_num(chk.get('bits'), 'd')}-bit ball arithmetic (violation {_fmt((chk.get('violation') or [None])[-1])} "
                              f"<= tolerance {_fmt((chk.get('tolerance') or [None])[0])}).")
         lines += [f"- weakness of the evidence: {w}" for w in c.get("weaknesses") or []]
         if c.get("verdict") != "refuted" and isinstance(c.get("smallest_margin"), dict):
