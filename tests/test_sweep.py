@@ -55,8 +55,8 @@ def test_sweep_matches_direct_runs_and_resumes(tmp_path):
     mtime = os.stat(out / "points" / keep / "run.json").st_mtime_ns
     rows2 = run_sweep(params, base, "sblf-nn", "printed", str(out), workers=1, backend="casadi", quiet=True)
     assert os.stat(out / "points" / keep / "run.json").st_mtime_ns == mtime
-    resumed = {r["id"]: r.get("resumed", False) for r in rows2}
-    assert resumed[keep] and not resumed[lost]
+    resumed = set(json.loads((out / "timings.json").read_text())["sweep"]["resumed"])
+    assert keep in resumed and lost not in resumed  # which points were reused: timings.json, not results.json
     assert [r["max_ratio"] for r in rows2] == [r["max_ratio"] for r in rows]
     # a different base configuration (or law, variant, code) never reuses the saved points
     rows3 = run_sweep(params, {"sim": {"t_final": 0.2}}, "sblf-nn", "printed", str(out), workers=1,
