@@ -147,8 +147,7 @@ def heatmap_figures(params, rows: list[dict]) -> dict:
             v = cell.value(get)
             if v is not None:
                 grid[i, j] = v
-        cmap = plt.get_cmap("viridis").copy()
-        cmap.set_bad("0.85")  # cells without a number: light grey, black text
+        cmap = plt.get_cmap("viridis").with_extremes(bad="0.85")  # cells without a number: light grey, black text
         finite = grid[np.isfinite(grid)]
         norm = mcolors.Normalize(*(finite.min(), finite.max()) if finite.size else (0.0, 1.0))
         size = (max(3.6, 1.6 + 0.9 * len(xs)), max(2.8, 1.3 + 0.7 * len(ys)))
