@@ -9,7 +9,7 @@ report is written from the saved runs, the sweep table and ``verification/verifi
 from __future__ import annotations
 
 import json
-import shutil
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -17,6 +17,7 @@ from pathlib import Path
 
 from .config import SCENARIOS, ConfigError, dump_toml, resolve, scenario_overlay
 from .jsonio import write_json_atomic
+from .provenance import source_hash
 from .report_tables import (
     fmt,
     load_saved,
@@ -26,7 +27,6 @@ from .report_tables import (
     sweep_table,
     verification_sections,
 )
-from .simulate import source_hash
 
 __all__ = ["RunSpec", "default_runs", "reproduce", "source_hash", "register_cli", "SWEEP_GRID"]
 
@@ -112,8 +112,9 @@ def spec_config(spec: RunSpec) -> dict:
     return cfg
 
 
-def _run_all(specs: list[RunSpec], out: Path, backend: str, quiet: bool) -> tuple[dict, dict]:
+def _run_all(specs: list[RunSpec], out: Path, backend: str, quiet: bool, outdir=None) -> tuple[dict, dict]:
     """Every run, and for each one that ends ``kept`` its cross-check by the reference integrator."""
+    from . import interrupt
     from .run import prepare, run
     from .studies import cross_check_kept
 
@@ -121,7 +122,14 @@ def _run_all(specs: list[RunSpec], out: Path, backend: str, quiet: bool) -> tupl
     for spec in specs:
         prep = prepare(spec_config(spec), spec.law, spec.variant)
         t0 = time.perf_counter()
-        result, _ = run(prep, backend=backend, out_dir=str(out / "runs" / spec.name), quiet=True)
+        with interrupt.guard():  # Ctrl-C: this run ends "interrupted" and is saved, then reproduce stops
+            result, record = run(prep, backend=backend, out_dir=str(out / "runs" / spec.name), quiet=True,
+                                 timings=False)
+            stopped_by = interrupt.requested()
+        if outdir is not None:
+            outdir.record(*(f"runs/{spec.name}/{f}" for f in record["files"]))
+        if stopped_by:
+            raise KeyboardInterrupt
         timings[spec.name] = time.perf_counter() - t0
         v = result.extra["verdict"]
         check = cross_check_kept(prep, v, backend) if "fixed_step" not in v else None
@@ -158,8 +166,7 @@ def _draw(specs: list[RunSpec], out: Path, study: dict | None = None, series: di
           actuator: dict | None = None) -> dict[str, list[str]]:
     from .plots import FIGURES, load_run, plot_actuator_study, plot_approach, plot_dt_study, plot_overlay, save_figure
 
-    figs: dict[str, list[str]] = {}
-    shutil.rmtree(out / "figures", ignore_errors=True)  # no stale figure of an earlier run set stays behind
+    figs: dict[str, list[str]] = {}  # stale figures of an earlier run set: removed by OutDir.finish (own files only)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     for spec in specs:
         saved = load_run(str(out / "runs" / spec.name))
@@ -182,19 +189,17 @@ def _draw(specs: list[RunSpec], out: Path, study: dict | None = None, series: di
     return figs
 
 
-def _verification(out: Path, quiet: bool) -> dict | None:
+def _verification(out: Path, quiet: bool, force: bool = False) -> dict | None:
     from .cli import main as cli_main
 
     vdir = out / "verification"
-    t0 = time.perf_counter()
-    code = cli_main(["verify", "--out", str(vdir)] + (["--quiet"] if quiet else []))
+    code = cli_main(["verify", "--out", str(vdir)] + (["--quiet"] if quiet else []) + (["--force"] if force else []))
+    if code == 130:
+        raise KeyboardInterrupt
     if code not in (0, 1) or not (vdir / "verification.json").exists():
-        if not quiet:
-            print(f"  verification did not produce {vdir / 'verification.json'} (exit {code})", file=sys.stderr)
-        return None
-    data = json.loads((vdir / "verification.json").read_text())
-    data["_wall_s"] = time.perf_counter() - t0
-    return data
+        raise ConfigError(f"the verification did not produce {vdir / 'verification.json'} (sblf verify exit {code}; "
+                          f"its message is above)")
+    return json.loads((vdir / "verification.json").read_text())
 
 
 def _metrics_json(specs, out: Path, sweep_rows, verification) -> dict:
@@ -219,69 +224,98 @@ def _metrics_json(specs, out: Path, sweep_rows, verification) -> dict:
 
 
 def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool = False,
-              with_sweep: bool = True, with_verification: bool = True, redraw_only: bool = False) -> Path:
+              with_sweep: bool = True, with_verification: bool = True, redraw_only: bool = False,
+              force: bool = False) -> Path:
     """Run everything, draw every figure, write ``report.md`` and ``metrics.json`` under ``out``.
 
     ``redraw_only=True`` simulates nothing: figures and report are redrawn from the saved runs,
     ``sweep/results.json``, ``verification/verification.json``, ``barrier_study.json``,
     ``actuator_study.json`` and ``learning.json`` (restyling without recomputing).
+    ``out`` is claimed (sblf_tools.outdir): files sblf did not write there are refused unless ``force`` and
+    never deleted. Everything written is deterministic except ``timings.json`` (wall times, machine).
     """
+    from .outdir import claim
+    from .provenance import TIMINGS_FILE, write_timings
     from .studies import actuator_study, barrier_study
     from .sweep import run_sweep
 
     out_path = Path(out)
-    out_path.mkdir(parents=True, exist_ok=True)
     specs = default_runs()
-    t_all = time.perf_counter()
-    sweep_rows, sweep_wall, verification, timings, study, series, actuator, learning = [], 0.0, None, {}, {}, {}, {}, []
-    checks: dict = {}
     if redraw_only:
         missing = [s.name for s in specs if not (out_path / "runs" / s.name / "run.json").exists()]
         if missing:
             raise ConfigError(f"--redraw: no saved runs {missing} under {out_path}/runs; run `sblf reproduce` first")
-        timings = {s.name: json.loads((out_path / "runs" / s.name / "run.json").read_text())["wall_s"] for s in specs}
-        if (out_path / "sweep" / "results.json").exists():
-            sweep_rows = json.loads((out_path / "sweep" / "results.json").read_text())["points"]
-            sweep_wall = sum(r["wall_s"] for r in sweep_rows)
-        if (out_path / "verification" / "verification.json").exists():
-            verification = json.loads((out_path / "verification" / "verification.json").read_text())
-        loaded = {name: json.loads((out_path / name).read_text()) for name in
-                  ("barrier_study.json", "actuator_study.json", "learning.json", "cross_check.json")
-                  if (out_path / name).exists()}
-        study = loaded.get("barrier_study.json", {})
-        actuator = loaded.get("actuator_study.json", {})
-        learning = loaded.get("learning.json", {}).get("runs", [])
-        checks = loaded.get("cross_check.json", {})
-    else:
-        keep = {s.name for s in specs}
-        for stale in (out_path / "runs").glob("*") if (out_path / "runs").exists() else ():
-            if stale.name not in keep:
-                shutil.rmtree(stale)
-        timings, checks = _run_all(specs, out_path, backend, quiet)
-        _write_json(out_path / "cross_check.json", checks)
-        study, series = barrier_study(backend)
-        _write_json(out_path / "barrier_study.json", study)
-        actuator = actuator_study(backend)
-        _write_json(out_path / "actuator_study.json", actuator)
-        learning = _learning(specs, out_path, backend)
-        _write_json(out_path / "learning.json", {"runs": learning})
-        if with_sweep:
+    outdir = claim(out_path, "reproduce", force=force)
+    t_all = time.perf_counter()
+    sweep_rows, verification, study, series, actuator, learning = [], None, {}, {}, {}, []
+    checks: dict = {}
+    walls: dict = {}
+    try:
+        if redraw_only:
+            outdir.record(*(f for f in outdir.previous if f.startswith("runs/")))  # kept as they are
+            if (out_path / "sweep" / "results.json").exists():
+                sweep_rows = json.loads((out_path / "sweep" / "results.json").read_text())["points"]
+            if (out_path / "verification" / "verification.json").exists():
+                verification = json.loads((out_path / "verification" / "verification.json").read_text())
+            loaded = {name: json.loads((out_path / name).read_text()) for name in
+                      ("barrier_study.json", "actuator_study.json", "learning.json", "cross_check.json")
+                      if (out_path / name).exists()}
+            outdir.record(*loaded)
+            study = loaded.get("barrier_study.json", {})
+            actuator = loaded.get("actuator_study.json", {})
+            learning = loaded.get("learning.json", {}).get("runs", [])
+            checks = loaded.get("cross_check.json", {})
+        else:
+            walls["runs_s"], checks = _run_all(specs, out_path, backend, quiet, outdir)
+            _write_json(outdir.file("cross_check.json"), checks)
             t0 = time.perf_counter()
-            # the main job recomputes the design study (resume is for interrupted sweeps)
-            shutil.rmtree(out_path / "sweep", ignore_errors=True)
-            base = {"sim": {"store_every": REPORT_STORE_EVERY}}
-            sweep_rows = run_sweep(SWEEP_GRID, base, "sblf-nn", SCENARIOS["paper-high-gain"]["_variant"],
-                                   str(out_path / "sweep"), backend=backend, quiet=quiet, keep_trajectories=False)
-            sweep_wall = time.perf_counter() - t0
-        verification = _verification(out_path, quiet) if with_verification else None
-    figs = _draw(specs, out_path, study, series, actuator)
-    metrics = _metrics_json(specs, out_path, sweep_rows, verification)
-    metrics["barrier_study"] = study
-    _write_json(out_path / "metrics.json", metrics)
-    text = _report_markdown(specs, out_path, figs, sweep_rows, verification, timings, sweep_wall,
-                            time.perf_counter() - t_all, backend, study, actuator, learning, checks)
-    (out_path / "report.md").write_text(text)
+            study, series = barrier_study(backend)
+            _write_json(outdir.file("barrier_study.json"), study)
+            walls["barrier_study_s"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            actuator = actuator_study(backend)
+            _write_json(outdir.file("actuator_study.json"), actuator)
+            walls["actuator_study_s"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            learning = _learning(specs, out_path, backend)
+            _write_json(outdir.file("learning.json"), {"runs": learning})
+            walls["learning_s"] = time.perf_counter() - t0
+            if with_sweep:
+                t0 = time.perf_counter()
+                # the main job recomputes the design study (resume is for interrupted sweeps); the sweep claims
+                # out/sweep itself and replaces only its own files there
+                base = {"sim": {"store_every": REPORT_STORE_EVERY}}
+                sweep_rows = run_sweep(SWEEP_GRID, base, "sblf-nn", SCENARIOS["paper-high-gain"]["_variant"],
+                                       str(out_path / "sweep"), backend=backend, quiet=quiet, keep_trajectories=False,
+                                       resume=False, force=force)
+                walls["sweep_s"] = time.perf_counter() - t0
+            if with_verification:
+                t0 = time.perf_counter()
+                verification = _verification(out_path, quiet, force)
+                walls["verification_s"] = time.perf_counter() - t0
+        figs = _draw(specs, out_path, study, series, actuator)
+        outdir.record(*(f for files in figs.values() for f in files))
+        outdir.record(*(f.replace(".png", ".svg") for files in figs.values() for f in files))
+        metrics = _metrics_json(specs, out_path, sweep_rows, verification)
+        metrics["barrier_study"] = study
+        _write_json(outdir.file("metrics.json"), metrics)
+        text = _report_markdown(specs, out_path, figs, sweep_rows, verification, backend, study, actuator,
+                                learning, checks)
+        write_text_atomic(outdir.file("report.md"), text)
+        walls["total_s"] = time.perf_counter() - t_all
+        write_timings(out_path, "redraw" if redraw_only else "reproduce", walls)
+        outdir.record(TIMINGS_FILE)
+    except BaseException:
+        outdir.finish(remove_stale=False)  # what was written so far stays sblf's (a rerun may replace it)
+        raise
+    outdir.finish()
     return out_path
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 def _write_json(path: Path, payload) -> None:
@@ -290,8 +324,9 @@ def _write_json(path: Path, payload) -> None:
 
 # --- Markdown ------------------------------------------------------------------------------------
 
-def _report_markdown(specs, out: Path, figs, sweep_rows, verification, timings, sweep_wall, wall_all, backend,
+def _report_markdown(specs, out: Path, figs, sweep_rows, verification, backend,
                      study=None, actuator=None, learning=(), checks=None) -> str:
+    from .provenance import TIMINGS_FILE, versions
     from .report_tables import (
         actuator_study_table,
         barrier_study_table,
@@ -299,10 +334,10 @@ def _report_markdown(specs, out: Path, figs, sweep_rows, verification, timings, 
         cross_check_table,
         learning_table,
     )
-    from .simulate import versions
 
-    paper_cfg = resolve(scenario_overlay("paper"))[0]
-    tuned_cfg = resolve(scenario_overlay("paper-high-gain"))[0]
+    by_scenario = {s.scenario: s for s in reversed(specs)}
+    paper_cfg = resolve(spec_config(by_scenario["paper"]))[0]  # as the runs used it (store_every included)
+    tuned_cfg = resolve(spec_config(by_scenario["paper-high-gain"]))[0]
     run0, _ = load_saved(out, specs[0].name)
     ver_summary, derivation = verification_sections(verification)
     L = []
@@ -416,15 +451,13 @@ def _report_markdown(specs, out: Path, figs, sweep_rows, verification, timings, 
     L.append(ver_summary + "\n")
     L.append("## Derivation, step by step\n")
     L.append(derivation + "\n")
-    L.append("## Expression sizes and timings\n")
+    L.append("## Expression sizes\n")
     nc = run0.get("node_counts", {})
     L.append("| expression | SX nodes |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in nc.items()) + "\n")
     L.append(f"Closed-loop states: {run0.get('n_states')}. Backend: `{backend}`.\n")
-    L.append("| step | wall [s] |\n|---|---|\n" + "\n".join(f"| run `{k}` | {v:.2f} |" for k, v in timings.items()))
-    L.append(f"\n| sweep ({len(sweep_rows)} points) | {sweep_wall:.1f} |")
-    if verification is not None:
-        L.append(f"\n| verification | {verification.get('_wall_s', float('nan')):.1f} |")
-    L.append(f"\n| total | {wall_all:.1f} |\n")
+    L.append(f"Wall times of every part (and the machine, Python and commit they were measured on) are in "
+             f"`{TIMINGS_FILE}` next to this report: machine-dependent, so not part of it and not tracked by git; "
+             f"speed is measured side by side in `benchmarks/`.\n")
     L.append("## Versions, configuration, seed\n")
     L.append("```json\n" + json.dumps(versions(), indent=2) + "\n```\n")
     L.append(f"Seed: {paper_cfg['seed']}. Source hash: `{source_hash()}`.\n")
@@ -440,13 +473,15 @@ def _cmd_reproduce(args) -> int:
     if not args.quiet:
         print(f"sblf reproduce: writing {args.out} (backend {backend})", file=sys.stderr)
     out = reproduce(args.out, backend=backend, quiet=args.quiet, with_sweep=not args.no_sweep,
-                    with_verification=not args.no_verify, redraw_only=args.redraw)
+                    with_verification=not args.no_verify, redraw_only=args.redraw, force=args.force)
     if not args.quiet:
         print(f"  wrote {out}/report.md, {out}/metrics.json, runs/, figures/", file=sys.stderr)
     return 0
 
 
 def register_cli(sub) -> None:
+    from .cli import add_force_arg
+
     p = sub.add_parser("reproduce", help="the paper's Section IV + verification -> Markdown report")
     p.add_argument("--out", default="reports/paper", metavar="DIR")
     p.add_argument("--backend", choices=("c", "casadi"), default=None)
@@ -455,4 +490,5 @@ def register_cli(sub) -> None:
     p.add_argument("--redraw", action="store_true",
                    help="simulate nothing: redraw figures and report from the runs saved under --out")
     p.add_argument("--quiet", action="store_true")
+    add_force_arg(p)
     p.set_defaults(func=_cmd_reproduce)

@@ -115,6 +115,8 @@ def _counterexample_text(ce: dict) -> str:
     if ce.get("method") == "sampling:barrier-near":
         cmp_ = (f": violation {_short(ce.get('violation'))} > 0 in exact (ball) arithmetic, beyond double precision "
                 f"(the double-precision tolerance, {_short(ce.get('tolerance'))}, does not apply there)")
+    elif ce.get("tolerance") is None:
+        cmp_ = f": violation {_short(ce.get('violation'))} > 0"
     else:
         cmp_ = f": violation {_short(ce.get('violation'))} > tolerance {_short(ce.get('tolerance'))}"
     return f"Counterexample ({ce.get('method')}): " + "; ".join(pts) + g + cmp_ + f"{surv}."
