@@ -17,9 +17,12 @@ dt = 1e-4, its own error estimated from dt = 2e-4 by Richardson (|x_2e-4 - x_1e-
 
 Usage::
 
-    python benchmarks/bench_simulate.py [--json FILE] [--rounds N] [--markdown FILE] [--no-profile]
+    python benchmarks/bench_simulate.py [--rounds N] [--no-profile] [--json FILE] [--markdown FILE] [--write-results]
 
-Writes the Markdown table to benchmarks/RESULTS.md (``--markdown ''`` to skip).
+Prints a progress line per measured item (stderr) and a short summary table (stdout). Writes nothing unless
+asked: ``--json FILE`` the measurements as JSON, ``--markdown FILE`` the Markdown section, ``--write-results``
+that section into the committed benchmarks/RESULTS.md (replacing its "# Simulation benchmark" part only; the
+reference-integrator and verification sections below it are kept).
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ from sblf_tools.simulate import CasadiBackend
 from sblf_tools.vessel import CYBERSHIP_II, PARAMETER_SETS
 
 HERE = Path(__file__).resolve().parent
+RESULTS_MD = HERE / "RESULTS.md"
 N_STEPS = 1000
 DT = 1e-3
 T_ACC = 0.85  # s, accuracy check time (before the psi barrier crossing at 0.875 s)
@@ -239,13 +243,19 @@ def perf_profile(program: Path, x0_file: Path, repeats: int = 5) -> list[tuple[f
     return rows[:8]
 
 
+def say(text: str) -> None:
+    """A progress line (stderr, so that the summary on stdout stays clean)."""
+    print(f"bench_simulate: {text}", file=sys.stderr, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--json", metavar="FILE", help="write the results as JSON")
     ap.add_argument("--rounds", type=int, default=7, help="interleaved rounds (>= 5; default 7)")
-    ap.add_argument("--markdown", default=str(HERE / "RESULTS.md"), metavar="FILE",
-                    help="Markdown table (default benchmarks/RESULTS.md; '' to skip)")
     ap.add_argument("--no-profile", action="store_true", help="skip the perf profile of the C loop")
+    ap.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
+    ap.add_argument("--markdown", metavar="FILE", help="write the Markdown section to FILE")
+    ap.add_argument("--write-results", action="store_true",
+                    help="replace the simulation section of the committed benchmarks/RESULTS.md")
     args = ap.parse_args(argv)
     if args.rounds < 5:
         ap.error(f"--rounds = {args.rounds} is out of range; valid: >= 5")
@@ -254,32 +264,42 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     machine = machine_info()
+    t0 = time.perf_counter()
     prep = prepare(None, "sblf-nn", "printed")
     loop, x0 = prep.loop, prep.x0()
+    say(f"closed loop prepared ({x0.size} states) in {time.perf_counter() - t0:.1f} s; "
+        f"{args.rounds} rounds of {N_STEPS} steps x 4 methods follow the builds")
     tmp_cache = Path(tempfile.mkdtemp(prefix="sblf-bench-cache-"))
     try:
         # compile: cold (empty cache: generate + compile + load) and cached (same process, fresh graph)
+        say("cold build (generate + compile + load, empty cache) ...")
         t0 = time.perf_counter()
         c_backend = codegen.CBackend(loop, "rk4", cache=BuildCache(tmp_cache))
         cold = time.perf_counter() - t0
         assert c_backend.library.built
+        say(f"cold build: {cold:.1f} s")
         t0 = time.perf_counter()
         again = codegen.CBackend(prepare(None, "sblf-nn", "printed").loop, "rk4", cache=BuildCache(tmp_cache))
         cached = time.perf_counter() - t0
         assert not again.library.built
+        say(f"cached start, same process: {cached:.2f} s")
         fresh = cached_start_fresh_process(tmp_cache)
+        say(f"cached start, fresh process: {fresh['imports_s'] + fresh['start_s']:.2f} s "
+            f"(imports {fresh['imports_s']:.2f} s; process wall {fresh['process_wall_s']:.2f} s)")
         manifest = c_backend.library.manifest
         profile = None
         if not args.no_profile:
             x0_file = tmp_cache / "x0.txt"
             x0_file.write_text("\n".join(repr(float(v)) for v in x0))
             profile = perf_profile(c_backend.library.program, x0_file)
+            say("perf profile of the C loop: " + (f"{len(profile)} symbols" if profile else "perf not available"))
 
         vm_backend = CasadiBackend(loop, "rk4")
         nl = NumpyClosedLoop(prep.scenario, loop.design.rbf.centres)
         rhs_check = check_numpy_rhs(nl, loop, x0, np.random.default_rng(0))
         if rhs_check > 1e-12:
             raise AssertionError(f"numpy RHS differs from the CasADi RHS: relative {rhs_check:.3g} > 1e-12")
+        say(f"numpy RHS vs CasADi RHS at 20 states: {rhs_check:.2g} relative")
 
         def run_c():
             return c_backend.advance(0, x0, N_STEPS, DT, 10, False, 1e8).x_last
@@ -300,11 +320,13 @@ def main(argv: list[str] | None = None) -> int:
         methods = {"c": run_c, "casadi_vm": run_vm, "numpy": run_np, "scipy_rk45": run_scipy}
         times = {m: [] for m in methods}
         finals = {}
-        for _ in range(args.rounds):
+        for r in range(args.rounds):
             for name, fn in methods.items():
                 t0 = time.perf_counter()
                 finals[name] = fn()
                 times[name].append(time.perf_counter() - t0)
+            say(f"round {r + 1}/{args.rounds}: " + ", ".join(f"{m} {v[-1] / N_STEPS * 1e6:.1f}"
+                                                             for m, v in times.items()) + " us/step")
         us = {m: statistics.median(v) / N_STEPS * 1e6 for m, v in times.items()}
         spread = {m: [min(v) / N_STEPS * 1e6, max(v) / N_STEPS * 1e6] for m, v in times.items()}
 
@@ -324,6 +346,8 @@ def main(argv: list[str] | None = None) -> int:
         }
         accuracy = {m: float(np.abs(v - ref).max()) for m, v in at.items()}
         accuracy["reference_error_estimate"] = float(np.abs(ref2 - ref).max() / 15.0)
+        say(f"accuracy at t = {T_ACC:g} s against C RK4 dt = 1e-4: "
+            + ", ".join(f"{m} {accuracy[m]:.2g}" for m in at))
         agreement = {
             "c_vs_casadi_vm_1000_steps": float(np.abs(finals["c"] - finals["casadi_vm"]).max()),
             "numpy_vs_c_at_0.85s": float(np.abs(at["numpy"] - at["c"]).max()),
@@ -357,12 +381,45 @@ def main(argv: list[str] | None = None) -> int:
         "profile_c": profile,
         "machine": machine,
     }
-    print(json.dumps(result, indent=2))
+    print(summary(result))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {args.json}")
     if args.markdown:
         Path(args.markdown).write_text(markdown(result))
+        print(f"wrote {args.markdown}")
+    if args.write_results:
+        write_results(markdown(result))
+        print(f"wrote {RESULTS_MD} (simulation section)")
     return 0
+
+
+def summary(r: dict) -> str:
+    """The measured numbers at a glance (the Markdown section and the JSON hold the rest)."""
+    us, sp, acc, fast = r["us_per_step"], r["us_per_step_min_max"], r["accuracy_at_0.85s_max_abs"], r["speedup_of_c"]
+    lines = [f"{'method':<11s} {'us/step':>9s} {'min - max':>17s} {'C faster':>9s} {'error at 0.85 s':>16s}"]
+    for m in us:
+        ratio = "1x" if m == "c" else f"{fast[m]:.1f}x"
+        lines.append(f"{m:<11s} {us[m]:9.1f} {sp[m][0]:8.1f} - {sp[m][1]:6.1f} {ratio:>9s} {acc[m]:16.2g}")
+    cs, t = r["compile_s"], r["targets"]
+    fresh = cs["cached_fresh_process"]
+    lines.append(f"build: cold {cs['cold']:.1f} s (<= {t['cold_s']:g}), cached {cs['cached']:.2f} s "
+                 f"(<= {t['cached_s']:g}), fresh process {fresh['imports_s'] + fresh['start_s']:.2f} s; peak RSS "
+                 f"{r['peak_rss_mb']:.0f} MB (<= {t['peak_rss_mb']:g}); median of {r['rounds']} rounds")
+    missed = [name for name, _, _, ok in target_rows(r) if not ok]
+    lines.append("targets: all met" if not missed else f"targets missed: {', '.join(missed)}")
+    return "\n".join(lines)
+
+
+def write_results(section: str, path: Path = RESULTS_MD) -> None:
+    """Replace the simulation section (from the top to the first ``## `` heading) of RESULTS.md, keeping the
+    sections of the other benchmarks below it."""
+    old = path.read_text() if path.exists() else ""
+    cut = old.find("\n## ")
+    rest = old[cut:] if cut >= 0 else ""
+    tmp = path.with_suffix(".md.tmp")
+    tmp.write_text(section.rstrip("\n") + "\n" + rest)
+    os.replace(tmp, path)
 
 
 def markdown(r: dict) -> str:
@@ -376,7 +433,7 @@ def markdown(r: dict) -> str:
     lines = [
         "# Simulation benchmark",
         "",
-        f"Generated by `python benchmarks/bench_simulate.py` (median of {r['rounds']} interleaved rounds). "
+        f"Generated by `python benchmarks/bench_simulate.py --write-results` (median of {r['rounds']} interleaved rounds). "
         f"Scenario: {r['scenario']}.",
         "",
         "| method | us/step (median) | min - max | C is faster by | max abs state error at t = 0.85 s |",
@@ -428,10 +485,10 @@ def markdown(r: dict) -> str:
     return "\n".join(lines)
 
 
-def closing_note(r: dict) -> list[str]:
-    """Targets met or missed, and what limits the C loop, from the measured profile."""
+def target_rows(r: dict) -> list[tuple[str, str, str, bool]]:
+    """(target, required, measured, met) of each target."""
     t, us, cs = r["targets"], r["speedup_of_c"], r["compile_s"]
-    rows = [
+    return [
         ("C vs CasADi VM loop", f">= {t['c_vs_casadi_vm']:g}x", f"{us['casadi_vm']:.1f}x",
          us["casadi_vm"] >= t["c_vs_casadi_vm"]),
         ("C vs numpy", f">= {t['c_vs_numpy']:g}x", f"{us['numpy']:.1f}x", us["numpy"] >= t["c_vs_numpy"]),
@@ -439,6 +496,11 @@ def closing_note(r: dict) -> list[str]:
         ("cached start", f"<= {t['cached_s']:g} s", f"{cs['cached']:.2f} s", cs["cached"] <= t["cached_s"]),
         ("peak RSS", f"<= {t['peak_rss_mb']:g} MB", f"{r['peak_rss_mb']:.0f} MB", r["peak_rss_mb"] <= t["peak_rss_mb"]),
     ]
+
+
+def closing_note(r: dict) -> list[str]:
+    """Targets met or missed, and what limits the C loop, from the measured profile."""
+    rows = target_rows(r)
     lines = ["| target | required | measured | |", "|---|---:|---:|---|"]
     lines += [f"| {a} | {b} | {c} | {'met' if ok else '**missed**'} |" for a, b, c, ok in rows]
     lines.append("")
