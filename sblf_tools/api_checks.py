@@ -17,7 +17,7 @@ from typing import Any, Callable, Sequence
 import casadi as ca
 import numpy as np
 
-from .config import _CHOICES, LAWS, VARIANTS, ConfigError, Scenario
+from .config import _CHOICES, LAWS, MAX_NODES, VARIANTS, ConfigError, Scenario, _check_time_grid
 from .errors import UsageError
 
 __all__ = [
@@ -217,7 +217,9 @@ def check_bound(bound, name: str, x) -> None:
     Symbolic bounds (runtime parameters) are checked for their size only (their values are checked as
     Scenario.Nb by ``build_design``). Raises UsageError.
     """
-    valid = f"a finite number > 0 or {_numel(x)} of them (one per entry of the argument), or a CasADi symbol"
+    n_x = _numel(x)
+    valid = "a finite number > 0" + (f" or {n_x} of them (one per entry of the argument)" if n_x > 1 else "")
+    valid += ", or a CasADi symbol"
     if isinstance(bound, (ca.SX, ca.MX)) and not bound.is_constant():
         n = _numel(bound)
     else:
@@ -232,8 +234,8 @@ def check_bound(bound, name: str, x) -> None:
         if not np.all(np.isfinite(arr)) or np.any(arr <= 0.0):
             raise UsageError(f"{name} = {show(arr)} is out of range; valid: {valid}")
         n = arr.size
-    if n not in (1, _numel(x)):
-        raise UsageError(f"{name} has {n} entries for an argument of {_numel(x)}; valid: {valid}")
+    if n not in (1, n_x):
+        raise UsageError(f"{name} has {n} entries for an argument of {n_x}; valid: {valid}")
 
 
 def check_mass_matrix(M, name: str = "M") -> np.ndarray:
@@ -383,8 +385,8 @@ def check_scenario(sc, paper_reference: bool = True) -> Scenario:
     nodes = sc.nodes
     if (not isinstance(nodes, (tuple, list)) or len(nodes) != 3
             or not all(isinstance(n, numbers.Integral) and not isinstance(n, (bool, np.bool_)) and n >= 1
-                       for n in nodes)):
-        raise E(f"{_field('nodes')} = {show(nodes)} is out of range; valid: a tuple of 3 integers >= 1")
+                       for n in nodes) or max(nodes) > MAX_NODES):
+        raise E(f"{_field('nodes')} = {show(nodes)} is out of range; valid: a tuple of 3 integers in [1, {MAX_NODES}]")
     check_array(sc.centre_box, _field("centre_box"), (12,), lo=0.0, exc=E)
     check_number(sc.width, _field("width"), lo=0.0, exc=E)
     check_array(sc.gamma, _field("gamma"), (3,), lo=0.0, exc=E)
@@ -403,6 +405,7 @@ def check_scenario(sc, paper_reference: bool = True) -> Scenario:
     if dt > t_final:
         raise E(f"{_field('dt')} = {dt!r} is out of range; valid: 0 < dt <= Scenario.t_final = {t_final!r}")
     check_int(sc.store_every, _field("store_every"), 1, exc=E)
+    _check_time_grid(sc)  # config's own: dt divides t_final, step and stored-row budgets (messages: sim.* keys)
     check_number(sc.divergence_limit, _field("divergence_limit"), lo=0.0, exc=E)
     if paper_reference:
         from .reference import PAPER_AMPLITUDE, paper_reference_closed_form
