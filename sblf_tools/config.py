@@ -367,8 +367,8 @@ def resolve(user: Mapping | None = None, overrides: Mapping | None = None) -> tu
     cfg = default_config()
     for name, layer in (("user configuration", user), ("overrides", overrides)):
         if layer is not None and not isinstance(layer, Mapping):
-            raise ConfigError(f"the {name} must be a mapping of sections (e.g. {{'sim': {{'t_final': 10.0}}}}), "
-                              f"got {type(layer).__name__} {layer!r:.60}")
+            raise ConfigError(f"the {name} = {layer!r:.60} ({type(layer).__name__}) is not valid; valid: a mapping of "
+                              f"sections, e.g. {{'sim': {{'t_final': 10.0}}}}")
         if layer:
             cfg = _merge(cfg, layer)
     return cfg, scenario_from_config(cfg)
