@@ -3,15 +3,20 @@
 Layout under the cache root (``$SBLF_CACHE_DIR``, else ``$XDG_CACHE_HOME/sblf_tools``, else
 ``~/.cache/sblf_tools``)::
 
-    lib-<key24>/                 a finished build: complete or absent (published by one os.rename)
-        manifest.json            "hash" = the full content key, "files" = name -> sha256
-    tmp-<key24>-<pid>-<rand>/    a build in progress, or the remains of a killed one: never loaded
-    locks/<key24>.lock           fcntl lock serialising the builders of one key
+    lib-<key24>/                        a finished build: complete or absent (published by one os.rename)
+        manifest.json                   "hash" = the full content key, "files" = name -> sha256
+    tmp-<key24>-<pid>-<rand>@<host>/    a build in progress, or the remains of a killed one: never loaded
+    locks/<key24>.lock                  fcntl lock serialising the builders of one key
 
 The key is a SHA-256 over everything that changes the built files (the generated C text itself,
 compiler identity and flags, CasADi version; see :func:`content_key`), so an entry is never stale:
 a different input is a different directory. A lookup re-hashes the files the manifest lists, so a
 damaged entry is rebuilt rather than loaded.
+
+A temporary directory names its builder (pid and host), so that every later build can remove the
+remains of dead builders of any key (:meth:`BuildCache.remove_stale_tmp`): a directory is stale when
+its builder ran on this host, is no longer alive (or is a zombie), and nobody holds its key's lock.
+A live builder's directory, or one from another host (whose pids we cannot check), is never touched.
 """
 
 from __future__ import annotations
@@ -20,10 +25,14 @@ import contextlib
 import hashlib
 import json
 import os
+import re
 import secrets
 import shutil
+import socket
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
+
+from .errors import UsageError
 
 try:  # POSIX; elsewhere concurrent builders fall back on rename-race tolerance alone
     import fcntl
@@ -32,6 +41,8 @@ except ImportError:  # pragma: no cover - Windows
 
 __all__ = [
     "CACHE_ENV",
+    "parse_tmp_name",
+    "pid_alive",
     "cache_root",
     "content_key",
     "BuildCache",
@@ -44,8 +55,12 @@ MANIFEST = "manifest.json"
 _KEY_CHARS = 24  # directory names carry 96 bits of the key; the manifest holds and is checked on all 256
 
 
-class CacheError(RuntimeError):
-    """The cache directory cannot be used (not writable, or a build could not be published)."""
+class CacheError(UsageError, RuntimeError):
+    """The cache directory cannot be used (a file, not writable, or a build could not be published).
+
+    A :class:`~sblf_tools.errors.UsageError` (the ``sblf`` command reports it in one line, exit code 2)
+    and, as before, a RuntimeError.
+    """
 
 
 def cache_root() -> Path:
@@ -53,9 +68,30 @@ def cache_root() -> Path:
     env = os.environ.get(CACHE_ENV)
     if env:
         return Path(env).expanduser()
+    return _default_root()
+
+
+def _default_root() -> Path:
     xdg = os.environ.get("XDG_CACHE_HOME")
     base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
     return base / "sblf_tools"
+
+
+def _host() -> str:
+    """This host's name as it may appear in a directory name (after the ``@`` of a temporary build)."""
+    return re.sub(r"[^A-Za-z0-9._-]", "_", socket.gethostname())[:64] or "localhost"
+
+
+# tmp-<key24>-<pid>-<rand>[@<host>]: directories of old versions carry no host (they were written here)
+_TMP_RE = re.compile(r"^tmp-(?P<key>[^-]+)-(?P<pid>\d+)-(?P<tag>[^@]*)(?:@(?P<host>.+))?$")
+
+
+def parse_tmp_name(name: str) -> tuple[str, int, str | None] | None:
+    """``(key24, pid, host)`` of a temporary build directory's name (host None: an old name), else None."""
+    m = _TMP_RE.match(name)
+    if m is None:
+        return None
+    return m["key"], int(m["pid"]), m["host"]
 
 
 def content_key(parts: Iterable[tuple[str, str | bytes]]) -> str:
@@ -77,7 +113,9 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """True if process ``pid`` runs on this host. A zombie (killed, not yet reaped by its parent) is dead:
+    it answers kill(pid, 0) but will never finish its build."""
     if pid <= 0:
         return False
     try:
@@ -85,8 +123,12 @@ def _pid_alive(pid: int) -> bool:
     except ProcessLookupError:
         return False
     except PermissionError:  # exists, owned by someone else
+        pass
+    try:
+        with open(f"/proc/{pid}/stat") as fh:  # "pid (comm) S ...": the state follows the last ")"
+            return fh.read().rpartition(")")[2].split()[0] != "Z"
+    except (OSError, IndexError):  # no /proc (not Linux) or gone meanwhile
         return True
-    return True
 
 
 def _dir_size(path: Path) -> int:
@@ -109,6 +151,56 @@ class BuildCache:
 
     def __init__(self, root: str | os.PathLike | None = None):
         self.root = Path(root).expanduser() if root is not None else cache_root()
+        if root is not None:
+            self.source = "given"
+        else:
+            self.source = f"${CACHE_ENV}" if os.environ.get(CACHE_ENV) else "default"
+        self._checked = False
+
+    def describe(self) -> str:
+        """The root and where it came from, for messages: ``/path ($SBLF_CACHE_DIR)``."""
+        return f"{self.root} ({self.source})"
+
+    def _valid(self) -> str:
+        return (f"valid: a directory you can write to (set {CACHE_ENV} to one, or unset it for the default "
+                f"{_default_root()})")
+
+    def check(self, write: bool = True) -> Path:
+        """Refuse a root that cannot serve as the cache, with a one-line :class:`CacheError`.
+
+        A root that is a file or lies below a file is refused always; with ``write=True`` (building,
+        clearing) the directory is also created and a file written in it. A missing root is fine for
+        reading (an empty cache).
+        """
+        root = self.root
+        if root.exists() and not root.is_dir():
+            raise CacheError(f"the build cache {self.describe()} is a file, not a directory; {self._valid()}")
+        for parent in root.parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise CacheError(f"the build cache {self.describe()} lies below {parent}, which is a file; "
+                                     f"{self._valid()}")
+                break
+        if not write:
+            if root.is_dir() and not os.access(root, os.R_OK | os.X_OK):
+                raise CacheError(f"the build cache {self.describe()} is not readable; {self._valid()}")
+            return root
+        if self._checked:
+            return root
+        try:
+            (root / "locks").mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CacheError(f"the build cache {self.describe()} cannot be created ({exc.strerror or exc}); "
+                             f"{self._valid()}") from None
+        try:
+            probe = root / f".write-test-{os.getpid()}-{secrets.token_hex(4)}"
+            probe.write_bytes(b"")
+            probe.unlink()
+        except OSError as exc:
+            raise CacheError(f"the build cache {self.describe()} is not writable ({exc.strerror or exc}); "
+                             f"{self._valid()}") from None
+        self._checked = True
+        return root
 
     # --- paths ---------------------------------------------------------------------------------
     def entry_path(self, key: str) -> Path:
@@ -118,12 +210,8 @@ class BuildCache:
         return self.root / "locks" / f"{key24}.lock"
 
     def _ensure_root(self) -> None:
-        try:
-            (self.root / "locks").mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise CacheError(
-                f"cannot create the build cache at {self.root}: {exc}; set {CACHE_ENV} to a writable directory"
-            ) from None
+        self.check(write=True)
+        (self.root / "locks").mkdir(exist_ok=True)  # `cache clear` by another process may have removed it
 
     @contextlib.contextmanager
     def _lock(self, key24: str, blocking: bool = True) -> Iterator[bool]:
@@ -187,11 +275,11 @@ class BuildCache:
             manifest = self.lookup(key)  # another process may have finished while we waited
             if manifest is not None:
                 return self.entry_path(key), manifest, False
-            self._remove_stale_tmp(key24)
+            self.remove_stale_tmp(holding=key24)
             final = self.entry_path(key)
             if final.exists():  # damaged entry (lookup failed): move aside, never load, rebuild
                 self._discard(final)
-            tmp = self.root / f"tmp-{key24}-{os.getpid()}-{secrets.token_hex(4)}"
+            tmp = self.root / f"tmp-{key24}-{os.getpid()}-{secrets.token_hex(4)}@{_host()}"
             tmp.mkdir()
             try:
                 manifest = dict(build(tmp))
@@ -214,15 +302,43 @@ class BuildCache:
                 raise
         return final, manifest, True
 
-    def _remove_stale_tmp(self, key24: str) -> None:
-        """Remove temporary build dirs of ``key24`` left by dead processes (we hold the key's lock)."""
-        for p in self.root.glob(f"tmp-{key24}-*"):
-            try:
-                pid = int(p.name.split("-")[2])
-            except (IndexError, ValueError):
-                pid = -1
-            if not _pid_alive(pid) or pid == os.getpid():
+    def _builder_alive(self, name: str) -> bool:
+        """Whether the builder a temporary directory names may still be writing it (True when unsure)."""
+        parsed = parse_tmp_name(name)
+        if parsed is None:
+            return True  # not ours to judge
+        _, pid, host = parsed
+        if host is not None and host != _host():
+            return True  # another host's pid cannot be checked from here
+        return pid_alive(pid)
+
+    def remove_stale_tmp(self, holding: str | None = None) -> list[str]:
+        """Remove the temporary build directories of dead builders, of every key; return their names.
+
+        ``holding`` is the key (24 characters) whose lock the caller holds: its directories left by this
+        process itself (an earlier failed attempt) are stale too. Another key's directory is removed only
+        if its lock is free as well, so a live builder's directory survives even if its pid looked dead
+        (a pid namespace we cannot see into).
+        """
+        removed = []
+        for p in sorted(self.root.glob("tmp-*")):
+            parsed = parse_tmp_name(p.name)
+            if parsed is None or not p.is_dir():
+                continue
+            key24, pid, _ = parsed
+            if key24 == holding:
+                if pid != os.getpid() and self._builder_alive(p.name):
+                    continue
                 shutil.rmtree(p, ignore_errors=True)
+                removed.append(p.name)
+                continue
+            if pid == os.getpid() or self._builder_alive(p.name):
+                continue  # another thread of ours, or a live builder
+            with self._lock(key24, blocking=False) as got:
+                if got:
+                    shutil.rmtree(p, ignore_errors=True)
+                    removed.append(p.name)
+        return removed
 
     def _discard(self, path: Path) -> None:
         trash = self.root / f"tmp-{path.name[4:]}-0-trash{secrets.token_hex(4)}"
@@ -234,7 +350,11 @@ class BuildCache:
 
     # --- info and clear ------------------------------------------------------------------------
     def entries(self) -> list[dict]:
-        """Every directory in the cache: finished entries (with their manifest) and temporary builds."""
+        """Every directory in the cache: finished entries (with their manifest) and temporary builds.
+
+        Raises :class:`CacheError` if the root is a file or cannot be read (a missing root is empty).
+        """
+        self.check(write=False)
         if not self.root.is_dir():
             return []
         out = []
@@ -250,11 +370,11 @@ class BuildCache:
                     manifest = None
                 row["kind"] = "entry"
                 row["manifest"] = manifest
-            elif p.name.startswith("tmp-"):
-                parts = p.name.split("-")
-                pid = int(parts[2]) if len(parts) > 2 and parts[2].isdigit() else -1
-                row["kind"] = "building" if _pid_alive(pid) and pid > 0 else "incomplete"
+            elif parse_tmp_name(p.name) is not None:
+                _, pid, host = parse_tmp_name(p.name)
+                row["kind"] = "building" if self._builder_alive(p.name) else "incomplete"
                 row["pid"] = pid
+                row["host"] = host
             else:
                 row["kind"] = "unknown"
             out.append(row)
@@ -263,10 +383,14 @@ class BuildCache:
     def clear(self) -> dict:
         """Remove every entry and temporary build not currently locked by a running builder.
 
-        Returns ``{"removed": n, "bytes": b, "skipped": [names in use]}``.
+        Returns ``{"removed": n, "bytes": b, "skipped": [names in use]}``; raises :class:`CacheError`
+        if the root is a file or not writable.
         """
         removed, freed, skipped = 0, 0, []
-        for row in self.entries():
+        rows = self.entries()
+        if self.root.is_dir():
+            self.check(write=True)
+        for row in rows:
             p = Path(row["path"])
             key24 = p.name.split("-")[1] if "-" in p.name else p.name
             if row["kind"] == "building":
@@ -290,3 +414,6 @@ class BuildCache:
                         with contextlib.suppress(OSError):
                             lock.unlink()
         return {"removed": removed, "bytes": freed, "skipped": skipped, "root": str(self.root)}
+
+
+_pid_alive = pid_alive  # the former private name

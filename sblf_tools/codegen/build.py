@@ -7,9 +7,10 @@ import datetime
 import logging
 import os
 import shlex
-import subprocess
+import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 import casadi as ca
 
@@ -33,41 +34,65 @@ from .compiler import (
     find_compiler,
 )
 from .library import CompiledLibrary
+from .process import run_parallel
 from .sources import Sources, generate_sources
 
-__all__ = ["build_library"]
+__all__ = ["build_library", "set_build_notes", "stderr_note", "portable_argv"]
 
 
 log = logging.getLogger(__name__)
 
 
-def _run_parallel(cmds: list[list[str]], cwd: Path) -> None:
-    """Run the commands concurrently (2 cores: the library and the program compile side by side)."""
-    procs = []
-    try:
-        for cmd in cmds:
-            procs.append(
-                (cmd, subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
-            )
-        failures = []
-        for cmd, proc in procs:
-            out, err = proc.communicate()
-            if proc.returncode != 0:
-                tail = "\n".join((out + err).strip().splitlines()[-ERR_TAIL_LINES:])
-                failures.append(f"$ {shlex.join(cmd)}\n(exit {proc.returncode})\n{tail}")
-        if failures:
-            raise CompileError("C compilation failed in " + str(cwd) + ":\n" + "\n\n".join(failures))
-    finally:
-        for _, proc in procs:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+Note = Callable[[str], None]
 
 
-def _build(tmp: Path, sources: Sources, cc: Compiler, cflags: list[str]) -> dict:
+def stderr_note(text: str) -> None:
+    """The default note: one line on stderr (a first compile of the NN law stalls for ~10 s)."""
+    print(text, file=sys.stderr, flush=True)
+
+
+_NOTE: Note | None = stderr_note
+_DEFAULT = object()
+
+
+def set_build_notes(note: Note | None) -> Note | None:
+    """Set the process-wide default for :func:`build_library`'s ``note`` (None: silent); returns the old one.
+
+    For callers that cannot pass ``note`` down (``sblf simulate --quiet`` builds through run.py).
+    """
+    global _NOTE
+    old, _NOTE = _NOTE, note
+    return old
+
+
+def portable_argv(argv) -> list[str]:
+    """The compiler command as written into outputs: an absolute program path becomes its name, so that
+    no output holds a path of this machine (``make CC=...`` names another compiler)."""
+    argv = list(argv)
+    if argv and os.path.isabs(argv[0]):
+        argv[0] = os.path.basename(argv[0])
+    return argv
+
+
+def _estimate_s(source_bytes: int) -> tuple[int, int]:
+    """A rough range of the compile time at -O2 from the C size: ~8.5 s for the NN law's 486 KiB on a
+    2-core VM, gcc 12 (measured); at least 1 s."""
+    mid = source_bytes / 486e3 * 8.5
+    return max(1, round(mid * 0.9)), max(2, round(mid * 1.6))
+
+
+def _compiling_note(sources: Sources, root: Path) -> str:
+    m = sources.model
+    lo, hi = _estimate_s(len(sources.files[f"{LIB_NAME}.c"].encode()))
+    return (f"  compiling the closed loop ({m['law']} {m['variant']}, {m['n_states']} states) to C: first build "
+            f"~{lo}-{hi} s, then cached in {root}")
+
+
+def _build(tmp: Path, sources: Sources, cc: Compiler, cflags: list[str], label: str | None = None) -> dict:
     """Write the sources into ``tmp``, compile, link, and return the manifest (without the hash)."""
     makefile = MAKEFILE.format(
-        cc=shlex.join(cc.argv), cflags=" ".join(cflags), ldlibs=" ".join(LDLIBS), lib=LIB_NAME, sim=SIM_NAME, so=SO_NAME
+        cc=shlex.join(portable_argv(cc.argv)), cflags=" ".join(cflags), ldlibs=" ".join(LDLIBS), lib=LIB_NAME,
+        sim=SIM_NAME, so=SO_NAME,
     )
     texts = {**sources.files, "Makefile": makefile}
     for name, text in texts.items():
@@ -83,8 +108,10 @@ def _build(tmp: Path, sources: Sources, cc: Compiler, cflags: list[str]) -> dict
     ]
     t0 = time.perf_counter()
     log.info("compiling %s for %s/%s in %s", LIB_NAME, sources.model["law"], sources.model["variant"], tmp)
-    _run_parallel(compile_cmds, tmp)
-    _run_parallel(link_cmds, tmp)
+    for cmds in (compile_cmds, link_cmds):
+        failures = run_parallel(cmds, tmp, ERR_TAIL_LINES)
+        if failures:
+            raise CompileError("C compilation failed in " + str(tmp) + ":\n" + "\n\n".join(failures))
     compile_s = time.perf_counter() - t0
     for obj in (lib_o, sim_o):
         (tmp / obj).unlink()
@@ -95,7 +122,7 @@ def _build(tmp: Path, sources: Sources, cc: Compiler, cflags: list[str]) -> dict
         "schema": 1,
         "name": LIB_NAME,
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "model": sources.model,
+        "model": {**sources.model, "label": label},
         "functions": sources.functions,
         "compiler": {
             "command": list(cc.argv),
@@ -121,7 +148,7 @@ def _build(tmp: Path, sources: Sources, cc: Compiler, cflags: list[str]) -> dict
             "program_bytes": files[SIM_NAME]["bytes"],
         },
         "timings": {"generate_s": round(sources.generate_s, 4), "compile_s": round(compile_s, 3)},
-        "commands": [shlex.join(c) for c in compile_cmds + link_cmds],
+        "commands": [shlex.join(portable_argv(c[: len(cc.argv)]) + c[len(cc.argv):]) for c in compile_cmds + link_cmds],
         "files": files,
         "library": SO_NAME,
         "program": SIM_NAME,
@@ -149,6 +176,9 @@ def build_library(
     method: str = "rk4",
     options: BuildOptions | None = None,
     cache: BuildCache | None = None,
+    *,
+    label: str | None = None,
+    note=_DEFAULT,
 ) -> "CompiledLibrary":
     """Generate, compile (or reuse from the build cache) and load the library of ``loop``.
 
@@ -157,12 +187,19 @@ def build_library(
     without compiling, anything else is built in a temporary directory and published atomically
     (see :mod:`sblf_tools.cache`).
 
+    ``label`` (e.g. ``"sblf-nn/printed/paper"``) is recorded in the manifest of a new build, for
+    ``sblf cache info``; it does not enter the key. ``note(text)`` is called once, just before an
+    actual compile (never on a cache hit); default: one line on stderr (see :func:`set_build_notes`),
+    None: silent.
+
     Raises
     ------
     CompilerNotFound
         No working C compiler (``$CC``, else ``cc``).
     CompileError
         The compiler rejected the generated code (message: command and output).
+    CacheError
+        The cache directory is a file or not writable (a UsageError: one line, exit code 2).
     """
     options = options or BuildOptions()
     cc = find_compiler(options.cc)
@@ -176,7 +213,14 @@ def build_library(
     cflags = options.cflags(cc)
     key = _key(sources, cc, cflags)
     cache = cache or BuildCache()
-    path, manifest, built = cache.get_or_build(key, lambda tmp: _build(tmp, sources, cc, cflags))
+    note = _NOTE if note is _DEFAULT else note
+
+    def build(tmp: Path) -> dict:
+        if note is not None:
+            note(_compiling_note(sources, cache.root))
+        return _build(tmp, sources, cc, cflags, label)
+
+    path, manifest, built = cache.get_or_build(key, build)
     cached = _LOADED.get(key)
     if cached is not None and cached.path == path and not built:
         # already loaded in this process: share the handle (dlopen of the same path returns it anyway)

@@ -23,7 +23,7 @@ SIM_NAME = "sblf_sim"
 SO_NAME = f"lib{LIB_NAME}.so"
 
 
-KEY_SCHEMA = "sblf_tools.codegen/2"  # bump when the build procedure changes in a way the texts do not show
+KEY_SCHEMA = "sblf_tools.codegen/3"  # bump when the build procedure changes in a way the texts do not show
 
 
 # -std=c99 -pedantic: the code must be portable C99 (what a user copies onto a target).

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 import re
 import tempfile
@@ -10,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 from ..closed_loop import ClosedLoop
 from ..simulate import FLAG_BARRIER, FLAG_DIVERGED, FLAG_NONFINITE, FLAG_OK
@@ -130,9 +132,17 @@ def generate_sources(loop: ClosedLoop, method: str = "rk4") -> Sources:
         "n_p": n_p,
         "is_barrier": bool(d.is_barrier),
         "nn_nodes": list(nodes),
+        "params_sha256": None if loop.is_parametric else params_sha256(d.p_value),
     }
     files = {f"{LIB_NAME}.c": c_text, f"{LIB_NAME}.h": h_text, f"{SIM_NAME}.c": sim_text}
     return Sources(files, functions, model, time.perf_counter() - t0, method)
+
+
+def params_sha256(p_value) -> str:
+    """SHA-256 of the numbers of PARAM_LAYOUT (barrier, gains K1, K2, NN rates, width, pinv delta) as
+    float64: what tells two builds of one law apart in ``sblf cache info``. Not recorded for a
+    parametric library, whose p is a runtime input (its C does not depend on the scenario's p)."""
+    return hashlib.sha256(np.ascontiguousarray(p_value, dtype="<f8").tobytes()).hexdigest()
 
 
 def _prototype(name: str) -> str:
