@@ -24,9 +24,12 @@ checked to be identical across rounds.
 
 Usage::
 
-    python benchmarks/bench_reference.py [--rounds N] [--json FILE]
+    python benchmarks/bench_reference.py [--rounds N] [--methods DOP853,Radau,BDF] [--json FILE] [--write-results]
 
-Writes the results to benchmarks/reference.json (``--json ''`` to skip) and prints a Markdown table.
+Prints a progress line per measured case (stderr) and the Markdown table (stdout). Writes nothing unless
+asked: ``--json FILE`` the results as JSON to FILE, ``--write-results`` to the committed
+benchmarks/reference.json (a full run only: all methods). ``--rounds 1 --methods DOP853`` tries the script in
+well under a minute; Radau and BDF take minutes per round.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ from sblf_tools.run import prepare
 from sblf_tools.simulate import simulate
 
 HERE = Path(__file__).resolve().parent
+RESULTS_JSON = HERE / "reference.json"
 METHODS = ("DOP853", "Radau", "BDF")
 HORIZONS = (0.9, 3.0)  # s: past the first graze; to the breakdown
 DT = 1e-3  # s, the fixed step (the paper's)
@@ -65,7 +69,7 @@ def reference_case(prep, library, method: str, t_final: float) -> dict:
     st, stop, m = res.extra["integrator"], res.extra["stop"], res.metrics
     return {
         "wall_s": wall,
-        "stepping_s": st["wall_s"],
+        "stepping_s": st.get("wall_s", res.wall_s),  # the integrator's own time (stats or result)
         "status": res.status,
         "t_end": stop["t"],
         "axis": stop["axis"],
@@ -117,14 +121,35 @@ def eval_cost_us(prep, library) -> float:
 DETERMINISTIC = ("status", "t_end", "accepted_steps", "rhs_evaluations", "steps")
 
 
+def say(text: str) -> None:
+    """A progress line (stderr, so that the table on stdout stays clean)."""
+    print(f"bench_reference: {text}", file=sys.stderr, flush=True)
+
+
+def outcome(case: dict) -> str:
+    """How one measured case ended, in a few words."""
+    if "us_per_eval" in case:
+        return f"{case['us_per_eval']:.1f} us per call"
+    steps = case.get("accepted_steps", case.get("steps"))
+    return f"{case['status']} at t = {case['t_end']:.6g} s, {steps} steps"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds (>= 1; default 5)")
-    ap.add_argument("--json", default=str(HERE / "reference.json"), metavar="FILE",
-                    help="results as JSON (default benchmarks/reference.json; '' to skip)")
+    ap.add_argument("--methods", default=",".join(METHODS), metavar="M1,M2",
+                    help=f"reference methods, comma-separated (default {','.join(METHODS)})")
+    ap.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
+    ap.add_argument("--write-results", action="store_true", help="write the committed benchmarks/reference.json")
     args = ap.parse_args(argv)
     if args.rounds < 1:
         ap.error(f"--rounds = {args.rounds} is out of range; valid: >= 1")
+    methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown or not methods or len(set(methods)) != len(methods):
+        ap.error(f"--methods {args.methods!r}: valid: distinct names among {', '.join(METHODS)}")
+    if args.write_results and set(methods) != set(METHODS):
+        ap.error("--write-results records a full run; drop --methods (or use --json FILE)")
     if not codegen.compiler_available():
         print("bench_reference: no C compiler found (set CC); the compiled right-hand side needs one", file=sys.stderr)
         return 2
@@ -135,14 +160,18 @@ def main(argv: list[str] | None = None) -> int:
     backend = codegen.CBackend(prep.loop, "rk4")
     build = {"seconds": time.perf_counter() - t0, "built": bool(backend.library.built)}
     library = backend.library
+    say(f"library {'built' if build['built'] else 'loaded from the cache'} in {build['seconds']:.1f} s")
 
     # the fixed-step span of the long horizon: up to the reference's breakdown (from a first DOP853 run)
+    t0 = time.perf_counter()
     probe = reference_case(prep, library, "DOP853", HORIZONS[-1])
     n_long = int(round(probe["t_end"] / DT))
+    say(f"probe DOP853 to t_final = {HORIZONS[-1]:g} s: {outcome(probe)} ({time.perf_counter() - t0:.1f} s); "
+        f"the fixed-step long span is {n_long} steps")
 
     cases: dict[str, Callable[[], dict]] = {}
     for t_final in HORIZONS:
-        for method in METHODS:
+        for method in methods:
             cases[f"reference {method} t_final={t_final:g}"] = (
                 lambda m=method, tf=t_final: reference_case(prep, library, m, tf))
         cases[f"fixed simulate t_final={t_final:g}"] = lambda tf=t_final: fixed_simulate_case(prep, backend, tf)
@@ -152,9 +181,11 @@ def main(argv: list[str] | None = None) -> int:
 
     samples: dict[str, list[dict]] = {name: [] for name in cases}
     for r in range(args.rounds):
-        for name, fn in cases.items():
+        for k, (name, fn) in enumerate(cases.items()):
+            t0 = time.perf_counter()
             samples[name].append(fn())
-        print(f"bench_reference: round {r + 1}/{args.rounds} done", file=sys.stderr, flush=True)
+            say(f"round {r + 1}/{args.rounds}, case {k + 1}/{len(cases)}: {name}: {outcome(samples[name][-1])} "
+                f"({time.perf_counter() - t0:.2f} s)")
 
     results = {}
     for name, runs in samples.items():
@@ -169,25 +200,27 @@ def main(argv: list[str] | None = None) -> int:
                 first[f"{key}_min_max"] = [min(values), max(values)]
         results[name] = first
     # agreement of the methods on the events that matter
-    long = [results[f"reference {m} t_final={HORIZONS[-1]:g}"] for m in METHODS]
+    long = [results[f"reference {m} t_final={HORIZONS[-1]:g}"] for m in methods]
     agreement = {
-        "breakdown_t": {m: c["t_end"] for m, c in zip(METHODS, long)},
+        "breakdown_t": {m: c["t_end"] for m, c in zip(methods, long)},
         "breakdown_t_max_rel_spread": (max(c["t_end"] for c in long) - min(c["t_end"] for c in long))
         / long[0]["t_end"],
-        "graze_t": {m: c["min_gap_psi_t"] for m, c in zip(METHODS, long)},
+        "graze_t": {m: c["min_gap_psi_t"] for m, c in zip(methods, long)},
     }
     out = {
         "scenario": "paper sblf-nn (printed), 1542 states; reference rtol 1e-10, atol 1e-12 over the compiled RHS; "
                     f"fixed-step RK4 dt = {DT:g} s on the compiled C loop",
         "rounds": args.rounds,
+        "methods": list(methods),
         "build": build,
         "cases": results,
         "agreement": agreement,
         "machine": machine,
     }
-    if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
     print(markdown(out))
+    for path in ([args.json] if args.json else []) + ([RESULTS_JSON] if args.write_results else []):
+        Path(path).write_text(json.dumps(out, indent=2) + "\n")
+        print(f"wrote {path}")
     return 0
 
 
@@ -198,18 +231,21 @@ def _fmt_s(case: dict, key: str = "wall_s") -> str:
 
 def markdown(r: dict) -> str:
     c = r["cases"]
+    subset = r.get("methods", list(METHODS)) != list(METHODS)
+    options = f"--rounds {r['rounds']}" + (f" --methods {','.join(r['methods'])}" if subset else "")
     lines = [
         "# Reference integrator benchmark",
         "",
-        f"Generated by `python benchmarks/bench_reference.py --rounds {r['rounds']}` (medians of {r['rounds']} "
-        f"interleaved rounds, min - max in brackets). Scenario: {r['scenario']}.",
+        f"Generated by `python benchmarks/bench_reference.py {options}` ("
+        + ("one round" if r["rounds"] == 1 else f"medians of {r['rounds']} interleaved rounds, min - max in brackets")
+        + f"). Scenario: {r['scenario']}.",
         "",
         "| integrator | t_final (s) | wall s, median (min - max) | stepping s | ends | at t (s) | accepted steps "
         "| RHS evals | Jacobians / LUs | us per RHS eval (stepping) | closest psi gap (at t) |",
         "|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---|",
     ]
-    for tf in (0.9, 3.0):
-        for m in METHODS:
+    for tf in HORIZONS:
+        for m in r.get("methods", METHODS):
             x = c[f"reference {m} t_final={tf:g}"]
             per_eval = x["stepping_s"] / x["rhs_evaluations"] * 1e6 if x["rhs_evaluations"] else float("nan")
             jl = f"{x['jacobian_evaluations']} / {x['lu_decompositions']}" if m != "DOP853" else "-"
