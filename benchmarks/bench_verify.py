@@ -38,8 +38,9 @@ from pathlib import Path
 BUDGET_S = 180.0
 
 
-def plural(n: int, word: str) -> str:
-    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+def plural(n, word: str, many: str | None = None) -> str:
+    """``"1 claim"``, ``"2 claims"`` (``many`` for irregular plurals)."""
+    return f"{n} {word}" if n == 1 else f"{n} {many or word + 's'}"
 
 
 def one_round(out_dir: Path, claims: str | None = None, quiet: bool = False,
@@ -146,7 +147,7 @@ def main(argv=None) -> int:
         bb = ""
         if q["bb_s"] is not None:
             frac = q["bb_certified_fraction"]
-            bb = f"; b&b {q['bb_s']} s, {q['bb_boxes']} boxes, " + (f"{frac:.6g}" if frac is not None else "-")
+            bb = f"; b&b {q['bb_s']} s, {plural(q['bb_boxes'], 'box', 'boxes')}, " + (f"{frac:.6g}" if frac is not None else "-")
         print(f"    {q['id']:<24s} {q['variant']:<9s} {q['verdict']:<11s} exact {q['exact_s']} s "
               f"({q['exact_zero']}){bb}")
     print("  slowest claims:")
