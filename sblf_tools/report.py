@@ -15,17 +15,13 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .config import SCENARIOS, ConfigError, dump_toml, resolve, scenario_overlay
+import numpy as np
+
+from .config import SCENARIOS, ConfigError, resolve, scenario_overlay
 from .jsonio import write_json_atomic
 from .provenance import source_hash
 from .report_tables import (
-    fmt,
     load_saved,
-    metrics_table,
-    printed_evidence,
-    setup_table,
-    sweep_table,
-    verification_sections,
 )
 
 __all__ = ["RunSpec", "default_runs", "reproduce", "source_hash", "register_cli", "SWEEP_GRID"]
@@ -178,7 +174,7 @@ def _draw(specs: list[RunSpec], out: Path, study: dict | None = None, series: di
     save_figure(plot_overlay({n: load_run(str(out / "runs" / n)) for n in names}), str(out / "figures" / "overlay_z1"))
     figs["_overlay"] = ["figures/overlay_z1.png"]
     if series:
-        save_figure(plot_approach(series), str(out / "figures" / "approach_zoom"))
+        save_figure(plot_approach(series, APPROACH_WINDOWS), str(out / "figures" / "approach_zoom"))
         figs["_approach"] = ["figures/approach_zoom.png"]
     if study:
         save_figure(plot_dt_study(study), str(out / "figures" / "dt_study"))
@@ -261,6 +257,9 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
                       ("barrier_study.json", "actuator_study.json", "learning.json", "cross_check.json")
                       if (out_path / name).exists()}
             outdir.record(*loaded)
+            if (out_path / APPROACH_FILE).exists():
+                series = _load_series(out_path / APPROACH_FILE)
+                outdir.record(APPROACH_FILE)
             study = loaded.get("barrier_study.json", {})
             actuator = loaded.get("actuator_study.json", {})
             learning = loaded.get("learning.json", {}).get("runs", [])
@@ -269,11 +268,12 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
             walls["runs_s"], checks = _run_all(specs, out_path, backend, quiet, outdir)
             _write_json(outdir.file("cross_check.json"), checks)
             t0 = time.perf_counter()
-            study, series = barrier_study(backend)
+            study, series = barrier_study(backend, quiet=quiet)
             _write_json(outdir.file("barrier_study.json"), study)
+            _save_series(outdir.file(APPROACH_FILE), series)
             walls["barrier_study_s"] = time.perf_counter() - t0
             t0 = time.perf_counter()
-            actuator = actuator_study(backend)
+            actuator = actuator_study(backend, quiet=quiet)
             _write_json(outdir.file("actuator_study.json"), actuator)
             walls["actuator_study_s"] = time.perf_counter() - t0
             t0 = time.perf_counter()
@@ -299,7 +299,9 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
         metrics = _metrics_json(specs, out_path, sweep_rows, verification)
         metrics["barrier_study"] = study
         _write_json(outdir.file("metrics.json"), metrics)
-        text = _report_markdown(specs, out_path, figs, sweep_rows, verification, backend, study, actuator,
+        from .report_text import report_markdown
+
+        text = report_markdown(specs, out_path, figs, sweep_rows, verification, backend, study, actuator,
                                 learning, checks)
         write_text_atomic(outdir.file("report.md"), text)
         walls["total_s"] = time.perf_counter() - t_all
@@ -312,6 +314,29 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
     return out_path
 
 
+APPROACH_FILE = "approach_series.npz"  # the rows of the barrier study inside the windows of figures/approach_zoom
+APPROACH_WINDOWS = ((0.80, 0.95), (1.40, 1.54))  # s: the psi graze and the y breakdown
+
+
+def _save_series(path: Path, series: dict) -> None:
+    from .simulate import save_npz_atomic
+
+    arrays = {}
+    for name, s in series.items():
+        t = np.asarray(s["t"])
+        sel = np.zeros(t.shape, dtype=bool)
+        for lo, hi in APPROACH_WINDOWS:
+            sel |= (t >= lo) & (t <= hi)
+        arrays[f"{name}|t"], arrays[f"{name}|gap"] = t[sel], np.asarray(s["gap"])[sel]
+    save_npz_atomic(str(path), arrays)
+
+
+def _load_series(path: Path) -> dict:
+    with np.load(path) as data:
+        names = list(dict.fromkeys(k.rsplit("|", 1)[0] for k in data.files))
+        return {n: {"t": data[f"{n}|t"], "gap": data[f"{n}|gap"]} for n in names}
+
+
 def write_text_atomic(path: Path, text: str) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(text)
@@ -320,150 +345,6 @@ def write_text_atomic(path: Path, text: str) -> None:
 
 def _write_json(path: Path, payload) -> None:
     write_json_atomic(path, payload)
-
-
-# --- Markdown ------------------------------------------------------------------------------------
-
-def _report_markdown(specs, out: Path, figs, sweep_rows, verification, backend,
-                     study=None, actuator=None, learning=(), checks=None) -> str:
-    from .provenance import TIMINGS_FILE, versions
-    from .report_tables import (
-        actuator_study_table,
-        barrier_study_table,
-        breakdown_table,
-        cross_check_table,
-        learning_table,
-    )
-
-    by_scenario = {s.scenario: s for s in reversed(specs)}
-    paper_cfg = resolve(spec_config(by_scenario["paper"]))[0]  # as the runs used it (store_every included)
-    tuned_cfg = resolve(spec_config(by_scenario["paper-high-gain"]))[0]
-    run0, _ = load_saved(out, specs[0].name)
-    ver_summary, derivation = verification_sections(verification)
-    L = []
-    L.append("# Reproduction of Zhao, He, Ge (2014), Section IV, with verification\n")
-    L.append("Generated by `sblf reproduce`. Every run below is saved under `runs/<name>/` exactly as "
-             "`sblf simulate` saves it; figures are drawn from those files (`sblf_tools.plots`). Every closed-loop "
-             "statement carries a **verdict class** (`kept`, `crossed`, `unresolved`, `diverged`, `nonfinite`): a "
-             "fixed-step run that stops is re-examined by an error-controlled reference integrator "
-             "(`sblf_tools.reference_integrator`, scipy DOP853 at rtol 1e-10 over the compiled right-hand side), "
-             "and the verdict is the reference's.\n")
-    L.append("## Setup\n")
-    L.append(setup_table(paper_cfg) + "\n")
-    L.append("### Interpretation decisions\n")
-    L.append(
-        "- **M**: coefficient-derived m23 = m xg - Y_rdot = 1.0948 (`skjetne2005`); the widely printed 1.0115 is "
-        "`vessel.parameter_set = \"m23-1.0115\"`.\n"
-        "- **NN size**: Sec. IV prints 12 x 512 centres but weight vectors of 50/100/200 entries; we use 512 nodes per "
-        "output (1542 closed-loop states); `nn.nodes = [50, 100, 200]` is the other reading.\n"
-        "- **(z2^T)^dagger**: regularised z2/(|z2|^2 + delta), delta = 1e-6 (m/s)^2; `pinv.mode = \"exact\"` available.\n"
-        "- **Typo in (20)**: the second term's denominator N_b1^T I_psi N_b1 - z1^T I_y z1 is read with I_y.\n"
-        "- **Laws without constraints (Figs. 6-9)**: alpha1 = J^T(-K1 z1 + eta_d_dot), coupling J^T z1, the same NN "
-        "and update law, no (z2^T)^dagger terms (they come from the barrier).\n"
-        "- **Variant `minimal`**: the printed alpha1 (12) (stabilising for diagonal K1) with the coupling term "
-        "J^T Lambda^-1 z1; **`corrected`**: alpha1 with Lambda = diag(Nb_i^2 - z1_i^2) and the same coupling. "
-        "The corrected alpha1's x-gain is K1 Nb_x^2 = 0.04 K1, far weaker than the printed factor |Nb|^2 - |z1|^2 ~ 1.4.\n"
-        f"- **Integration**: fixed-step RK4, dt = 1e-3 s, stored every {REPORT_STORE_EVERY} steps (metrics over every "
-        "step); re-check by the reference integrator from t = 0 whenever a run does not end `kept`.\n"
-    )
-    L.append("## Results\n")
-    L.append(metrics_table(specs, out) + "\n")
-    L.append("Closest gap, max |eta_i|/Nc1_i, tail rms and peak |tau| are those of the solution that decides the "
-             "verdict: the reference solution for re-checked runs (the fixed-step run's own numbers are in its "
-             "run.json `metrics`). `max |eta_i|/Nc1_i` is the output constraint itself (|eta| < Nc1).\n")
-    if checks:
-        L.append("**Second method for every `kept`.** A fixed-step run that ends `kept` is not re-checked by the "
-                 "verdict rule, so each one is integrated again by the reference integrator over the same horizon "
-                 "(`cross_check.json`):\n")
-        L.append(cross_check_table(checks) + "\n")
-    if "_overlay" in figs:
-        L.append("![overlay](figures/overlay_z1.png)\n")
-    L.append("### Does the printed design reproduce the paper's claims?\n")
-    L.append("The paper states that the vessel tracks with high precision and that the constraints are never "
-             "violated (Figs. 2-3). With the printed parameters:\n")
-    L.append(printed_evidence(out, study) + "\n")
-    if study:
-        L.append("**Fixed step against the reference solution.** The printed law from the paper's initial state, "
-                 f"t <= {study['graze_horizon_s']:g} s, every step checked (the closest gap of a fixed-step run is "
-                 "taken over its steps *before* it stops, the torque likewise):\n")
-        L.append(barrier_study_table(study) + "\n")
-        L.append("Every RK4 run steps across the psi barrier near t = 0.8746 s, where the reference solution only "
-                 "grazes it: the fixed-step crossing times agree with each other because they all mark the same "
-                 "graze, not because the solution crosses. The closest gap an RK4 run resolves before its stop stays "
-                 "orders of magnitude above the reference's, and the torque it applies stays far below the reference's "
-                 "peak: RK4 at these dt cannot represent a solution held off the barrier by ~1e8 N m.\n")
-        L.append("To the breakdown (two independent reference methods):\n")
-        L.append(breakdown_table(study) + "\n")
-        for key in ("_dt_study", "_approach"):
-            if key in figs:
-                L.append(" ".join(f"![{Path(f).stem}]({f})" for f in figs[key]) + "\n")
-    if actuator:
-        L.append("### With an actuator limit\n")
-        L.append(f"No thruster capacity of Cybership II is given in the paper; the scale is a generous ceiling from the "
-                 f"cited inertia, tau_c = {actuator['tau_c_rule']} = {fmt(actuator['tau_c'], 3)} (N, N, N m), and "
-                 f"the limit is swept over decades around it (reference integrator, {actuator['horizon_s']:g} s, "
-                 f"saturation between the law and the plant; the NN update sees the commanded torque):\n")
-        L.append(actuator_study_table(actuator) + "\n")
-        if "_actuator" in figs:
-            L.append("![actuator](figures/actuator_study.png)\n")
-    L.append("### What the network contributes\n")
-    L.append(learning_table(list(learning)) + "\n")
-    if learning:
-        L.append("How each verdict was reached (the rule of `sblf_tools.learning.learning_verdict`, with the numbers):\n")
-        L.append("\n".join(f"- `{e['run']}`: {e.get('rule', '')}" for e in learning) + "\n")
-        learns = [e["run"] for e in learning if e.get("verdict") == "learns"]
-        feedback = [e["run"] for e in learning if e.get("verdict") != "learns"
-                    and e.get("rule", "").rstrip().endswith("-> yes")]  # (B) holds, (A) does not
-        text = (f"the network learns (its frozen final weights reproduce the unknown function of eq. (22), and "
-                f"it beats the same gains without it) only in {', '.join(f'`{r}`' for r in learns)}. " if learns else
-                "in none of these runs does the network learn the unknown function. ")
-        if feedback:
-            text += (f"In {', '.join(f'`{r}`' for r in feedback)} the network improves on its no-NN baseline without "
-                     "learning f: its frozen weights explain none of f, so its live output acts as feedback on z2 "
-                     "(integral action through the update law (21)), not as the approximator of (22). ")
-        text += "In the paper's own runs it neither learns nor keeps the run from breaking down."
-        L.append("Plainly: " + text + "\n")
-    for spec in specs:
-        if spec.name not in figs:
-            continue
-        L.append(f"### `{spec.name}`: {spec.role}\n")
-        L.append(" ".join(f"![{Path(f).stem}]({f})" for f in figs[spec.name]) + "\n")
-    L.append("## Design study: `sblf sweep` and the `paper-high-gain` scenario\n")
-    L.append("Grid: " + ", ".join(f"`{k}` = {v}" for k, v in SWEEP_GRID) +
-             f" on `sblf-nn` ({SCENARIOS['paper-high-gain']['_variant']}), 100 s on the paper's trajectory; every "
-             "point's verdict re-checked as above.\n")
-    L.append(sweep_table(sweep_rows) + "\n")
-    if sweep_rows:
-        L.append("![max ratio](sweep/heatmap_max_ratio.png) ![rms](sweep/heatmap_rms_z1.png) "
-                 "![tau](sweep/heatmap_max_tau.png)\n")
-    pick = tuned_pick(sweep_rows) if sweep_rows else None
-    shipped = SCENARIOS["paper-high-gain"].get("_sweep_point")
-    if pick is not None:
-        agree = "is" if pick["params"] == shipped else "is **not**"
-        L.append(f"Selection rule: {TUNING_RULE}. The sweep picks {pick['params']} (max ratio "
-                 f"{pick['max_ratio']:.3g}, peak |tau| {max(pick['max_abs_tau']):.4g}); the shipped `paper-high-gain` "
-                 f"scenario {agree} this point. It is named after what it is: it keeps the constraints by gain, see "
-                 "the learning diagnostics.\n")
-    L.append("The shipped `paper-high-gain` scenario (`sblf simulate --scenario paper-high-gain`; `paper-tuned` is its "
-             "former name) changes only:\n")
-    L.append("```toml\n" + dump_toml(scenario_overlay("paper-high-gain"), comments=False).strip() + "\n```\n")
-    L.append("## Verification of the derivation\n")
-    L.append(ver_summary + "\n")
-    L.append("## Derivation, step by step\n")
-    L.append(derivation + "\n")
-    L.append("## Expression sizes\n")
-    nc = run0.get("node_counts", {})
-    L.append("| expression | SX nodes |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in nc.items()) + "\n")
-    L.append(f"Closed-loop states: {run0.get('n_states')}. Backend: `{backend}`.\n")
-    L.append(f"Wall times of every part (and the machine, Python and commit they were measured on) are in "
-             f"`{TIMINGS_FILE}` next to this report: machine-dependent, so not part of it and not tracked by git; "
-             f"speed is measured side by side in `benchmarks/`.\n")
-    L.append("## Versions, configuration, seed\n")
-    L.append("```json\n" + json.dumps(versions(), indent=2) + "\n```\n")
-    L.append(f"Seed: {paper_cfg['seed']}. Source hash: `{source_hash()}`.\n")
-    L.append("Paper scenario configuration:\n\n```toml\n" + dump_toml(paper_cfg, comments=False) + "```\n")
-    L.append("paper-high-gain configuration:\n\n```toml\n" + dump_toml(tuned_cfg, comments=False) + "```\n")
-    return "\n".join(L)
 
 
 def _cmd_reproduce(args) -> int:

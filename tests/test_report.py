@@ -106,3 +106,38 @@ def test_committed_report_is_complete_and_consistent(committed):
         assert f"figures/{fig}.png" in text and (PAPER / "figures" / f"{fig}.svg").exists()
     for path in PAPER.rglob("*.json"):  # strict JSON: no NaN / Infinity tokens anywhere
         json.loads(path.read_text(), parse_constant=lambda c: pytest.fail(f"{path}: non-strict JSON token {c}"))
+
+
+def _tracked(root: Path) -> list[str]:
+    import subprocess
+
+    out = subprocess.run(["git", "-C", str(ROOT), "ls-files", "reports/paper"], capture_output=True, text=True)
+    if out.returncode != 0 or not out.stdout.strip():
+        pytest.skip("not a git checkout: the committed report's file list is unknown")
+    return out.stdout.split()
+
+
+@pytest.mark.slow
+def test_redraw_regenerates_the_committed_report_byte_for_byte(tmp_path, committed):
+    """Figures, report.md and metrics.json drawn again from the committed runs, studies, sweep and verification are
+    the committed bytes: nothing machine- or moment-dependent is in them (that goes to the untracked timings.json),
+    and `sblf reproduce` on a fresh clone leaves git clean."""
+    from sblf_tools.report import reproduce
+
+    files = _tracked(ROOT)
+    copy = tmp_path / "paper"
+    for rel in files:
+        dst = copy / Path(rel).relative_to("reports/paper")
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(ROOT / rel, dst)
+    reproduce(str(copy), redraw_only=True, quiet=True)  # refused if a committed file were not sblf's (manifests)
+    changed = [rel for rel in files if (copy / Path(rel).relative_to("reports/paper")).read_bytes()
+               != (ROOT / rel).read_bytes()]
+    assert not changed, f"redrawing changes committed files: {changed[:5]}"
+    new = {p.relative_to(copy).as_posix() for p in copy.rglob("*") if p.is_file()}
+    assert new - {Path(f).relative_to("reports/paper").as_posix() for f in files} == {"timings.json"}
+    for rel in files:
+        if rel.endswith((".json", ".md", ".csv", ".svg")):
+            text = (ROOT / rel).read_text()
+            assert "/work/" not in text and "/home/" not in text and "/tmp/" not in text, rel
+            assert '"git_commit"' not in text and '"wall_s"' not in text and '"seconds"' not in text, rel
