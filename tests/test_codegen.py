@@ -593,7 +593,7 @@ def test_cli_codegen_and_cache_commands(tmp_path, cache_dir):
     assert r.returncode == 0 and "reused the cached build" in r.stderr
     r = sblf("cache", "info")
     assert r.returncode == 0 and str(tmp_path / "cli-cache") in r.stdout and "1 entries" in r.stdout
-    assert "sblf-ideal/printed rk4" in r.stdout
+    assert "sblf-ideal/printed/paper  rk4, 6 states, params " in r.stdout
     r = sblf("cache", "clear")
     assert r.returncode == 0 and "removed 1 directories" in r.stdout
     r = sblf("cache", "info", "--json")
