@@ -185,25 +185,23 @@ def test_recheck_reruns_saved_counterexamples(tmp_path, capsys):
     assert "verification.json not found" in capsys.readouterr().err
 
 
-def _strip_times(obj):
-    if isinstance(obj, dict):
-        return {k: _strip_times(v) for k, v in obj.items() if k not in ("seconds", "total_seconds")}
-    if isinstance(obj, list):
-        return [_strip_times(v) for v in obj]
-    return obj
+def test_results_do_not_depend_on_the_number_of_workers(tmp_path, monkeypatch):
+    """Each claim is seeded by its id: one process or two give the same verdicts, numbers and certificates (the
+    records hold no wall time: that is in timings.json)."""
+    from sblf_tools import provenance
 
-
-def test_results_do_not_depend_on_the_number_of_workers(tmp_path):
-    """Each claim is seeded by its id: one process or two give the same verdicts, numbers and certificates."""
+    monkeypatch.setattr(provenance, "source_hash", lambda root=None: "0" * 64)  # the checkout may change meanwhile
     settings = dict(samples_log2=8, starts=1, trajectory=False, prove_work=3_000_000)
     out = {}
     for w in (1, 2):
         payload, _ = V.run_verify(tmp_path / f"w{w}", patterns="eq11,eq13,lemma3.1-axis",
                                   settings=V.Settings(**settings), workers=w)
-        out[w] = [_strip_times(c) for c in payload["claims"]]
+        out[w] = payload["claims"]
     assert [c["verdict"] for c in out[1]] == [c["verdict"] for c in out[2]]
     for a, b in zip(out[1], out[2]):  # the proof's budget is boxes, not seconds: identical evidence too
         assert a == b, a["id"]
+    for name in ("verification.json", "verification.md", "counterexamples.npz"):
+        assert (tmp_path / "w1" / name).read_bytes() == (tmp_path / "w2" / name).read_bytes(), name
 
 
 def test_recheck_judges_points_beyond_double_precision_exactly(tmp_path, capsys):

@@ -260,7 +260,7 @@ class Domain:
     def describe(self) -> list[str]:
         lines = [v.describe() for v in self.variables]
         if self.assume:
-            lines.append(f"assumptions: {len(self.assume)} expression(s) >= 0")
+            lines.append(f"assumptions: {len(self.assume)} expression{'' if len(self.assume) == 1 else 's'} >= 0")
         for s in self.shells:
             lines.append("shell " + s.name + ": " + ", ".join(f"{k} {b.kind} [{b.lo:g}, {b.hi:g}] axes {b.axes}" for k, b in s.bands.items()))
         for p in self.pins:

@@ -13,7 +13,7 @@ from .claims import Claim, TrajectoryClaim
 from .context import Context, Settings
 from .deep import _deep_record, _deep_sampling, _full_vector, _scale_guard
 from .domains import ClaimError
-from .results import ClaimResult, Worst, _f, _one_line, _point_record
+from .results import ClaimResult, Worst, _f, _one_line, _point_record, plural
 from .sampling import _unpack, sample_domain
 from .search import _build_solver, _pick_starts
 from .tiers import point_of, prove, refute
@@ -219,7 +219,7 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
                           "evaluation does not (see methods)")
     bad_status = {k: v for k, v in opt_info["statuses"].items() if k not in ("Solve_Succeeded", "Solved_To_Acceptable_Level")}
     if bad_status:
-        weaknesses.append(f"optimizer: {sum(bad_status.values())} of {opt_info['starts']} starts did not converge "
+        weaknesses.append(f"optimizer: {sum(bad_status.values())} of {plural(opt_info['starts'], 'start')} did not converge "
                           f"({', '.join(f'{k} x{v}' for k, v in sorted(bad_status.items()))}): the search is not a local maximum")
     if opt_info.get("error"):
         weaknesses.append(f"optimizer did not run: {opt_info['error']}")
@@ -230,7 +230,7 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
     if ef:
         lg = ef["largest"]
         notes.append(
-            f"beyond double precision the claim is false in exact arithmetic at {ef['points']} barrier-near point(s) "
+            f"beyond double precision the claim is false in exact arithmetic at {plural(ef['points'], 'barrier-near point')} "
             f"by less than its double-precision tolerance: lhs - rhs in [{lg['violation'][0]:.6g}, "
             f"{lg['violation'][1]:.6g}] (ball arithmetic) against {lg['tolerance'][0]:.3g} at {lg['group']}; that "
             f"tolerance is sized for double rounding of the cancelling terms, which balls do not have")
@@ -242,7 +242,8 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
     violation_set, margin, proof = None, None, None
     artefacts = [c for c in checks if c["outcome"] == "artefact"]
     if artefacts:
-        notes.append(f"{len(artefacts)} double-precision violation(s) do not survive re-evaluation in "
+        notes.append(f"{plural(len(artefacts), 'double-precision violation')} "
+                     f"{'does' if len(artefacts) == 1 else 'do'} not survive re-evaluation in "
                      f"{artefacts[0].get('bits')}-bit ball arithmetic: floating-point artefacts, not counterexamples")
     if survived is not None:
         decided = survived["method"]
@@ -331,7 +332,7 @@ def preflight(claim, settings: Settings) -> None:
         X = sample_domain(claim.domain.with_(shells=[], pins=[]), settings, log2=8)["main"]
         ev = claim.evaluate(X, settings.threads)
         if not (ev["assume"] >= 0).all(axis=0).any():
-            raise ClaimError(f"{claim.label()}: empty domain: none of {X.shape[1]} samples satisfies the domain's "
+            raise ClaimError(f"{claim.label()}: empty domain: none of {plural(X.shape[1], 'sample')} satisfies the domain's "
                              f"assumptions")
     del f
 

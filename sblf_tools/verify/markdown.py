@@ -11,17 +11,11 @@ import os
 from pathlib import Path
 
 from .output import write_json
+from .results import plural
 
 __all__ = ["write_json", "write_markdown", "claims_title", "plural", "DEFAULT_TITLE"]
 
 DEFAULT_TITLE = "Verification of the derivation (Zhao, He, Ge 2014)"
-
-
-def plural(n, word: str, many: str | None = None) -> str:
-    """``"1 claim"``, ``"2 claims"`` (``many`` for irregular plurals)."""
-    one = isinstance(n, (int, float)) and not isinstance(n, bool) and n == 1
-    shown = n if isinstance(n, int) and not isinstance(n, bool) else _num(n, "g")
-    return f"{shown} {word if one else (many or word + 's')}"
 
 
 def _num(x, spec: str = ".3g") -> str:

@@ -327,7 +327,8 @@ def prove_inequality(claim, settings: ProofSettings | None = None, constants=Non
             "certified": False}
     n_instr = claim.function().n_instructions()
     if claim.domain.size > settings.max_vars or n_instr > settings.max_instructions:
-        info.update(attempted=False, reason=f"not attempted: {claim.domain.size} variables, {n_instr} instructions "
+        info.update(attempted=False, reason=f"not attempted: {claim.domain.size} variable{'s' * (claim.domain.size != 1)}, "
+                                            f"{n_instr} instruction{'s' * (n_instr != 1)} "
                                             f"(limits {settings.max_vars}, {settings.max_instructions})")
         return info
     try:
@@ -379,7 +380,7 @@ def prove_inequality(claim, settings: ProofSettings | None = None, constants=Non
         why = sorted({c.get("stopped_by") for c in comps if c.get("stopped_by")})
         info["reason"] = (f"budget exhausted ({settings.max_work:.3g} instruction evaluations" + (f", {settings.seconds:g} s cap" if
                           "wall-clock cap" in why else "") + f"; stopped by: {', '.join(why)}) with "
-                          f"{info['open_boxes']} boxes undecided")
+                          f"{info['open_boxes']} {'box' if info['open_boxes'] == 1 else 'boxes'} undecided")
         info["reproducible"] = "wall-clock cap" not in why
     return info
 

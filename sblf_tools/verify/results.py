@@ -11,7 +11,19 @@ import numpy as np
 from .claims import Claim
 from .sampling import _unpack
 
-__all__ = ["ClaimResult"]
+__all__ = ["ClaimResult", "plural"]
+
+
+def plural(n, word: str, many: str | None = None) -> str:
+    """``"1 claim"``, ``"2 claims"`` (``many`` for irregular plurals); a missing count reads ``n/a``."""
+    one = isinstance(n, (int, float)) and not isinstance(n, bool) and n == 1
+    if isinstance(n, (int, np.integer)) and not isinstance(n, bool):
+        shown = str(n)
+    elif isinstance(n, float) and math.isfinite(n):
+        shown = f"{n:g}"
+    else:
+        shown = "n/a" if n is None or isinstance(n, float) else str(n)
+    return f"{shown} {word if one else (many or word + 's')}"
 
 
 def _f(x) -> float | None:
