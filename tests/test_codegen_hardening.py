@@ -445,3 +445,27 @@ def test_compiling_note_only_before_an_actual_compile(tmp_path, capsys):
     assert lib.built and capsys.readouterr().err == ""
     lib = codegen.build_library(loop, "euler", codegen.BuildOptions(opt="-O0"), cache=cache)  # the default: stderr
     assert lib.built and "compiling the closed loop" in capsys.readouterr().err
+
+
+def test_an_export_killed_half_way_leaves_nothing_the_next_one_refuses(tmp_path, monkeypatch, capsys):
+    """Files are listed as sblf's before they are written: after an interrupted export the directory is
+    still ours (no --force needed) and the next export removes what it does not write."""
+    _need_cc()
+    import sblf_tools.codegen.cli as cg_cli
+
+    out = tmp_path / "gen"
+    assert _run(capsys, ["codegen", "--law", "sblf-ideal", "--quiet", "--out", str(out)])[0] == 0
+    real = cg_cli._copy_atomic
+
+    def interrupted(data, dst):
+        if dst.name == "manifest.json":
+            raise KeyboardInterrupt
+        real(data, dst)
+
+    monkeypatch.setattr(cg_cli, "_copy_atomic", interrupted)
+    code, err = _run(capsys, ["codegen", "--law", "sblf-ideal", "--parametric", "--quiet", "--out", str(out)])
+    assert code == 130 and (out / "p.txt").is_file()
+    monkeypatch.setattr(cg_cli, "_copy_atomic", real)
+    code, err = _run(capsys, ["codegen", "--law", "sblf-ideal", "--quiet", "--out", str(out)])
+    assert code == 0, err
+    assert not (out / "p.txt").exists()

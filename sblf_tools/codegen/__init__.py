@@ -33,14 +33,19 @@ generation; :class:`CheckedFunction` and :class:`CBackend` check shapes and fini
 themselves (``casadi.external`` broadcasts scalars and passes NaN through).
 
 
-The package is split by responsibility (compiler, functions, sources, build, library, backend, cli); the public
-API is re-exported here. The hand-written C lives in ``*.in`` files beside these modules.
+Hardening: the compiler runs in process groups of its own that die with the Python process
+(:mod:`.process`); a first compile announces itself in one line (``note``, :func:`set_build_notes`);
+``sblf codegen --out`` is claimed through :mod:`sblf_tools.outdir` and receives deterministic files only
+(the machine's side goes to ``timings.json``).
+
+The package is split by responsibility (compiler, functions, sources, build, process, library, backend, cli);
+the public API is re-exported here. The hand-written C lives in ``*.in`` files beside these modules.
 """
 
 from __future__ import annotations
 
 from .backend import CBackend
-from .build import build_library
+from .build import build_library, set_build_notes
 from .cli import export, register_cli
 from .compiler import (
     LIB_NAME,
@@ -70,6 +75,7 @@ __all__ = [
     "Sources",
     "generate_sources",
     "build_library",
+    "set_build_notes",
     "CompiledLibrary",
     "CheckedFunction",
     "CBackend",

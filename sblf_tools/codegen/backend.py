@@ -7,7 +7,7 @@ import numpy as np
 from ..cache import BuildCache
 from ..closed_loop import ClosedLoop
 from ..simulate import Chunk
-from .build import build_library
+from .build import DEFAULT_NOTE, build_library
 from .compiler import BuildOptions
 from .library import _ROLLOUT_ERRORS, _ptr
 
@@ -36,15 +36,20 @@ class CBackend:
         between runs (a sweep re-uses one compiled library).
     options : BuildOptions, optional
     cache : BuildCache, optional
+    label : str, optional
+        Recorded in the manifest of a new build (``sblf cache info``), e.g. ``"sblf-nn/printed/paper"``.
+    note : callable or None, optional
+        Called with one line just before an actual compile; default: stderr (see ``set_build_notes``),
+        None: silent.
     """
 
     name = "c"
 
     def __init__(self, loop: ClosedLoop, method: str = "rk4", p_value=None, *, options: BuildOptions | None = None,
-                 cache: BuildCache | None = None):
+                 cache: BuildCache | None = None, label: str | None = None, note=DEFAULT_NOTE):
         self.loop = loop
         self.method = method
-        self.library = build_library(loop, method, options=options, cache=cache)
+        self.library = build_library(loop, method, options=options, cache=cache, label=label, note=note)
         if self.library.n_states != loop.n_states:  # pragma: no cover - the key covers it
             raise RuntimeError(f"library has {self.library.n_states} states, the loop {loop.n_states}")
         self.p_value = loop.p_value if p_value is None else p_value

@@ -37,7 +37,7 @@ from .library import CompiledLibrary
 from .process import run_parallel
 from .sources import Sources, generate_sources
 
-__all__ = ["build_library", "set_build_notes", "stderr_note", "portable_argv"]
+__all__ = ["build_library", "set_build_notes", "stderr_note", "portable_argv", "DEFAULT_NOTE"]
 
 
 log = logging.getLogger(__name__)
@@ -52,7 +52,7 @@ def stderr_note(text: str) -> None:
 
 
 _NOTE: Note | None = stderr_note
-_DEFAULT = object()
+DEFAULT_NOTE = object()  # "the process-wide default" (None already means silent)
 
 
 def set_build_notes(note: Note | None) -> Note | None:
@@ -178,7 +178,7 @@ def build_library(
     cache: BuildCache | None = None,
     *,
     label: str | None = None,
-    note=_DEFAULT,
+    note=DEFAULT_NOTE,
 ) -> "CompiledLibrary":
     """Generate, compile (or reuse from the build cache) and load the library of ``loop``.
 
@@ -213,7 +213,7 @@ def build_library(
     cflags = options.cflags(cc)
     key = _key(sources, cc, cflags)
     cache = cache or BuildCache()
-    note = _NOTE if note is _DEFAULT else note
+    note = _NOTE if note is DEFAULT_NOTE else note
 
     def build(tmp: Path) -> dict:
         if note is not None:

@@ -100,6 +100,10 @@ def export(library: CompiledLibrary, out, extra: dict | None = None, data_files:
     """
     od = out if isinstance(out, outdir_mod.OutDir) else outdir_mod.claim(out, "codegen")
     data_files = data_files or {}
+    # list what is about to be written before writing it: if this export is killed half-way, the next
+    # one still recognises every file here as sblf's (stale ones are removed by the final finish())
+    od.record(*library.manifest["files"], *data_files, MANIFEST, TIMINGS_FILE)
+    od.finish(remove_stale=False)
     for name in library.manifest["files"]:
         _copy_atomic(library.path / name, od.file(name))
     for name, text in data_files.items():
