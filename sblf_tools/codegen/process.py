@@ -37,7 +37,7 @@ _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 # The supervisor: "$@" is the compiler command. `wait` returns as soon as the trapped SIGTERM arrives
 # (POSIX), the trap then kills the group (the compiler, its children, the shell itself).
-SUPERVISOR = 'trap "kill -KILL 0" TERM; "$@" & wait $!'
+SUPERVISOR = 'trap "kill -s KILL 0" TERM; "$@" & wait $!'
 
 
 def _load_prctl() -> Callable | None:
