@@ -87,10 +87,14 @@ def _cmd_simulate(args) -> int:
 
     ref_options = reference_options_from_args(args)
     user = _user_config(args)
-    resolve(user)  # the configuration first, then the output directory: both before any work
+    resolve(user)  # the configuration, the compiler and cache, then the output directory: all before any work
+    backend = _select_backend(args.backend, quiet=args.quiet)
     out = claim(args.out, "simulate", force=args.force)
     prep = prepare(user, args.law, args.variant)
-    backend = _select_backend(args.backend, quiet=args.quiet)
+    if args.quiet and backend == "c":
+        from .codegen import set_build_notes
+
+        set_build_notes(None)  # no "compiling ..." line either
     if not args.quiet:
         sc = prep.scenario
         how = (f"{sc.n_steps} {sc.method} steps of {sc.dt:g} s, backend {backend}" if args.integrator == "fixed" else
@@ -98,11 +102,6 @@ def _cmd_simulate(args) -> int:
                f"to t = {sc.t_final:g} s, right-hand side from the {backend} backend")
         print(f"sblf simulate: law {args.law}, variant {args.variant}, {prep.loop.n_states} states, {how}",
               file=sys.stderr)
-        if backend == "c":
-            from .cache import cache_root
-
-            print(f"  loading the compiled library (a first build takes ~10 s; cached in {cache_root()})",
-                  file=sys.stderr)
     with interrupt.guard():  # SIGINT/SIGTERM: the run stops at the next chunk and its partial trajectory is written
         result, record = run(prep, backend=backend, out_dir=args.out, quiet=args.quiet, integrator=args.integrator,
                              recheck=not args.no_recheck, reference_options=ref_options)
@@ -147,6 +146,9 @@ def _select_backend(requested: str | None, quiet: bool) -> str:
             raise UsageError("the compiled backend is not available in this build (sblf_tools.codegen missing)")
         return "casadi"
     if compiler_available():
+        from .cache import BuildCache
+
+        BuildCache().check(write=True)  # an unusable SBLF_CACHE_DIR: one line, exit 2, before any work
         return "c"
     if requested == "c":
         raise UsageError("--backend c needs a C compiler (set CC or install gcc); none was found")

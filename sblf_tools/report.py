@@ -351,6 +351,10 @@ def _cmd_reproduce(args) -> int:
     from .cli import _select_backend
 
     backend = _select_backend(args.backend, quiet=args.quiet)
+    if args.quiet and backend == "c":
+        from .codegen import set_build_notes
+
+        set_build_notes(None)
     if not args.quiet:
         print(f"sblf reproduce: writing {args.out} (backend {backend})", file=sys.stderr)
     out = reproduce(args.out, backend=backend, quiet=args.quiet, with_sweep=not args.no_sweep,

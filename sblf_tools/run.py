@@ -63,7 +63,7 @@ def make_backend(prep: Prepared, backend: str = "casadi"):
     if backend == "c":
         from .codegen import CBackend  # compiled backend, see codegen/backend.py
 
-        return CBackend(prep.loop, prep.scenario.method)
+        return CBackend(prep.loop, prep.scenario.method, label=f"{prep.law}/{prep.variant}")
     raise UsageError(f"backend = {backend!r} is not valid; valid: {', '.join(BACKENDS)}")
 
 

@@ -385,6 +385,10 @@ def _cmd_sweep(args) -> int:
     if args.t_final is not None:
         base.setdefault("sim", {})["t_final"] = args.t_final
     backend = _select_backend(args.backend, quiet=args.quiet)
+    if args.quiet and backend == "c":
+        from .codegen import set_build_notes
+
+        set_build_notes(None)
     rows = run_sweep(params, base, args.law, args.variant, args.out, workers=args.workers, backend=backend,
                      quiet=args.quiet, recheck=not args.no_recheck, resume=not args.no_resume, force=args.force)
     failed = [r for r in rows if r["status"] == "failed"]
