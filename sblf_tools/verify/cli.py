@@ -1,4 +1,8 @@
-"""`sblf verify`: run the claims and write the outputs."""
+"""`sblf verify`: check the arguments, claim --out, load the claims, verify them and write the outputs.
+
+Every refusal (a bad argument, an --out that is not ours, an unusable claims file, a claim that cannot be
+verified as stated) is one line and exit 2, before the verification work starts.
+"""
 
 from __future__ import annotations
 
@@ -90,7 +94,7 @@ def _remove_if_empty(path: Path, created: Path | None) -> None:
             p.rmdir()
         except OSError:
             return
-        if p == created.absolute() or p == created:
+        if p == created:
             return
 
 
@@ -174,7 +178,9 @@ def register_cli(subparsers) -> None:
     """Add ``sblf verify`` to the ``sblf`` command line."""
     p = subparsers.add_parser("verify", help="check every claim of a derivation (sampling, IPOPT, trajectories)",
                               description="Verify claims (default: derivations/ of Zhao, He, Ge 2014) and write "
-                                          "DIR/verification.json and DIR/verification.md.")
+                                          "DIR/verification.json, DIR/verification.md and DIR/counterexamples.npz "
+                                          "(the same bytes on every run with the same arguments) and the wall times "
+                                          "in DIR/timings.json.")
     p.add_argument("--config", metavar="FILE.toml", help="scenario file (see `sblf config show`)")
     p.add_argument("--claims", metavar="PATTERN", help="comma-separated id patterns, e.g. 'eq13,eq2*' or 'eq19:corrected'")
     p.add_argument("--claims-file", metavar="FILE.py", action="append",
