@@ -7,7 +7,6 @@ any long work; nothing is a traceback, nothing is silently accepted.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
