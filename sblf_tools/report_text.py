@@ -150,7 +150,8 @@ def report_markdown(specs, out: Path, figs, sweep_rows, verification, backend,
     L.append("## Expression sizes\n")
     nc = run0.get("node_counts", {})
     L.append("| expression | SX nodes |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in nc.items()) + "\n")
-    L.append(f"Closed-loop states: {run0.get('n_states')}. Backend: `{backend}`.\n")
+    L.append(f"Closed-loop states: {run0.get('n_states')}. Backend: `{run0.get('backend', backend)}` (as the saved runs "
+             f"record it).\n")
     L.append(f"Wall times of every part (and the machine, Python and commit they were measured on) are in "
              f"`{TIMINGS_FILE}` next to this report: machine-dependent, so not part of it and not tracked by git; "
              f"speed is measured side by side in `benchmarks/`.\n")

@@ -37,6 +37,8 @@ RUNTIME_KEYS = {
     "pinv.delta", "initial.eta0", "initial.v0", "nn.W0", "sim.t_final", "sim.dt", "sim.store_every",
     "sim.divergence_limit",
 }
+# What a worker writes into points/<id>/ (point.json last: its presence marks the point finished).
+POINT_FILES = ("run.json", "trajectory.npz", "recheck_trajectory.npz", "point.json")
 # Convenience keys that scale the configured matrix instead of replacing it.
 SCALE_KEYS = {"gains.K1_scale": "gains.K1", "gains.K2_scale": "gains.K2"}
 
@@ -311,11 +313,23 @@ def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str
                 if not quiet:
                     _progress(len(rows), len(points), failed, start)
         except KeyboardInterrupt:
-            for proc in list(getattr(pool, "_processes", {}).values()):  # stop the points in flight now
+            procs = list((getattr(pool, "_processes", None) or {}).values())
+            for proc in procs:  # stop the points in flight now, and wait until they wrote their last byte
                 proc.terminate()
+            for proc in procs:
+                proc.join(timeout=10)
+                if proc.is_alive():
+                    proc.kill()
+                    proc.join(timeout=5)
             pool.shutdown(wait=False, cancel_futures=True)
+            saved = 0
+            for point in points:  # what the workers wrote is sblf's, finished or not (a rerun replaces it)
+                pid = point_id(point)
+                files = [f for f in POINT_FILES if os.path.exists(os.path.join(out_dir, "points", pid, f))]
+                out.record(*(f"points/{pid}/{f}" for f in files))
+                saved += "point.json" in files
             out.finish(remove_stale=False)
-            print(f"\nsblf sweep: interrupted; {len(rows)} of {len(points)} points are saved under {out_dir}/points "
+            print(f"\nsblf sweep: interrupted; {saved} of {len(points)} points are saved under {out_dir}/points "
                   f"(the same command resumes from them)", file=sys.stderr)
             raise
         pool.shutdown()
