@@ -226,3 +226,28 @@ def test_same_command_twice_gives_byte_identical_outputs_without_machine_data(tm
             assert "git_commit" not in text and "platform" not in text, rel
     timings = json.loads((tmp_path / "a" / "run" / "timings.json").read_text())
     assert timings["run"]["wall_s"] > 0 and timings["environment"]["python"]
+
+
+def test_an_interrupted_sweep_keeps_its_points_and_the_rerun_resumes(tmp_path, monkeypatch):
+    import sblf_tools.sweep as sweep_mod
+
+    real = sweep_mod.as_completed
+
+    def interrupted_after_first(futures):
+        it = real(futures)
+        yield next(it)
+        raise KeyboardInterrupt  # as Ctrl-C (or SIGTERM, via the cli) in the parent
+
+    out = tmp_path / "sweep"
+    params = [("sim.t_final", [0.05, 0.1, 0.15])]
+    base = {"sim": {"store_every": 10}}
+    monkeypatch.setattr(sweep_mod, "as_completed", interrupted_after_first)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(params, base, "sblf-ideal", "printed", str(out), workers=1, quiet=True)
+    listed = set(json.loads((out / MANIFEST).read_text())["files"])
+    finished = {p.parent.name for p in (out / "points").glob("*/point.json")}
+    assert finished and {f"points/{pid}/point.json" for pid in finished} <= listed
+    monkeypatch.setattr(sweep_mod, "as_completed", real)
+    rows = run_sweep(params, base, "sblf-ideal", "printed", str(out), workers=1, quiet=True)  # not refused
+    assert [r["status"] for r in rows] == ["completed"] * 3
+    assert finished <= set(json.loads((out / "timings.json").read_text())["sweep"]["resumed"])
