@@ -197,6 +197,10 @@ class _Parser(argparse.ArgumentParser):
         kwargs.setdefault("formatter_class", _DefaultsFormatter)
         super().__init__(*args, **kwargs)
 
+    def error(self, message):
+        """One line, exit 2 (argparse prints the whole usage block first; --help has it)."""
+        self.exit(2, f"sblf: error: {message}; see `{self.prog} --help`\n")
+
 
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
@@ -264,6 +268,10 @@ def main(argv: list[str] | None = None) -> int:
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+    from .codegen import set_build_notes
+
+    notes = set_build_notes(None)  # a --quiet command silences the compiling line; restored below
+    set_build_notes(notes)
     try:
         return int(args.func(args) or 0)
     except (ConfigError, UsageError) as exc:
@@ -277,6 +285,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sblf: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return 1
     finally:
+        set_build_notes(notes)
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 

@@ -356,8 +356,7 @@ def test_codegen_refuses_bad_input_before_any_work(tmp_path, cache_env, monkeypa
             t0 = time.perf_counter()
             code, err = _run(capsys, ["codegen", "--law", "sblf-ideal", *args])
         assert code == 2 and needle in err and "Traceback" not in err, (args, err)
-        if "invalid choice" not in needle:  # argparse's own usage + error; ours: one line
-            _one_error_line(err)
+        _one_error_line(err)  # argparse's errors too (sblf's parser prints no usage block)
         assert time.perf_counter() - t0 < 5, args
         assert not list(cache_env.glob("lib-*")) and not (tmp_path / "o").exists(), args
     assert (tmp_path / "mine" / "notes.txt").read_text() == "my notes\n"

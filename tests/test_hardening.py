@@ -251,3 +251,19 @@ def test_an_interrupted_sweep_keeps_its_points_and_the_rerun_resumes(tmp_path, m
     rows = run_sweep(params, base, "sblf-ideal", "printed", str(out), workers=1, quiet=True)  # not refused
     assert [r["status"] for r in rows] == ["completed"] * 3
     assert finished <= set(json.loads((out / "timings.json").read_text())["sweep"]["resumed"])
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["simulate", "--law", "nope", "--out", "o"], "invalid choice: 'nope'"),
+    (["simulate", "--t-final", "ten", "--out", "o"], "invalid float value: 'ten'"),
+    (["simulate", "--law", "sblf-nn"], "the following arguments are required: --out"),
+    (["sweep", "--param", "nn.gamma=1", "--workers", "two", "--out", "o"], "invalid int value: 'two'"),
+    (["reproduce", "--no-such-option"], "unrecognized arguments: --no-such-option"),
+    (["frobnicate"], "invalid choice: 'frobnicate'"),
+])
+def test_argument_errors_are_one_line_and_exit_2(capsys, argv, needle):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and needle in err and len(err.strip().splitlines()) == 1, err
+    assert "--help" in err

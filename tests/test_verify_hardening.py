@@ -143,10 +143,11 @@ def test_bad_arguments_exit_2_before_any_work(tmp_path, capsys, args, needle):
 
 
 def test_wrong_argument_types_exit_2(tmp_path, capsys):
-    with pytest.raises(SystemExit) as exc:  # argparse: usage and the error, exit 2
+    with pytest.raises(SystemExit) as exc:  # argparse: one line (no usage block), exit 2
         main(["verify", "--out", str(tmp_path / "o"), "--workers", "two"])
     assert exc.value.code == 2
-    assert "--workers: invalid int value: 'two'" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--workers: invalid int value: 'two'" in err and len(err.strip().splitlines()) == 1
 
 
 def test_out_that_is_a_file_below_a_file_or_foreign_is_refused(tmp_path, capsys):
