@@ -242,6 +242,9 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
         if missing:
             raise ConfigError(f"--redraw: no saved runs {missing} under {out_path}/runs; run `sblf reproduce` first")
     outdir = claim(out_path, "reproduce", force=force)
+    if not quiet:
+        what = "redrawing figures and report from the saved runs" if redraw_only else f"backend {backend}"
+        print(f"sblf reproduce: writing {out_path} ({what})", file=sys.stderr)
     t_all = time.perf_counter()
     sweep_rows, verification, study, series, actuator, learning = [], None, {}, {}, {}, []
     checks: dict = {}
@@ -355,8 +358,6 @@ def _cmd_reproduce(args) -> int:
         from .codegen import set_build_notes
 
         set_build_notes(None)
-    if not args.quiet:
-        print(f"sblf reproduce: writing {args.out} (backend {backend})", file=sys.stderr)
     out = reproduce(args.out, backend=backend, quiet=args.quiet, with_sweep=not args.no_sweep,
                     with_verification=not args.no_verify, redraw_only=args.redraw, force=args.force)
     if not args.quiet:

@@ -394,6 +394,8 @@ def verdict_counts(rows: list[dict]) -> dict[str, int]:
 def _cmd_sweep(args) -> int:
     from .cli import _select_backend, _user_config
 
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"--workers = {args.workers} is out of range; valid: an integer >= 1 (default: all cores)")
     params = [parse_param(p) for p in args.param]
     base = _user_config(args)
     if args.t_final is not None:
