@@ -95,6 +95,9 @@ class ReferenceOptions:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
                 raise ValueError(f"reference option {name} = {value!r} is out of range; valid: a finite number > 0")
+        if self.near_gap >= 1.0:  # the gap 1 - |z1_i|/Nb_i lies in (0, 1]: every state would be "near"
+            raise ValueError(f"reference option near_gap = {self.near_gap!r} is out of range; valid: 0 < near_gap < 1 "
+                             f"(a threshold on the gap 1 - |z1_i|/Nb_i)")
         if not (np.isfinite(self.min_step) and self.min_step >= 0):
             raise ValueError(f"reference option min_step = {self.min_step!r} is out of range; valid: >= 0")
         if self.rtol < 1e-13:

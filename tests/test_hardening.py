@@ -57,6 +57,7 @@ BAD_CLI = [
     (["simulate", *FAST, "--config", "{unknown}", "--out", "{out}"], ["unknown key 'sim.horizon'", "valid keys"]),
     (["simulate", *FAST, "--config", "{nodes}", "--out", "{out}"], ["nn.nodes", f"1 to {MAX_NODES}"]),
     (["simulate", *FAST, "--rtol", "-1", "--out", "{out}"], ["rtol"]),
+    (["simulate", *FAST, "--near-gap", "2", "--out", "{out}"], ["near_gap = 2.0", "0 < near_gap < 1"]),
     (["sweep", "--param", "nn.gamma=0.1", "--param", "nn.gamma=1", "--out", "{out}"], ["given twice"]),
     (["sweep", "--param", "nn.gamma=0.1,,0.2", "--out", "{out}"], ["empty value at position 2"]),
     (["sweep", "--param", "nn.gamma=0.1,0.1", "--out", "{out}"], ["given twice"]),
