@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
 from .errors import UsageError
+from .outdir import probe_write
 
 try:  # POSIX; elsewhere concurrent builders fall back on rename-race tolerance alone
     import fcntl
@@ -193,9 +194,7 @@ class BuildCache:
             raise CacheError(f"the build cache {self.describe()} cannot be created ({exc.strerror or exc}); "
                              f"{self._valid()}") from None
         try:
-            probe = root / f".write-test-{os.getpid()}-{secrets.token_hex(4)}"
-            probe.write_bytes(b"")
-            probe.unlink()
+            probe_write(root)
         except OSError as exc:
             raise CacheError(f"the build cache {self.describe()} is not writable ({exc.strerror or exc}); "
                              f"{self._valid()}") from None
@@ -416,4 +415,3 @@ class BuildCache:
         return {"removed": removed, "bytes": freed, "skipped": skipped, "root": str(self.root)}
 
 
-_pid_alive = pid_alive  # the former private name

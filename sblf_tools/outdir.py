@@ -18,13 +18,12 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import UsageError
 
-__all__ = ["MANIFEST", "OutDir", "claim", "check_writable_dir", "ours"]
+__all__ = ["MANIFEST", "OutDir", "claim", "check_writable_dir", "probe_write", "ours"]
 
 MANIFEST = ".sblf-outputs.json"
 
@@ -34,6 +33,14 @@ def _first_file_ancestor(path: Path) -> Path | None:
         if parent.exists():
             return None if parent.is_dir() else parent
     return None
+
+
+def probe_write(directory: Path) -> None:
+    """Create and remove an empty file in ``directory`` (OSError if that is not possible): os.access cannot
+    tell, e.g. for root on a read-only mount."""
+    probe = directory / f".sblf-write-test.{os.getpid()}"
+    probe.write_bytes(b"")
+    probe.unlink()
 
 
 def check_writable_dir(path, option: str = "--out") -> Path:
@@ -46,9 +53,7 @@ def check_writable_dir(path, option: str = "--out") -> Path:
         raise UsageError(f"{option} {path} lies below {blocker}, which is a file; valid: a directory path")
     try:
         path.mkdir(parents=True, exist_ok=True)
-        probe = path / f".sblf-write-test.{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
+        probe_write(path)
     except OSError as exc:
         raise UsageError(f"{option} {path} is not writable ({exc.strerror or exc}); valid: a directory you can "
                          f"write to") from None
@@ -97,21 +102,6 @@ class OutDir:
 
     def record(self, *rels: str) -> None:
         self.written.update(Path(r).as_posix() for r in rels)
-
-    def remove_own(self, rel: str) -> None:
-        """Delete ``rel`` (a file or directory) only if an earlier sblf run wrote all of it."""
-        target = self.path / rel
-        if not target.exists():
-            return
-        files = [rel] if target.is_file() else [f"{Path(rel).as_posix()}/{f}" for f in _all_files(target)]
-        mine = ours(self.path) | self.previous
-        foreign = [f for f in files if f not in mine]
-        if foreign:
-            return  # never delete what sblf did not write; the stale own files inside stay listed as stale
-        if target.is_dir():
-            shutil.rmtree(target)
-        else:
-            target.unlink()
 
     def finish(self, remove_stale: bool = True) -> list[str]:
         """Write the manifest; remove the files an earlier run of sblf wrote that this one did not."""
