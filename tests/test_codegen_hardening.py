@@ -105,14 +105,18 @@ def _start_build_until_compiling(root: Path, cc: Path) -> tuple[subprocess.Popen
     while True:
         table = _proc_table()
         groups = {pgid for pid, (ppid, pgid, _, _) in table.items() if ppid == proc.pid}
-        if any(comm == "sleep" and pgid in groups for _, pgid, _, comm in table.values()):
+        children = {pid for pid, (ppid, _, _, _) in table.items() if ppid == proc.pid}
+        # A child caught between fork and setsid still has the parent's group: look again a moment later.
+        settled = groups == children
+        if settled and any(comm == "sleep" and pgid in groups for _, pgid, _, comm in table.values()):
             break
         if proc.poll() is not None or time.time() > deadline:
             proc.kill()
-            pytest.fail(f"the build never reached the compiler: {proc.stderr.read().decode()[-2000:]}")
+            pytest.fail(f"the build never reached the compiler with each command leading its own group "
+                        f"(children {sorted(children)}, groups {sorted(groups)}): "
+                        f"{proc.stderr.read().decode()[-2000:]}")
         time.sleep(0.05)
-    children = {pid for pid, (ppid, _, _, _) in table.items() if ppid == proc.pid}
-    assert groups == children and os.getpgid(proc.pid) not in groups  # each command leads a group of its own
+    assert os.getpgid(proc.pid) not in groups  # each command leads a group of its own
     return proc, groups
 
 
