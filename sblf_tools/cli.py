@@ -27,13 +27,19 @@ __all__ = ["main", "build_parser", "add_force_arg", "add_design_args", "add_inte
 from .errors import UsageError  # noqa: E402  (re-exported: bad input, exit code 2)
 
 
-def _user_config(args) -> dict:
+def _user_config(args, tables: dict | None = None) -> dict:
+    """The configuration the options name; a scenario file's ``[uncertainty]`` table (the study of
+    ``sblf montecarlo``) goes into ``tables`` and is not part of the scenario."""
     user = scenario_overlay(getattr(args, "scenario", None) or "paper")
     if getattr(args, "config", None):
         from .config import _merge
 
         user = _merge(default_config(), user)
-        user = _merge(user, load_toml(args.config))
+        loaded = load_toml(args.config)
+        extra = loaded.pop("uncertainty", None)
+        if tables is not None and extra is not None:
+            tables["uncertainty"] = extra
+        user = _merge(user, loaded)
     sim = dict(user.get("sim", {}))
     if getattr(args, "t_final", None) is not None:
         sim["t_final"] = args.t_final
@@ -243,6 +249,7 @@ def _extensions():
         ("verify", "register_cli"),
         ("report", "register_cli"),
         ("sweep", "register_cli"),
+        ("montecarlo_cli", "register_cli"),
     ):
         try:
             mod = __import__(f"sblf_tools.{module}", fromlist=[attr])

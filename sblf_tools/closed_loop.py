@@ -36,14 +36,35 @@ class ClosedLoop:
     x: ca.SX
     x_dot: ca.SX
     tau_applied: ca.SX  # sat(tau) under the actuator limit, tau itself without one
+    # "nominal": the design's own plant; "continuous" / "sampled": a perturbed plant (uncertain_loop.py),
+    # "sampled" with a jump x+ = jump(t, x, *jump_inputs) at the control instants
+    kind: str = "nominal"
+    jump: ca.SX | None = None
+    jump_inputs: tuple = ()
 
     @property
     def n_states(self) -> int:
         return int(self.x.shape[0])
 
     @property
+    def n_weights(self) -> int:
+        return int(self.design.W.shape[0])
+
+    @property
     def labels(self) -> list[str]:
-        return state_labels(self.design.rbf.nodes if self.design.rbf is not None else ())
+        labels = state_labels(self.design.rbf.nodes if self.design.rbf is not None else ())
+        if self.kind == "sampled":
+            labels += [f"u_{i + 1} (held tau_{i + 1})" for i in range(3)]
+        return labels
+
+    @cached_property
+    def jump_function(self) -> ca.Function | None:
+        """``sblf_jump(t, x, noise, Tc[, p]) -> x_plus`` of a sampled-data loop (None otherwise)."""
+        if self.jump is None:
+            return None
+        noise, Tc = self.jump_inputs
+        return self.function("sblf_jump", [self.design.t, self.x, noise, Tc], [self.jump],
+                             ["t", "x", "noise", "Tc"], ["x_plus"])
 
     @property
     def is_parametric(self) -> bool:
@@ -114,7 +135,8 @@ class ClosedLoop:
         check_array(v0, "v0", (3,), exact=False)
         check_number(W0, "W0")
         n_w = int(self.design.W.shape[0])
-        return np.concatenate([np.asarray(eta0, float), np.asarray(v0, float), np.full(n_w, float(W0))])
+        held = np.zeros(3 if self.kind == "sampled" else 0)  # u before the first sample (set at t = 0)
+        return np.concatenate([np.asarray(eta0, float), np.asarray(v0, float), np.full(n_w, float(W0)), held])
 
 
 def saturate(tau: ca.SX, tau_max: np.ndarray | None) -> ca.SX:

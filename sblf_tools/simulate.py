@@ -25,6 +25,8 @@ from .provenance import source_hash, versions  # noqa: F401  (re-exported)
 __all__ = [
     "step_function",
     "Chunk",
+    "Sampling",
+    "check_sampling",
     "Backend",
     "CasadiBackend",
     "SimulationResult",
@@ -90,6 +92,29 @@ class Chunk:
     max_ratio_k: np.ndarray = field(default_factory=lambda: np.full(3, -1, dtype=np.int64))  # first step of max_ratio
 
 
+@dataclass(frozen=True)
+class Sampling:
+    """A sampled-data loop's controller timing: a jump before step k whenever (k - 1) % every == 0, with the
+    noise row (k - 1) // every (``noise``: (rows, 6) = [eta; v] noise) and the control period ``period``."""
+
+    noise: np.ndarray
+    every: int
+    period: float
+
+
+def check_sampling(sampling, last_step: int) -> Sampling:
+    """``sampling`` if it covers the control instants up to ``last_step``, else a clear error."""
+    if not isinstance(sampling, Sampling):
+        raise UsageError(f"a sampled-data loop needs backend.sampling = Sampling(noise, every, period); "
+                         f"got {sampling!r}")
+    need = (last_step - 1) // sampling.every + 1
+    noise = np.asarray(sampling.noise)
+    if noise.ndim != 2 or noise.shape[1] != 6 or len(noise) < need or not np.isfinite(noise).all():
+        raise UsageError(f"sampling.noise has shape {noise.shape}; valid: >= {need} finite rows of 6 "
+                         f"([eta; v] at each control instant up to step {last_step})")
+    return sampling
+
+
 class Backend(Protocol):
     name: str
 
@@ -105,6 +130,7 @@ class CasadiBackend:
         self.loop = loop
         self.step = step_function(loop, method)
         self.p_value = loop.p_value if p_value is None else np.asarray(p_value, dtype=float)
+        self.sampling: Sampling | None = None  # a sampled-data loop's controller timing and noise (per run)
 
     @property
     def extra(self) -> list:
@@ -121,7 +147,12 @@ class CasadiBackend:
         first_violation = None
         flag, index = FLAG_OK, -1
         k = k0
+        jump = self.loop.jump_function
+        sampling = check_sampling(self.sampling, k0 + n) if jump is not None else None
         for k in range(k0 + 1, k0 + n + 1):
+            if sampling is not None and (k - 1) % sampling.every == 0:  # a control instant
+                row = sampling.noise[(k - 1) // sampling.every]
+                x = np.asarray(jump((k - 1) * dt, x, row, sampling.period, *extra)).ravel()
             x_next, ratio, tau = step((k - 1) * dt, x, dt, *extra)
             x = np.asarray(x_next).ravel()
             ratio = np.asarray(ratio).ravel()
@@ -274,7 +305,8 @@ def simulate(
         store(np.array([k]), np.asarray(x)[None, :])
     wall = time.perf_counter() - t_start
     arrays = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
-    arrays["W_final"] = np.asarray(x[6:], dtype=float) if int(loop.design.W.shape[0]) else np.zeros(0)
+    n_w = int(loop.design.W.shape[0])
+    arrays["W_final"] = np.asarray(x[6:6 + n_w], dtype=float)
     last_ratio = np.abs(arrays["z1"][-1]) / loop.design.Nb
     message = _stop_message(flag, index, k * dt, loop, x, last_ratio)
     metrics = run_metrics(arrays, max_ratio, max_ratio_k * dt, max_tau, first_violation_k, dt, Nc1)

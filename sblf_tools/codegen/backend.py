@@ -6,7 +6,7 @@ import numpy as np
 
 from ..cache import BuildCache
 from ..closed_loop import ClosedLoop
-from ..simulate import Chunk
+from ..simulate import Chunk, check_sampling
 from .build import DEFAULT_NOTE, build_library
 from .compiler import BuildOptions
 from .library import _ROLLOUT_ERRORS, _ptr
@@ -53,6 +53,7 @@ class CBackend:
         if self.library.n_states != loop.n_states:  # pragma: no cover - the key covers it
             raise RuntimeError(f"library has {self.library.n_states} states, the loop {loop.n_states}")
         self.p_value = loop.p_value if p_value is None else p_value
+        self.sampling = None  # a sampled-data loop's Sampling (noise, steps per sample, period): set per run
 
     def _p(self) -> np.ndarray:
         n_p = self.library.n_p
@@ -99,12 +100,18 @@ class CBackend:
         first = np.zeros(1, dtype=np.int64)
         flag = np.zeros(1, dtype=np.int32)
         index = np.zeros(1, dtype=np.int32)
-        rc = self.library.rollout(
+        args = (
             _ptr(x0), _ptr(p), k0, n, dt, store_every, int(bool(stop_on_barrier)), limit,
             capacity, _ptr(k_store), _ptr(x_store), None, None, _ptr(n_stored),
             _ptr(x_last), _ptr(k_last), _ptr(max_ratio), _ptr(max_ratio_k), _ptr(max_tau), _ptr(first), _ptr(flag),
             _ptr(index),
         )  # fmt: skip
+        if loop.kind == "sampled":
+            sampling = check_sampling(self.sampling, k0 + n)
+            noise = np.ascontiguousarray(sampling.noise, dtype=np.float64)
+            rc = self.library.rollout_sampled(*args, _ptr(noise), len(noise), sampling.every, sampling.period)
+        else:
+            rc = self.library.rollout(*args)
         if rc != 0:
             raise RuntimeError(f"sblf_rollout failed (code {rc}: {_ROLLOUT_ERRORS.get(rc, 'unknown')})")
         ns = int(n_stored[0])

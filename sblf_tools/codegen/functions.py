@@ -81,6 +81,25 @@ def library_functions(loop: ClosedLoop, method: str = "rk4") -> dict[str, ca.Fun
     x_next = increment(rhs(t, x))
     _, ratio, tau = f(t + h, x_next)
     x_full = ca.vertcat(eta, v, W)
+    if loop.kind != "nominal":  # a robustness study's loop: the rollout's Functions (and the jump), no more
+        fns = {
+            "sblf_closed_loop_monitor": monitor,
+            "sblf_closed_loop_rhs": ca.Function(
+                "sblf_closed_loop_rhs", [t, x, *pm], [f(t, x)[0]], ["t", "x", *p_names], ["x_dot"]
+            ),
+            "sblf_z1_ratio": _dense_sx(loop.z1_ratio),
+            f"sblf_{method}_step": ca.Function(
+                f"sblf_{method}_step", [t, x, h, *pm], [x_next, ratio, tau], ["t", "x", "dt", *p_names],
+                ["x_next", "ratio", "tau"],
+            ),
+            f"sblf_{method}_step_k1": ca.Function(
+                f"sblf_{method}_step_k1", [t, x, k1_in, h, *pm], [increment(k1_in)],
+                ["t", "x", "k1", "dt", *p_names], ["x_next"],
+            ),
+        }
+        if loop.jump_function is not None:
+            fns["sblf_jump"] = _dense_sx(loop.jump_function)
+        return fns
     named = loop.named_functions()
     fns = {
         "sblf_closed_loop_monitor": monitor,
@@ -127,7 +146,7 @@ def reference_functions(loop: ClosedLoop, method: str = "rk4") -> dict[str, ca.F
     Functions (``ClosedLoop.named_functions``), ``simulate.step_function`` for the step,
     ``(loop.rhs, loop.monitor)`` for the monitor, and the step given k1 over ``loop.rhs``.
     """
-    named = loop.named_functions()
+    named = loop.named_functions() if loop.kind == "nominal" else {}
     pm, p_names = _p_inputs(loop, mx=True)
     n = loop.n_states
     t, h = ca.MX.sym("t"), ca.MX.sym("dt")
@@ -137,6 +156,10 @@ def reference_functions(loop: ClosedLoop, method: str = "rk4") -> dict[str, ca.F
         return loop.rhs(tt, xx, *pm)
 
     refs = {name: named[name] for name in library_functions(loop, method) if name in named}
+    if loop.kind != "nominal":
+        refs = {"sblf_closed_loop_rhs": loop.rhs, "sblf_z1_ratio": loop.z1_ratio}
+        if loop.jump_function is not None:
+            refs["sblf_jump"] = loop.jump_function
     refs["sblf_closed_loop_monitor"] = ca.Function(
         "ref_monitor", [t, x, *pm], [rhs(t, x), *loop.monitor(t, x, *pm)], ["t", "x", *p_names],
         ["x_dot", "ratio", "tau"],

@@ -24,6 +24,8 @@ _ROLLOUT_ARGTYPES = [
     _LL, _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP,
     _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP,
 ]  # fmt: skip
+# sblf_rollout_sampled: the same, then noise, n_noise, sample_every, Tc
+_ROLLOUT_SAMPLED_ARGTYPES = _ROLLOUT_ARGTYPES + [_VOIDP, _LL, _LL, ctypes.c_double]
 
 
 _ROLLOUT_ERRORS = {
@@ -59,6 +61,9 @@ class CompiledLibrary:
         self.rollout = self.dll.sblf_rollout
         self.rollout.argtypes = _ROLLOUT_ARGTYPES
         self.rollout.restype = ctypes.c_int
+        self.rollout_sampled = self.dll.sblf_rollout_sampled
+        self.rollout_sampled.argtypes = _ROLLOUT_SAMPLED_ARGTYPES
+        self.rollout_sampled.restype = ctypes.c_int
         self._functions: dict[str, CheckedFunction] = {}
 
     def _check_abi(self) -> None:

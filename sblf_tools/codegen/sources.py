@@ -59,6 +59,8 @@ FUNCTION_DOCS = {
     "sblf_w_dot": "NN weight update law W_hat_dot, eq. (21)",
     "sblf_vessel_rhs": "vessel model eq. (1): eta_dot = J(eta) v, v_dot = M^-1 (tau + d - C v - D v - g)",
     "sblf_z1_ratio": "|z1_i| / Nb_i, the barrier check",
+    "sblf_jump": "sampled-data controller at a control instant: u = tau(t, y), W_hat += Tc W_hat_dot(t, y), "
+    "y = [eta; v] + noise (uncertain_loop.py)",
 }
 
 
@@ -96,6 +98,10 @@ def generate_sources(loop: ClosedLoop, method: str = "rk4") -> Sources:
         "step_k1_work": f"{step_k1}_work",
         "monitor_p_arg": "ws->arg[2] = p;" if n_p else "(void) p;",
         "step_p_arg": "ws->arg[4] = p;" if n_p else "(void) p;",
+        "has_jump": int(loop.jump_function is not None),
+        "jump": "sblf_jump",
+        "jump_work": "sblf_jump_work",
+        "jump_p_arg": "ws->arg[4] = p;" if n_p else "(void) p;",
         "nodes": ", ".join(str(n) for n in nodes) if nodes else "0",
         "n_axes": len(nodes),
         "lib_name": LIB_NAME,
@@ -133,6 +139,7 @@ def generate_sources(loop: ClosedLoop, method: str = "rk4") -> Sources:
         "is_barrier": bool(d.is_barrier),
         "nn_nodes": list(nodes),
         "params_sha256": None if loop.is_parametric else params_sha256(d.p_value),
+        "loop_kind": loop.kind,
     }
     files = {f"{LIB_NAME}.c": c_text, f"{LIB_NAME}.h": h_text, f"{SIM_NAME}.c": sim_text}
     return Sources(files, functions, model, time.perf_counter() - t0, method)

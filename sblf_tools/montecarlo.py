@@ -1,0 +1,428 @@
+"""Monte Carlo robustness studies: ``sblf montecarlo --n N --out DIR``.
+
+Each run draws its initial condition, plant coefficients, disturbance and actuator limit from the declared
+uncertainty (:mod:`sblf_tools.uncertainty`), is simulated on the perturbed plant under the nominal controller
+(:mod:`sblf_tools.uncertain_loop`), and gets a verdict class (:mod:`sblf_tools.verdict`): a run that does
+not end ``kept`` is re-examined by a second method before its class is final, the error-controlled
+reference integrator for a continuous controller, the same run with an 8x finer plant step (same samples,
+same noise) for a sampled-data one (whose plant between samples is a smooth ODE under a held torque).
+
+Run i depends only on (configuration, uncertainty, seed, i): the results are the same for any number of
+workers and any order. Every finished run is saved (``runs/<i>.json``, atomically, with a fingerprint of
+everything it was computed from); the same command resumes from them.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import signal
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+import numpy as np
+
+from .config import ConfigError, resolve
+from .jsonio import write_json_atomic
+from .uncertainty import PLANT_GROUPS, Uncertainty, draw_run, noise_samples
+
+__all__ = ["Study", "run_montecarlo", "wilson_interval", "summarise", "REFINE"]
+
+REFINE = 8  # plant-step refinement of the sampled-data re-check
+QUANTILES = (0.0, 0.01, 0.05, 0.25, 0.5, 0.75, 0.95, 0.99, 1.0)
+WILSON_Z = 1.959963984540054  # the 97.5 % point of N(0, 1): a 95 % interval
+_AXES = ("x", "y", "psi")
+
+
+def wilson_interval(k: int, n: int, z: float = WILSON_Z) -> tuple[float, float]:
+    """Wilson score interval for k successes in n trials (E. B. Wilson, JASA 22, 1927)."""
+    if n <= 0:
+        return 0.0, 1.0
+    p = k / n
+    den = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z / den * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+@dataclasses.dataclass(frozen=True)
+class Study:
+    """What every run of a study is computed from (picklable: workers rebuild the loop from it)."""
+
+    user_config: dict
+    law: str
+    variant: str
+    uncertainty: Uncertainty
+    seed: int
+    n: int
+    backend: str = "c"
+    integrator: str = "fixed"
+    recheck: bool = True
+    reference: dict = dataclasses.field(default_factory=dict)  # ReferenceOptions keyword arguments
+    store_every: int = 100
+
+    def fingerprint(self, index: int) -> str:
+        from .provenance import source_hash
+
+        config, _ = resolve(self.user_config)
+        text = json.dumps({"config": config, "law": self.law, "variant": self.variant, "seed": self.seed,
+                           "uncertainty": self.uncertainty.describe(), "integrator": self.integrator,
+                           "recheck": self.recheck, "reference": self.reference, "store_every": self.store_every,
+                           "source": source_hash(), "index": index}, sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+# --- one run -------------------------------------------------------------------------------------------
+
+
+class _Context:
+    """The loop and backend of a study, built once per process."""
+
+    def __init__(self, study: Study):
+        from .reference_integrator import ReferenceOptions
+        from .run import prepare
+        from .uncertain_loop import build_uncertain_loop
+
+        self.study = study
+        self.prep = prepare(study.user_config, study.law, study.variant)
+        sc = self.prep.scenario
+        unc = study.uncertainty
+        saturate = sc.tau_max is not None or "actuator.tau_max" in unc.dists
+        self.loop = build_uncertain_loop(self.prep.loop.design, saturate=saturate, sampled=unc.sampled)
+        self.every, self.period = unc.control_period(sc.dt) if unc.sampled else (0, 0.0)
+        self.options = ReferenceOptions(**study.reference)
+        if study.backend == "c":
+            from .codegen import CBackend
+
+            self.backend = CBackend(self.loop, sc.method, label=f"{study.law}/{study.variant}/montecarlo")
+        else:
+            from .simulate import CasadiBackend
+
+            self.backend = CasadiBackend(self.loop, sc.method)
+        d = self.loop.design
+        self.eta_d0 = np.asarray(d.reference.function()(0.0)[0], dtype=float).ravel()  # eta(0) = eta_d(0) + z1(0)
+
+    def initial(self, draws: dict) -> tuple[np.ndarray, np.ndarray]:
+        sc = self.prep.scenario
+        eta0 = np.asarray(sc.eta0, dtype=float)
+        if "initial.z1_frac" in draws:
+            eta0 = self.eta_d0 + np.asarray(draws["initial.z1_frac"]) * np.asarray(sc.Nb)
+        v0 = np.asarray(draws.get("initial.v0", sc.v0), dtype=float)
+        return eta0, v0
+
+    def run(self, index: int) -> dict:
+        from .run import Prepared, run
+        from .simulate import Sampling
+        from .uncertain_loop import q_for_draws
+        from .verdict import apply_verdict, classify, combine_with_recheck
+
+        study, sc = self.study, self.prep.scenario
+        draws = draw_run(study.uncertainty, study.seed, index)
+        eta0, v0 = self.initial(draws)
+        scenario = dataclasses.replace(sc, eta0=eta0, v0=v0, store_every=study.store_every)
+        prep = Prepared(self.prep.config, scenario, study.law, study.variant, self.loop)
+        self.backend.p_value = q_for_draws(self.loop.p_value, draws)
+        sampled = self.loop.kind == "sampled"
+        if sampled:
+            n_samples = (sc.n_steps - 1) // self.every + 1
+            noise = noise_samples(study.uncertainty, study.seed, index, n_samples, self.period)
+            self.backend.sampling = Sampling(noise, self.every, self.period)
+        result, _ = run(prep, backend=self.backend, integrator=study.integrator,
+                        recheck=study.recheck and not sampled, reference_options=self.options)
+        verdict = result.extra["verdict"]
+        if sampled and study.recheck and verdict["class"] not in ("kept", "interrupted"):
+            fine = dataclasses.replace(scenario, dt=sc.dt / REFINE)
+            self.backend.sampling = Sampling(noise, self.every * REFINE, self.period)
+            ref, _ = run(Prepared(self.prep.config, fine, study.law, study.variant, self.loop), backend=self.backend,
+                         recheck=False, reference_options=self.options)
+            label = f"fixed-step {sc.method} dt = {sc.dt / REFINE:g} s (plant step / {REFINE}, same samples)"
+            ref_verdict = classify(ref, label, self.options.near_gap)
+            ref_end = ref.extra["stop"]["t"] if ref.status != "completed" else sc.t_final
+            verdict = combine_with_recheck(verdict, ref_verdict, ref_end, sc.dt)
+            apply_verdict(result, verdict)
+            result.extra["recheck"] = {"status": ref.status, "message": ref.message}
+        m = result.metrics
+        return {
+            "index": index,
+            "draws": draws,
+            "class": verdict["class"],
+            "status": result.status,
+            "t_stop": result.extra["stop"]["t"] if result.status != "completed" else None,
+            "axis": verdict.get("axis"),
+            "state": verdict.get("state"),
+            "fixed_step_artefact": verdict.get("fixed_step_artefact"),
+            "min_gap": verdict["min_gap"],
+            "peak_abs_tau": m["max_abs_tau"],
+            "rms_z1_tail": m["rms_z1_tail"],
+            "message": result.message,
+            "recheck": (result.extra.get("recheck") or {}).get("message"),
+        }
+
+
+_CTX: dict = {}
+
+
+def _worker_init(study: Study) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the group: the parent stops the pool
+    from .codegen import set_build_notes
+
+    set_build_notes(None)
+    _CTX["ctx"] = _Context(study)
+
+
+def _worker_run(index: int, out_dir: str) -> dict:
+    t0 = time.perf_counter()
+    ctx = _CTX["ctx"]
+    row = ctx.run(index)
+    _save_run(out_dir, ctx.study, row)
+    row["_wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def run_file(index: int) -> str:
+    return f"runs/{index:06d}.json"
+
+
+def _save_run(out_dir: str, study: Study, row: dict) -> None:
+    write_json_atomic(os.path.join(out_dir, run_file(row["index"])),
+                      {"fingerprint": study.fingerprint(row["index"]), "row": row})
+
+
+def _saved_run(out_dir: str, study: Study, index: int) -> dict | None:
+    try:
+        with open(os.path.join(out_dir, run_file(index))) as fh:
+            saved = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(saved, dict) or saved.get("fingerprint") != study.fingerprint(index):
+        return None
+    return saved.get("row")
+
+
+# --- the study -----------------------------------------------------------------------------------------
+
+
+def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet: bool = False,
+                   resume: bool = True, force: bool = False) -> dict:
+    """Run (or resume) ``study`` into ``out_dir``; write montecarlo.json, runs.csv and figures; return the summary."""
+    from .outdir import claim
+    from .provenance import TIMINGS_FILE, write_timings
+
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ConfigError(f"workers = {workers!r} is out of range; valid: an integer >= 1 (or None: all cores)")
+    _check_study(study)
+    out = claim(out_dir, "montecarlo", force=force)
+    os.makedirs(os.path.join(out_dir, "runs"), exist_ok=True)
+    start = time.perf_counter()
+    rows: dict[int, dict] = {}
+    for i in range(study.n) if resume else ():
+        row = _saved_run(out_dir, study, i)
+        if row is not None:
+            rows[i] = dict(row, _resumed=True)
+    todo = [i for i in range(study.n) if i not in rows]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
+    if not quiet:
+        print(f"sblf montecarlo: {study.n} runs ({len(rows)} already done), {workers} worker"
+              f"{'s' if workers != 1 else ''}, backend {study.backend}", file=sys.stderr)
+    if todo:
+        if study.backend == "c":  # compile once here, so that the workers only load the cached library
+            from .codegen import build_library
+            from .run import prepare
+            from .uncertain_loop import build_uncertain_loop
+
+            prep = prepare(study.user_config, study.law, study.variant)
+            saturate = prep.scenario.tau_max is not None or "actuator.tau_max" in study.uncertainty.dists
+            build_library(build_uncertain_loop(prep.loop.design, saturate=saturate,
+                                               sampled=study.uncertainty.sampled), prep.scenario.method,
+                          label=f"{study.law}/{study.variant}/montecarlo")
+        try:
+            _execute(study, out_dir, todo, workers, rows, out, quiet, start)
+        except KeyboardInterrupt:
+            saved = [i for i in range(study.n) if os.path.exists(os.path.join(out_dir, run_file(i)))]
+            out.record(*(run_file(i) for i in saved))
+            out.finish(remove_stale=False)
+            print(f"\nsblf montecarlo: interrupted; {len(saved)} of {study.n} runs are saved under {out_dir}/runs "
+                  f"(the same command resumes from them)", file=sys.stderr)
+            raise
+    ordered = [rows[i] for i in range(study.n)]
+    out.record(*(run_file(i) for i in range(study.n)))
+    summary = summarise(study, ordered)
+    write_json_atomic(os.path.join(out_dir, "montecarlo.json"), summary)
+    _write_csv(os.path.join(out_dir, "runs.csv"), ordered)
+    from .montecarlo_plots import montecarlo_figures
+
+    figures = montecarlo_figures(out_dir, ordered, summary)
+    out.record("montecarlo.json", "runs.csv", *figures)
+    write_timings(out_dir, "montecarlo", {"runs_s": {str(r["index"]): r.get("_wall_s") for r in ordered},
+                                          "resumed": sorted(r["index"] for r in ordered if r.get("_resumed")),
+                                          "workers": workers, "total_s": time.perf_counter() - start}, merge=False)
+    out.record(TIMINGS_FILE)
+    out.finish()
+    return summary
+
+
+def _execute(study, out_dir, todo, workers, rows, out, quiet, start) -> None:
+    def done(row):
+        rows[row["index"]] = row
+        out.record(run_file(row["index"]))
+        if not quiet:
+            _progress(len(rows), study.n, start)
+
+    if workers == 1:
+        _worker_init_local(study)
+        for i in todo:
+            done(_worker_run(i, out_dir))
+        return
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, initargs=(study,))
+    try:
+        for fut in as_completed([pool.submit(_worker_run, i, out_dir) for i in todo]):
+            done(fut.result())
+    except KeyboardInterrupt:
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        for proc in procs:
+            proc.terminate()
+        for proc in procs:
+            proc.join(timeout=10)
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
+
+
+def _worker_init_local(study: Study) -> None:
+    if "ctx" not in _CTX or _CTX["ctx"].study != study:
+        _CTX["ctx"] = _Context(study)
+
+
+def _progress(done: int, total: int, start: float, stream=sys.stderr) -> None:
+    elapsed = time.perf_counter() - start
+    left = elapsed * (total - done) / done if done else float("nan")
+    print(f"\r  {done}/{total} runs, {elapsed:6.1f} s elapsed, ~{left:6.1f} s left",
+          end="" if done < total else "\n", file=stream, flush=True)
+
+
+def _check_study(study: Study) -> None:
+    if isinstance(study.n, bool) or not isinstance(study.n, int) or not 1 <= study.n <= 10**6:
+        raise ConfigError(f"n = {study.n!r} is out of range; valid: an integer in [1, 1000000]")
+    if isinstance(study.seed, bool) or not isinstance(study.seed, int) or study.seed < 0:
+        raise ConfigError(f"seed = {study.seed!r} is out of range; valid: an integer >= 0")
+    if study.integrator not in ("fixed", "reference"):
+        raise ConfigError(f"integrator = {study.integrator!r} is not valid; valid: fixed, reference")
+    if study.integrator == "reference" and study.uncertainty.sampled:
+        raise ConfigError("--integrator reference integrates a continuous controller; a sampled-data study "
+                          "(sampling.rate_hz or noise declared) runs the fixed-step simulator")
+    _, sc = resolve(study.user_config)
+    if study.uncertainty.sampled:
+        study.uncertainty.control_period(sc.dt)  # the control period is a whole number of steps
+
+
+# --- results -------------------------------------------------------------------------------------------
+
+
+def _quantiles(values: list) -> dict:
+    arr = np.array([v for v in values if v is not None and math.isfinite(v)], dtype=float)
+    if not len(arr):
+        return {"n": 0, "values": [None] * len(QUANTILES)}
+    return {"n": int(len(arr)), "values": [float(v) for v in np.quantile(arr, QUANTILES)]}
+
+
+def _axis_min(values) -> float | None:
+    vals = [v for v in values if v is not None]
+    return min(vals) if len(vals) == 3 else None
+
+
+def summarise(study: Study, rows: list[dict]) -> dict:
+    from .provenance import versions
+    from .verdict import CLASSES
+
+    n = len(rows)
+    counts = {c: sum(r["class"] == c for r in rows) for c in CLASSES}
+    kept = counts["kept"]
+    decided = n - counts["unresolved"] - counts["interrupted"]
+    config, sc = resolve(study.user_config)
+    unc = study.uncertainty
+    controller = "continuous (the exact state)"
+    if unc.sampled:
+        m, period = unc.control_period(sc.dt)
+        controller = (f"sampled-data: zero-order hold at {1.0 / period:g} Hz (T_c = {period:g} s = {m} steps), "
+                      f"W_hat by forward Euler at T_c")
+    per_axis = {}
+    for key in ("min_gap", "peak_abs_tau", "rms_z1_tail"):
+        per_axis[key] = {ax: _quantiles([r[key][i] for r in rows]) for i, ax in enumerate(_AXES)}
+    per_axis["min_gap"]["all"] = _quantiles([_axis_min(r["min_gap"]) for r in rows])
+    worst = sorted(rows, key=lambda r: (_axis_min(r["min_gap"]) if _axis_min(r["min_gap"]) is not None
+                                        else -math.inf, r["index"]))[:10]
+    return {
+        "n": n,
+        "seed": study.seed,
+        "law": study.law,
+        "variant": study.variant,
+        "controller": controller,
+        "counts": counts,
+        "kept": {"count": kept, "fraction": kept / n if n else None,
+                 "wilson95": list(wilson_interval(kept, n)),
+                 "note": "unresolved and interrupted runs count as not kept",
+                 "decided": decided, "fraction_of_decided": kept / decided if decided else None,
+                 "wilson95_of_decided": list(wilson_interval(kept, decided)) if decided else None},
+        "fixed_step_artefacts": sum(r.get("fixed_step_artefact") is True for r in rows),
+        "quantile_levels": list(QUANTILES),
+        "quantiles": per_axis,
+        "worst": [{"index": r["index"], "class": r["class"], "min_gap": r["min_gap"], "draws": r["draws"]}
+                  for r in worst],
+        "uncertainty": unc.describe(),
+        "integrator": study.integrator,
+        "recheck": study.recheck,
+        "reference_options": study.reference,
+        "store_every": study.store_every,
+        "config": config,
+        "versions": versions(),
+    }
+
+
+def _draw_columns(rows: list[dict]) -> list[tuple[str, str, int]]:
+    cols = []
+    keys = []
+    for r in rows:
+        for k in r["draws"]:
+            if k not in keys:
+                keys.append(k)
+    for k in keys:
+        size = len(rows[0]["draws"][k])
+        group = k[6:] if k.startswith("plant.") else None
+        for i in range(size):
+            label = f"{k}[{PLANT_GROUPS[group][i]}]" if group in PLANT_GROUPS else (
+                f"{k}[{_AXES[i]}]" if size == 3 else k)
+            cols.append((label, k, i))
+    return cols
+
+
+def _write_csv(path: str, rows: list[dict]) -> None:
+    draw_cols = _draw_columns(rows)
+    header = ["index", "class", "status", "t_stop", "axis", "state", "fixed_step_artefact"]
+    header += [f"{key}_{ax}" for key in ("min_gap", "peak_abs_tau", "rms_z1_tail") for ax in _AXES]
+    header += [c[0] for c in draw_cols]
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(header)
+        for r in rows:
+            line = [r["index"], r["class"], r["status"], _cell(r["t_stop"]), r["axis"] or "", r["state"] or "",
+                    _cell(r["fixed_step_artefact"])]
+            line += [_cell(r[key][i]) for key in ("min_gap", "peak_abs_tau", "rms_z1_tail") for i in range(3)]
+            line += [_cell(r["draws"][k][i]) for _, k, i in draw_cols]
+            w.writerow(line)
+    os.replace(tmp, path)
+
+
+def _cell(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)

@@ -1,0 +1,96 @@
+"""``sblf montecarlo``: the command line of a robustness study (sblf_tools.montecarlo)."""
+
+from __future__ import annotations
+
+import sys
+
+__all__ = ["register_cli"]
+
+
+def _cmd_montecarlo(args) -> int:
+    from . import cli
+    from .config import resolve
+    from .montecarlo import Study, run_montecarlo
+    from .uncertainty import uncertainty_from_table
+
+    ref_options = cli.reference_options_from_args(args)
+    tables: dict = {}
+    user = cli._user_config(args, tables)
+    resolve(user)
+    unc = uncertainty_from_table(tables.get("uncertainty"), args.vary)
+    if not unc.dists and not unc.sampled:
+        print("sblf montecarlo: note: no uncertainty declared ([uncertainty] in --config, or --vary KEY=DIST): "
+              "every run is the nominal one", file=sys.stderr)
+    backend = cli._select_backend(args.backend, quiet=args.quiet)
+    study = Study(user_config=user, law=args.law, variant=args.variant, uncertainty=unc, seed=args.seed, n=args.n,
+                  backend=backend, integrator=args.integrator, recheck=not args.no_recheck,
+                  reference={"method": ref_options.method, "rtol": ref_options.rtol, "atol": ref_options.atol,
+                             "near_gap": ref_options.near_gap},
+                  store_every=args.store_every)
+    summary = run_montecarlo(study, args.out, workers=args.workers, quiet=args.quiet, force=args.force)
+    if not args.quiet:
+        k = summary["kept"]
+        counts = ", ".join(f"{c} {v}" for c, v in summary["counts"].items() if v)
+        lo, hi = k["wilson95"]
+        gap = summary["quantiles"]["min_gap"]["all"]["values"]
+        print(f"  {counts}; constraint kept in {k['count']}/{summary['n']} runs = {k['fraction']:.3f} "
+              f"(95 % Wilson interval [{lo:.3f}, {hi:.3f}])\n"
+              f"  closest approach (min over axes): median {_num(gap[4])}, 1 % quantile {_num(gap[1])}, "
+              f"worst {_num(gap[0])}\n"
+              f"  wrote {args.out}/montecarlo.json, {args.out}/runs.csv, {args.out}/figures/", file=sys.stderr)
+    return 0
+
+
+def _num(v) -> str:
+    return "-" if v is None else f"{v:.4g}"
+
+
+def _positive_int(text: str) -> int:
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is out of range; valid: an integer >= 1")
+    return value
+
+
+def _seed(text: str) -> int:
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} is out of range; valid: an integer >= 0")
+    return value
+
+
+def register_cli(sub) -> None:
+    from .cli import add_design_args, add_force_arg, add_integrator_args
+
+    mc = sub.add_parser("montecarlo", help="robustness study: N runs drawn from declared uncertainty, with verdicts")
+    add_design_args(mc)
+    mc.add_argument("--n", type=_positive_int, required=True, metavar="N", help="number of runs")
+    mc.add_argument("--vary", action="append", default=[], metavar="KEY=DIST",
+                    help="a drawn quantity, e.g. initial.z1_frac=uniform(-0.9,0.9), plant.M=uniform(-0.3,0.3), "
+                         "disturbance.bias=[uniform(-300,300),uniform(-300,300),uniform(-30,30)], "
+                         "sampling.rate_hz=100, noise.eta_std=1e-3 (see sblf_tools/uncertainty.py); adds to and "
+                         "overrides the [uncertainty] table of --config")
+    mc.add_argument("--seed", type=_seed, default=0, help="seed of the draws (the scenario's seed, which fixes the "
+                                                          "NN centres, is the config's)")
+    mc.add_argument("--workers", type=_positive_int, default=None, help="processes (default: all cores)")
+    mc.add_argument("--t-final", type=float, metavar="S", help="horizon in s (overrides sim.t_final)")
+    mc.add_argument("--dt", type=float, metavar="S", help="fixed step in s (overrides sim.dt)")
+    mc.add_argument("--store-every", type=_positive_int, default=100,
+                    help="keep every k-th step for the tail rms (the extrema cover every step)")
+    mc.add_argument("--backend", choices=("c", "casadi"), default=None,
+                    help="c (compiled, default where a compiler exists) or casadi (VM)")
+    add_integrator_args(mc)
+    mc.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    mc.add_argument("--out", required=True, metavar="DIR")
+    add_force_arg(mc)
+    mc.set_defaults(func=_cmd_montecarlo)
