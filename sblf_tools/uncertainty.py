@@ -30,8 +30,8 @@ noise.bandwidth_hz           1       band-limited noise: first-order (AR(1)) at 
                                      absent: white at the control rate
 ===========================  ======  ===========================================================
 
-DIST is a number (a constant), ``uniform(lo, hi)``, ``normal(mean, std)``, ``loguniform(lo, hi)`` or
-``choice(a, b, ...)``; a per-axis key takes one DIST for every axis or a list ``[D1, D2, D3]``.
+DIST is a number (a constant), ``uniform(lo, hi)``, ``normal(mean, std)``, ``truncnormal(mean, std, lo, hi)``
+(conditioned on [lo, hi]), ``loguniform(lo, hi)`` or ``choice(a, b, ...)``; a per-axis key takes one DIST for every axis or a list ``[D1, D2, D3]``.
 
 Draws are reproducible and independent of how runs are distributed: run i of seed s draws from
 ``numpy.random.default_rng(SeedSequence(s, spawn_key=(i, 0)))`` in the fixed order of KEYS, and its
@@ -77,7 +77,7 @@ _AXIS_KEYS = {
 DRAWN_KEYS: tuple[str, ...] = (tuple(_AXIS_KEYS) + tuple(f"plant.{g}" for g in PLANT_GROUPS)
                                + tuple(f"plant.{c}" for c in PLANT_COEFFS))
 SETTING_KEYS = ("sampling.rate_hz", "noise.eta_std", "noise.v_std", "noise.bandwidth_hz")
-_KINDS = {"uniform": 2, "normal": 2, "loguniform": 2, "choice": None}
+_KINDS = {"uniform": 2, "normal": 2, "truncnormal": 4, "loguniform": 2, "choice": None}
 
 
 def _size(key: str) -> int:
@@ -103,6 +103,12 @@ class Dist:
             return float(rng.uniform(a[0], a[1]))
         if self.kind == "normal":
             return float(rng.normal(a[0], a[1]))
+        if self.kind == "truncnormal":  # N(mean, std^2) conditioned on [lo, hi], by rejection
+            for _ in range(10000):
+                value = float(rng.normal(a[0], a[1]))
+                if a[2] <= value <= a[3]:
+                    return value
+            raise ConfigError(f"{self.text()}: [lo, hi] holds almost none of the normal's mass")
         if self.kind == "loguniform":
             return float(math.exp(rng.uniform(math.log(a[0]), math.log(a[1]))))
         return float(a[int(rng.integers(len(a)))])  # choice
@@ -118,6 +124,8 @@ class Dist:
             return min(self.args), max(self.args)
         if self.kind == "normal":
             return -math.inf, math.inf
+        if self.kind == "truncnormal":
+            return self.args[2], self.args[3]
         return self.args[0], self.args[1]
 
 
@@ -141,7 +149,8 @@ def _split_top(text: str) -> list[str]:
 
 def parse_dist(spec, key: str = "value") -> Dist:
     """A number or ``kind(args)`` -> Dist; bad input names the key and the valid forms."""
-    valid = "a number, uniform(lo, hi), normal(mean, std), loguniform(lo, hi) or choice(a, b, ...)"
+    valid = ("a number, uniform(lo, hi), normal(mean, std), truncnormal(mean, std, lo, hi), loguniform(lo, hi) "
+             "or choice(a, b, ...)")
     if isinstance(spec, bool):
         raise ConfigError(f"{key} = {spec!r} is not valid; valid: {valid}")
     if isinstance(spec, (int, float)):
@@ -173,8 +182,10 @@ def parse_dist(spec, key: str = "value") -> Dist:
         raise ConfigError(f"{key} = {spec!r}: lo < hi is required")
     if kind == "loguniform" and args[0] <= 0:
         raise ConfigError(f"{key} = {spec!r}: loguniform needs 0 < lo < hi")
-    if kind == "normal" and args[1] < 0:
+    if kind in ("normal", "truncnormal") and args[1] < 0:
         raise ConfigError(f"{key} = {spec!r}: std >= 0 is required")
+    if kind == "truncnormal" and not args[2] < args[3]:
+        raise ConfigError(f"{key} = {spec!r}: truncnormal(mean, std, lo, hi) needs lo < hi")
     return Dist(kind, args)
 
 
@@ -278,7 +289,8 @@ def uncertainty_from_table(table: dict | None, vary: list[str] | None = None) ->
         raise ConfigError("actuator.tau_max: limits must be > 0 (a distribution with support in (0, inf))")
     for key in [k for k in dists if k.startswith("plant.")]:
         if any(d.bounds[0] <= -1 for d in dists[key]):
-            raise ConfigError(f"{key}: relative errors must be > -1 (a coefficient keeps its sign)")
+            raise ConfigError(f"{key}: relative errors must be > -1 (a coefficient keeps its sign); a normal "
+                              f"error has unbounded support: use truncnormal(mean, std, lo, hi) with lo > -1")
     if "initial.z1_frac" in dists and any(max(abs(b) for b in d.bounds) >= 1 for d in dists["initial.z1_frac"]):
         raise ConfigError("initial.z1_frac: |fraction| < 1 is required (z1(0) inside the barrier)")
     return Uncertainty(dists=dists, rate_hz=settings.get("sampling.rate_hz"),
