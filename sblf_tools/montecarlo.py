@@ -115,30 +115,65 @@ class _Context:
         v0 = np.asarray(draws.get("initial.v0", sc.v0), dtype=float)
         return eta0, v0
 
-    def run(self, index: int) -> dict:
-        from .run import Prepared, run
+    def setup(self, index: int):
+        """(draws, Prepared, q, Sampling or None) of run ``index``: everything drawn for it."""
+        from .run import Prepared
         from .simulate import Sampling
         from .uncertain_loop import q_for_draws
-        from .verdict import apply_verdict, classify, combine_with_recheck
 
         study, sc = self.study, self.prep.scenario
         draws = draw_run(study.uncertainty, study.seed, index)
         eta0, v0 = self.initial(draws)
         scenario = dataclasses.replace(sc, eta0=eta0, v0=v0, store_every=study.store_every)
         prep = Prepared(self.prep.config, scenario, study.law, study.variant, self.loop)
-        self.backend.p_value = q_for_draws(self.loop.p_value, draws)
-        sampled = self.loop.kind == "sampled"
-        if sampled:
+        sampling = None
+        if self.loop.kind == "sampled":
             n_samples = (sc.n_steps - 1) // self.every + 1
             noise = noise_samples(study.uncertainty, study.seed, index, n_samples, self.period)
-            self.backend.sampling = Sampling(noise, self.every, self.period)
-        result, _ = run(prep, backend=self.backend, integrator=study.integrator,
-                        recheck=study.recheck and not sampled, reference_options=self.options)
+            sampling = Sampling(noise, self.every, self.period)
+        return draws, prep, q_for_draws(self.loop.p_value, draws), sampling
+
+    def run(self, index: int) -> dict:
+        draws, prep, q, sampling = self.setup(index)
+        return self.finish(index, draws, prep, q, sampling, self.backend)
+
+    def run_many(self, indices: list[int], threads: int = 1) -> list[dict]:
+        """The runs ``indices``; with the C backend their fixed-step rollouts go to C in one batched call on
+        ``threads`` threads (bitwise the single rollouts), then each gets its verdict as in :meth:`run`."""
+        if self.study.backend != "c" or self.study.integrator != "fixed":
+            return [self.run(i) for i in indices]
+        from .codegen import ReplayBackend, rollout_batch
+
+        sc = self.prep.scenario
+        setups = [self.setup(i) for i in indices]
+        chunks = rollout_batch(self.backend, [s[1].x0() for s in setups], [s[2] for s in setups], sc.n_steps, sc.dt,
+                               store_every=self.study.store_every, stop_on_barrier=self.loop.design.is_barrier,
+                               limit=sc.divergence_limit, threads=threads,
+                               samplings=[s[3] for s in setups] if self.loop.kind == "sampled" else None)
+        rows = []
+        for i, (draws, prep, q, sampling), chunk in zip(indices, setups, chunks):
+            replay = ReplayBackend(chunk, q, self.backend.library)
+            rows.append(self.finish(i, draws, prep, q, sampling, replay))
+        return rows
+
+    def finish(self, index, draws, prep, q, sampling, backend) -> dict:
+        """Simulate run ``index`` on ``backend`` (live, or a replayed batch rollout) and give it its verdict."""
+        from .run import Prepared, run
+        from .simulate import Sampling
+        from .verdict import apply_verdict, classify, combine_with_recheck
+
+        study, sc = self.study, self.prep.scenario
+        self.backend.p_value = q  # the re-checks run on the live backend
+        self.backend.sampling = sampling
+        sampled = sampling is not None
+        result, _ = run(prep, backend=backend, integrator=study.integrator,
+                        recheck=study.recheck and not sampled, reference_options=self.options,
+                        recheck_backend=self.backend if study.integrator == "fixed" else None)
         verdict = result.extra["verdict"]
         if sampled and study.recheck and verdict["class"] not in ("kept", "interrupted"):
-            fine = dataclasses.replace(scenario, dt=sc.dt / REFINE)
-            self.backend.sampling = Sampling(noise, self.every * REFINE, self.period)
-            ref, _ = run(Prepared(self.prep.config, fine, study.law, study.variant, self.loop), backend=self.backend,
+            fine = dataclasses.replace(prep.scenario, dt=sc.dt / REFINE)
+            self.backend.sampling = Sampling(sampling.noise, self.every * REFINE, self.period)
+            ref, _ = run(Prepared(prep.config, fine, study.law, study.variant, self.loop), backend=self.backend,
                          recheck=False, reference_options=self.options)
             label = f"fixed-step {sc.method} dt = {sc.dt / REFINE:g} s (plant step / {REFINE}, same samples)"
             ref_verdict = classify(ref, label, self.options.near_gap)
@@ -175,13 +210,14 @@ def _worker_init(study: Study) -> None:
     _CTX["ctx"] = _Context(study)
 
 
-def _worker_run(index: int, out_dir: str) -> dict:
+def _worker_run(indices: list[int], out_dir: str, threads: int) -> list[dict]:
     t0 = time.perf_counter()
     ctx = _CTX["ctx"]
-    row = ctx.run(index)
-    _save_run(out_dir, ctx.study, row)
-    row["_wall_s"] = time.perf_counter() - t0
-    return row
+    rows = ctx.run_many(indices, threads)
+    for row in rows:
+        _save_run(out_dir, ctx.study, row)
+        row["_wall_s"] = (time.perf_counter() - t0) / len(rows)  # a block's wall time, shared out
+    return rows
 
 
 def run_file(index: int) -> str:
@@ -208,13 +244,22 @@ def _saved_run(out_dir: str, study: Study, index: int) -> dict | None:
 
 
 def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet: bool = False,
-                   resume: bool = True, force: bool = False) -> dict:
-    """Run (or resume) ``study`` into ``out_dir``; write montecarlo.json, runs.csv and figures; return the summary."""
+                   resume: bool = True, force: bool = False, threads: int = 1, block: int | None = None) -> dict:
+    """Run (or resume) ``study`` into ``out_dir``; write montecarlo.json, runs.csv and figures; return the summary.
+
+    ``workers`` processes each take blocks of ``block`` runs (default ``4 * threads``); with the C backend a
+    block's rollouts run in one C call on ``threads`` threads. The results do not depend on any of the three.
+    """
     from .outdir import claim
     from .provenance import TIMINGS_FILE, write_timings
 
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise ConfigError(f"workers = {workers!r} is out of range; valid: an integer >= 1 (or None: all cores)")
+    if isinstance(threads, bool) or not isinstance(threads, int) or not 1 <= threads <= 256:
+        raise ConfigError(f"threads = {threads!r} is out of range; valid: an integer in [1, 256]")
+    block = block or 4 * threads
+    if isinstance(block, bool) or not isinstance(block, int) or block < 1:
+        raise ConfigError(f"block = {block!r} is out of range; valid: an integer >= 1")
     _check_study(study)
     out = claim(out_dir, "montecarlo", force=force)
     os.makedirs(os.path.join(out_dir, "runs"), exist_ok=True)
@@ -225,7 +270,8 @@ def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet
         if row is not None:
             rows[i] = dict(row, _resumed=True)
     todo = [i for i in range(study.n) if i not in rows]
-    workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
+    blocks = [todo[k:k + block] for k in range(0, len(todo), block)]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(blocks) or 1))
     if not quiet:
         print(f"sblf montecarlo: {study.n} runs ({len(rows)} already done), {workers} worker"
               f"{'s' if workers != 1 else ''}, backend {study.backend}", file=sys.stderr)
@@ -241,7 +287,7 @@ def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet
                                                sampled=study.uncertainty.sampled), prep.scenario.method,
                           label=f"{study.law}/{study.variant}/montecarlo")
         try:
-            _execute(study, out_dir, todo, workers, rows, out, quiet, start)
+            _execute(study, out_dir, blocks, workers, threads, rows, out, quiet, start)
         except KeyboardInterrupt:
             saved = [i for i in range(study.n) if os.path.exists(os.path.join(out_dir, run_file(i)))]
             out.record(*(run_file(i) for i in saved))
@@ -260,27 +306,29 @@ def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet
     out.record("montecarlo.json", "runs.csv", *figures)
     write_timings(out_dir, "montecarlo", {"runs_s": {str(r["index"]): r.get("_wall_s") for r in ordered},
                                           "resumed": sorted(r["index"] for r in ordered if r.get("_resumed")),
-                                          "workers": workers, "total_s": time.perf_counter() - start}, merge=False)
+                                          "workers": workers, "threads": threads, "block": block,
+                                          "total_s": time.perf_counter() - start}, merge=False)
     out.record(TIMINGS_FILE)
     out.finish()
     return summary
 
 
-def _execute(study, out_dir, todo, workers, rows, out, quiet, start) -> None:
-    def done(row):
-        rows[row["index"]] = row
-        out.record(run_file(row["index"]))
+def _execute(study, out_dir, blocks, workers, threads, rows, out, quiet, start) -> None:
+    def done(block_rows):
+        for row in block_rows:
+            rows[row["index"]] = row
+            out.record(run_file(row["index"]))
         if not quiet:
             _progress(len(rows), study.n, start)
 
     if workers == 1:
         _worker_init_local(study)
-        for i in todo:
-            done(_worker_run(i, out_dir))
+        for b in blocks:
+            done(_worker_run(b, out_dir, threads))
         return
     pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, initargs=(study,))
     try:
-        for fut in as_completed([pool.submit(_worker_run, i, out_dir) for i in todo]):
+        for fut in as_completed([pool.submit(_worker_run, b, out_dir, threads) for b in blocks]):
             done(fut.result())
     except KeyboardInterrupt:
         procs = list((getattr(pool, "_processes", None) or {}).values())

@@ -27,7 +27,8 @@ def _cmd_montecarlo(args) -> int:
                   reference={"method": ref_options.method, "rtol": ref_options.rtol, "atol": ref_options.atol,
                              "near_gap": ref_options.near_gap},
                   store_every=args.store_every)
-    summary = run_montecarlo(study, args.out, workers=args.workers, quiet=args.quiet, force=args.force)
+    summary = run_montecarlo(study, args.out, workers=args.workers, quiet=args.quiet, force=args.force,
+                             threads=args.threads)
     if not args.quiet:
         k = summary["kept"]
         counts = ", ".join(f"{c} {v}" for c, v in summary["counts"].items() if v)
@@ -83,6 +84,9 @@ def register_cli(sub) -> None:
     mc.add_argument("--seed", type=_seed, default=0, help="seed of the draws (the scenario's seed, which fixes the "
                                                           "NN centres, is the config's)")
     mc.add_argument("--workers", type=_positive_int, default=None, help="processes (default: all cores)")
+    mc.add_argument("--threads", type=_positive_int, default=1,
+                    help="threads per process for the compiled rollouts: each process advances blocks of "
+                         "4 x threads runs in one C call (results do not depend on workers or threads)")
     mc.add_argument("--t-final", type=float, metavar="S", help="horizon in s (overrides sim.t_final)")
     mc.add_argument("--dt", type=float, metavar="S", help="fixed step in s (overrides sim.dt)")
     mc.add_argument("--store-every", type=_positive_int, default=100,

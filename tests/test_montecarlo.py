@@ -346,3 +346,67 @@ def test_config_file_uncertainty_table(tmp_path):
     # the same file runs as a plain scenario (its [uncertainty] table is the study's, not the scenario's)
     assert main(["simulate", "--law", "sblf-ideal", "--variant", "corrected", "--config", str(cfg), "--backend",
                  "casadi", "--out", str(tmp_path / "s"), "--quiet"]) == 0
+
+
+# --- batched compiled rollouts ----------------------------------------------------------------------------
+
+
+@pytest.mark.needs_cc
+@pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+@pytest.mark.parametrize("sampled", [False, True])
+def test_batched_rollouts_equal_single_rollouts_bitwise_for_any_thread_count(small_nn, sampled):
+    from sblf_tools.codegen import CBackend, rollout_batch
+
+    loop = build_uncertain_loop(small_nn.loop.design, saturate=False, sampled=sampled)
+    sc = small_nn.scenario
+    rng = np.random.default_rng(3)
+    B, n = 5, 700
+    x0s = np.stack([loop.initial_state(sc.eta0 + rng.uniform(-0.1, 0.1, 3), sc.v0) for _ in range(B)])
+    x0s[4, 2] = 2.0  # far outside the psi barrier: this run stops at its first step, the others go on
+    ps = np.stack([q_for_draws(loop.p_value, {"plant.M": list(rng.uniform(-0.3, 0.3, 4)),
+                                               "disturbance.bias": list(rng.uniform(-50, 50, 3))}) for _ in range(B)])
+    samplings = None
+    if sampled:
+        unc = Uncertainty(eta_std=(1e-3,) * 3, v_std=(1e-3,) * 3)
+        samplings = [Sampling(noise_samples(unc, 0, b, 200, 4e-3), 4, 4e-3) for b in range(B)]
+    be = CBackend(loop, "rk4", note=None)
+    batches = {th: rollout_batch(be, x0s, ps, n, 1e-3, store_every=50, threads=th, samplings=samplings)
+               for th in (1, 2, 3)}
+    for b in range(B):
+        be.p_value = ps[b]
+        be.sampling = samplings[b] if sampled else None
+        single = be.advance(0, x0s[b], n, 1e-3, 50, True, 1e8)
+        for th, chunks in batches.items():
+            c = chunks[b]
+            assert np.array_equal(c.x_store, single.x_store) and np.array_equal(c.k_store, single.k_store), (b, th)
+            assert (c.k_last, c.flag, c.flag_index, c.first_violation_k) == (
+                single.k_last, single.flag, single.flag_index, single.first_violation_k)
+            assert np.array_equal(c.max_ratio, single.max_ratio) and np.array_equal(c.max_abs_tau, single.max_abs_tau)
+    assert batches[1][4].flag != 0 and batches[1][4].k_last == 1 and max(c.k_last for c in batches[1]) > 100
+
+
+@pytest.mark.needs_cc
+@pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+def test_batched_rollout_refuses_bad_arguments(small_nn):
+    from sblf_tools.codegen import CBackend, rollout_batch
+
+    loop = build_uncertain_loop(small_nn.loop.design, saturate=False, sampled=False)
+    be = CBackend(loop, "rk4", note=None)
+    x0 = loop.initial_state(small_nn.scenario.eta0, small_nn.scenario.v0)
+    with pytest.raises(ValueError, match="shape"):
+        rollout_batch(be, x0, [loop.p_value], 10, 1e-3)
+    with pytest.raises(ValueError, match="threads = 0"):
+        rollout_batch(be, [x0], [loop.p_value], 10, 1e-3, threads=0)
+    with pytest.raises(ValueError, match="1 x"):
+        rollout_batch(be, [x0], [loop.p_value[:-1]], 10, 1e-3)
+
+
+@pytest.mark.needs_cc
+@pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+def test_study_on_c_with_threads_equals_the_casadi_study(tmp_path):
+    """The C study (batched rollouts on 2 threads, 2 processes) gives the same bytes as the CasADi VM one."""
+    s = _study(n=5)
+    run_montecarlo(s, str(tmp_path / "vm"), workers=1, quiet=True)
+    run_montecarlo(dataclasses.replace(s, backend="c"), str(tmp_path / "c"), workers=2, threads=2, block=2,
+                   quiet=True)
+    assert (tmp_path / "vm" / "runs.csv").read_bytes() == (tmp_path / "c" / "runs.csv").read_bytes()

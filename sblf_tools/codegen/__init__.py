@@ -44,7 +44,7 @@ the public API is re-exported here. The hand-written C lives in ``*.in`` files b
 
 from __future__ import annotations
 
-from .backend import CBackend
+from .backend import CBackend, ReplayBackend, rollout_batch
 from .build import build_library, set_build_notes
 from .cli import export, register_cli
 from .compiler import (
@@ -63,6 +63,8 @@ from .sources import Sources, generate_sources
 
 __all__ = [
     "LIB_NAME",
+    "ReplayBackend",
+    "rollout_batch",
     "SIM_NAME",
     "CompileError",
     "CompilerNotFound",

@@ -127,3 +127,95 @@ class CBackend:
             flag=int(flag[0]),
             flag_index=int(index[0]),
         )
+
+
+MAX_THREADS = 256
+
+
+def rollout_batch(backend: CBackend, x0s, ps, n_steps: int, dt: float, *, store_every: int = 1,
+                  stop_on_barrier: bool = True, limit: float = 1e8, threads: int = 1, samplings=None) -> list[Chunk]:
+    """B independent runs of ``n_steps`` from step 0 in one C call on ``threads`` threads (``sblf_rollout_batch``).
+
+    ``x0s`` (B, n_states), ``ps`` (B, n_p) (ignored for a loop without p), ``samplings`` a list of B
+    :class:`~sblf_tools.simulate.Sampling` with equal ``every``/``period`` for a sampled-data loop. Chunk b is
+    bitwise ``backend.advance(0, x0s[b], n_steps, ...)`` with ``p_value = ps[b]``, for any thread count.
+    """
+    loop = backend.loop
+    nx, n_p = loop.n_states, backend.library.n_p
+    x0s = np.ascontiguousarray(x0s, dtype=np.float64)
+    if x0s.ndim != 2 or x0s.shape[1] != nx or len(x0s) < 1:
+        raise ValueError(f"x0s must have shape (B >= 1, {nx}), got {x0s.shape}")
+    B = len(x0s)
+    if not np.isfinite(x0s).all():
+        raise ValueError("x0s must be finite")
+    if n_p:
+        ps = np.ascontiguousarray(ps, dtype=np.float64)
+        if ps.shape != (B, n_p) or not np.isfinite(ps).all():
+            raise ValueError(f"ps must be {B} x {n_p} finite numbers, got shape {np.shape(ps)}")
+    else:
+        ps = np.zeros((B, 1))
+    threads = _as_int("threads", threads, 1)
+    if threads > MAX_THREADS:
+        raise ValueError(f"threads = {threads} is out of range; valid: 1..{MAX_THREADS}")
+    n_steps = _as_int("n_steps", n_steps, 0)
+    store_every = _as_int("store_every", store_every, 1)
+    noises, n_noise, every, period = None, 0, 0, 0.0
+    if loop.kind == "sampled":
+        if samplings is None or len(samplings) != B:
+            raise ValueError(f"a sampled-data loop needs {B} Samplings, got {samplings!r:.60}")
+        checked = [check_sampling(s, n_steps) for s in samplings]
+        every, period = checked[0].every, checked[0].period
+        if any(s.every != every or s.period != period for s in checked):
+            raise ValueError("the runs of one batch share the control period (every, period)")
+        n_noise = (n_steps - 1) // every + 1 if n_steps else 1
+        noises = np.ascontiguousarray(np.stack([np.asarray(s.noise)[:n_noise] for s in checked]), dtype=np.float64)
+    elif samplings is not None:
+        raise ValueError("samplings are for a sampled-data loop only")
+    capacity = n_steps // store_every + 2
+    k_store = np.zeros((B, capacity), dtype=np.int64)
+    x_store = np.zeros((B, capacity, nx), dtype=np.float64)
+    n_stored = np.zeros(B, dtype=np.int64)
+    x_last = np.zeros((B, nx), dtype=np.float64)
+    k_last = np.zeros(B, dtype=np.int64)
+    max_ratio = np.zeros((B, 3), dtype=np.float64)
+    max_ratio_k = np.zeros((B, 3), dtype=np.int64)
+    max_tau = np.zeros((B, 3), dtype=np.float64)
+    first = np.zeros(B, dtype=np.int64)
+    flag = np.zeros(B, dtype=np.int32)
+    index = np.zeros(B, dtype=np.int32)
+    rc = np.zeros(B, dtype=np.int32)
+    code = backend.library.rollout_batch(
+        B, threads, _ptr(x0s), _ptr(ps), None if noises is None else _ptr(noises), n_noise, every, period,
+        n_steps, float(dt), store_every, int(bool(stop_on_barrier)), float(limit), capacity, _ptr(k_store),
+        _ptr(x_store), None, None, _ptr(n_stored), _ptr(x_last), _ptr(k_last), _ptr(max_ratio), _ptr(max_ratio_k),
+        _ptr(max_tau), _ptr(first), _ptr(flag), _ptr(index), _ptr(rc),
+    )  # fmt: skip
+    if code != 0:
+        raise RuntimeError(f"sblf_rollout_batch failed (code {code}: {_ROLLOUT_ERRORS.get(code, 'unknown')})")
+    chunks = []
+    for b in range(B):
+        if rc[b] != 0:
+            raise RuntimeError(f"run {b} of the batch failed (code {rc[b]}: {_ROLLOUT_ERRORS.get(int(rc[b]), 'unknown')})")
+        ns = int(n_stored[b])
+        chunks.append(Chunk(k_store=k_store[b, :ns].copy(), x_store=x_store[b, :ns].copy(), k_last=int(k_last[b]),
+                            x_last=x_last[b].copy(), max_ratio=max_ratio[b].copy(), max_abs_tau=max_tau[b].copy(),
+                            max_ratio_k=max_ratio_k[b].copy(),
+                            first_violation_k=None if first[b] < 0 else int(first[b]), flag=int(flag[b]),
+                            flag_index=int(index[b])))
+    return chunks
+
+
+class ReplayBackend:
+    """Returns a chunk computed beforehand (by :func:`rollout_batch`) to :func:`~sblf_tools.simulate.simulate`,
+    which then evaluates the stored rows and the metrics exactly as for a live backend."""
+
+    name = "c"
+
+    def __init__(self, chunk: Chunk, p_value=None, library=None):
+        self.chunk, self.p_value, self.library = chunk, p_value, library
+
+    def advance(self, k0, x0, n, dt, store_every, stop_on_barrier, limit) -> Chunk:
+        """The whole run at the first call (simulate() continues from ``chunk.k_last``, the run's last step)."""
+        if k0 != 0:
+            raise RuntimeError(f"a replayed batch run is one chunk from step 0; asked for steps from {k0}")
+        return self.chunk

@@ -52,7 +52,7 @@ SILENCED_WARNINGS = {
 TUNING_CFLAGS = {"gcc": ("-fvect-cost-model=dynamic",)}
 
 
-LDLIBS = ("-lm",)
+LDLIBS = ("-lm", "-pthread")  # -pthread: sblf_rollout_batch runs its runs on POSIX threads
 
 
 ERR_TAIL_LINES = 40

@@ -26,6 +26,14 @@ _ROLLOUT_ARGTYPES = [
 ]  # fmt: skip
 # sblf_rollout_sampled: the same, then noise, n_noise, sample_every, Tc
 _ROLLOUT_SAMPLED_ARGTYPES = _ROLLOUT_ARGTYPES + [_VOIDP, _LL, _LL, ctypes.c_double]
+# sblf_rollout_batch(n_runs, n_threads, x0s, ps, noises, n_noise, sample_every, Tc, n_steps, dt, store_every,
+#   stop_on_barrier, limit, capacity, k_store, x_store, ratio_store, tau_store, n_stored, x_last, k_last,
+#   max_ratio, max_ratio_k, max_abs_tau, first_violation_k, flag, flag_index, rc)
+_ROLLOUT_BATCH_ARGTYPES = [
+    _LL, ctypes.c_int, _VOIDP, _VOIDP, _VOIDP, _LL, _LL, ctypes.c_double, _LL, ctypes.c_double, _LL, ctypes.c_int,
+    ctypes.c_double, _LL, _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP, _VOIDP,
+    _VOIDP, _VOIDP, _VOIDP,
+]  # fmt: skip
 
 
 _ROLLOUT_ERRORS = {
@@ -64,6 +72,9 @@ class CompiledLibrary:
         self.rollout_sampled = self.dll.sblf_rollout_sampled
         self.rollout_sampled.argtypes = _ROLLOUT_SAMPLED_ARGTYPES
         self.rollout_sampled.restype = ctypes.c_int
+        self.rollout_batch = self.dll.sblf_rollout_batch
+        self.rollout_batch.argtypes = _ROLLOUT_BATCH_ARGTYPES
+        self.rollout_batch.restype = ctypes.c_int
         self._functions: dict[str, CheckedFunction] = {}
 
     def _check_abi(self) -> None:

@@ -124,6 +124,16 @@ def generate_sources(loop: ClosedLoop, method: str = "rk4") -> Sources:
         "doc": "N fixed steps in C with the stop conditions and metrics of CasadiBackend.advance",
         "signature": _prototype("sblf_rollout"),
     }
+    functions["sblf_rollout_sampled"] = {
+        "kind": "handwritten",
+        "doc": "sblf_rollout of a sampled-data loop: the jump (sblf_jump) at every control instant",
+        "signature": _prototype("sblf_rollout_sampled"),
+    }
+    functions["sblf_rollout_batch"] = {
+        "kind": "handwritten",
+        "doc": "B independent rollouts (own x0, p, noise) on n_threads POSIX threads; bitwise the single rollouts",
+        "signature": _prototype("sblf_rollout_batch"),
+    }
     functions["sblf_eval_monitor"] = {
         "kind": "handwritten",
         "doc": "x_dot, |z1|/Nb and tau at (t, x) with input checks (NULL outputs are skipped)",
