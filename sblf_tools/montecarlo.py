@@ -244,11 +244,13 @@ def _saved_run(out_dir: str, study: Study, index: int) -> dict | None:
 
 
 def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet: bool = False,
-                   resume: bool = True, force: bool = False, threads: int = 1, block: int | None = None) -> dict:
+                   resume: bool = True, force: bool = False, threads: int = 1, block: int | None = None,
+                   keep_runs: bool = True) -> dict:
     """Run (or resume) ``study`` into ``out_dir``; write montecarlo.json, runs.csv and figures; return the summary.
 
     ``workers`` processes each take blocks of ``block`` runs (default ``4 * threads``); with the C backend a
     block's rollouts run in one C call on ``threads`` threads. The results do not depend on any of the three.
+    ``keep_runs=False`` removes the per-run files (``runs/``, what a resume needs) once the results are written.
     """
     from .outdir import claim
     from .provenance import TIMINGS_FILE, write_timings
@@ -296,7 +298,12 @@ def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet
                   f"(the same command resumes from them)", file=sys.stderr)
             raise
     ordered = [rows[i] for i in range(study.n)]
-    out.record(*(run_file(i) for i in range(study.n)))
+    if keep_runs:
+        out.record(*(run_file(i) for i in range(study.n)))
+    else:
+        for i in range(study.n):
+            os.remove(os.path.join(out_dir, run_file(i)))
+        os.rmdir(os.path.join(out_dir, "runs"))
     summary = summarise(study, ordered)
     write_json_atomic(os.path.join(out_dir, "montecarlo.json"), summary)
     _write_csv(os.path.join(out_dir, "runs.csv"), ordered)

@@ -246,7 +246,7 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
         what = "redrawing figures and report from the saved runs" if redraw_only else f"backend {backend}"
         print(f"sblf reproduce: writing {out_path} ({what})", file=sys.stderr)
     t_all = time.perf_counter()
-    sweep_rows, verification, study, series, actuator, learning = [], None, {}, {}, {}, []
+    sweep_rows, verification, study, series, actuator, learning, robust = [], None, {}, {}, {}, [], {}
     checks: dict = {}
     walls: dict = {}
     try:
@@ -263,6 +263,9 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
             if (out_path / APPROACH_FILE).exists():
                 series = _load_series(out_path / APPROACH_FILE)
                 outdir.record(APPROACH_FILE)
+            from .robustness import load_robustness
+
+            robust = load_robustness(out_path)  # robustness/<study>/ keeps its files (its own manifest)
             study = loaded.get("barrier_study.json", {})
             actuator = loaded.get("actuator_study.json", {})
             learning = loaded.get("learning.json", {}).get("runs", [])
@@ -283,6 +286,11 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
             learning = _learning(specs, out_path, backend)
             _write_json(outdir.file("learning.json"), {"runs": learning})
             walls["learning_s"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            from .robustness import robustness_studies
+
+            robust = robustness_studies(out_path, backend, quiet, force)
+            walls["robustness_s"] = time.perf_counter() - t0
             if with_sweep:
                 t0 = time.perf_counter()
                 # the main job recomputes the design study (resume is for interrupted sweeps); the sweep claims
@@ -301,11 +309,13 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
         outdir.record(*(f.replace(".png", ".svg") for files in figs.values() for f in files))
         metrics = _metrics_json(specs, out_path, sweep_rows, verification)
         metrics["barrier_study"] = study
+        metrics["robustness"] = {name: {"n": r["n"], "counts": r["counts"], "kept": r["kept"],
+                                        "min_gap_all": r["quantiles"]["min_gap"]["all"]} for name, r in robust.items()}
         _write_json(outdir.file("metrics.json"), metrics)
         from .report_text import report_markdown
 
         text = report_markdown(specs, out_path, figs, sweep_rows, verification, backend, study, actuator,
-                                learning, checks)
+                                learning, checks, robust)
         write_text_atomic(outdir.file("report.md"), text)
         walls["total_s"] = time.perf_counter() - t_all
         write_timings(out_path, "redraw" if redraw_only else "reproduce", walls)

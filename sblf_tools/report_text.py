@@ -20,7 +20,7 @@ __all__ = ["report_markdown"]
 
 
 def report_markdown(specs, out: Path, figs, sweep_rows, verification, backend,
-                     study=None, actuator=None, learning=(), checks=None) -> str:
+                     study=None, actuator=None, learning=(), checks=None, robust=None) -> str:
     from .provenance import TIMINGS_FILE, source_hash, versions
     from .report import REPORT_STORE_EVERY, SWEEP_GRID, TUNING_RULE, spec_config, tuned_pick
     from .report_tables import (
@@ -143,6 +143,9 @@ def report_markdown(specs, out: Path, figs, sweep_rows, verification, backend,
     L.append("The shipped `paper-high-gain` scenario (`sblf simulate --scenario paper-high-gain`; `paper-tuned` is its "
              "former name) changes only:\n")
     L.append("```toml\n" + dump_toml(scenario_overlay("paper-high-gain"), comments=False).strip() + "\n```\n")
+    from .robustness import robustness_markdown
+
+    L.append(robustness_markdown(robust or {}))
     L.append("## Verification of the derivation\n")
     L.append(ver_summary + "\n")
     L.append("## Derivation, step by step\n")
