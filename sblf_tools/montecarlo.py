@@ -203,19 +203,24 @@ _CTX: dict = {}
 
 
 def _worker_init(study: Study) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the group: the parent stops the pool
+    import threading
+
+    if threading.current_thread() is threading.main_thread():  # a process-pool worker (dask runs tasks in threads)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the group: the parent stops the pool
     from .codegen import set_build_notes
 
     set_build_notes(None)
     _CTX["ctx"] = _Context(study)
 
 
-def _worker_run(indices: list[int], out_dir: str, threads: int) -> list[dict]:
+def _worker_run(indices: list[int], threads: int, study: Study | None = None) -> list[dict]:
+    """The rows of runs ``indices`` (the caller saves them). ``study``: build this process's context for it
+    first unless it has one (a dask worker; a pool worker was initialised with it)."""
     t0 = time.perf_counter()
-    ctx = _CTX["ctx"]
-    rows = ctx.run_many(indices, threads)
+    if study is not None and ("ctx" not in _CTX or _CTX["ctx"].study != study):
+        _worker_init(study)
+    rows = _CTX["ctx"].run_many(indices, threads)
     for row in rows:
-        _save_run(out_dir, ctx.study, row)
         row["_wall_s"] = (time.perf_counter() - t0) / len(rows)  # a block's wall time, shared out
     return rows
 
@@ -245,13 +250,16 @@ def _saved_run(out_dir: str, study: Study, index: int) -> dict | None:
 
 def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet: bool = False,
                    resume: bool = True, force: bool = False, threads: int = 1, block: int | None = None,
-                   keep_runs: bool = True) -> dict:
+                   keep_runs: bool = True, dask: str | None = None) -> dict:
     """Run (or resume) ``study`` into ``out_dir``; write montecarlo.json, runs.csv and figures; return the summary.
 
     ``workers`` processes each take blocks of ``block`` runs (default ``4 * threads``); with the C backend a
     block's rollouts run in one C call on ``threads`` threads. The results do not depend on any of the three.
     ``keep_runs=False`` removes the per-run files (``runs/``, what a resume needs) once the results are written.
+    ``dask``: run the blocks on dask.distributed ("local" or a scheduler address, sblf_tools.distributed)
+    instead of the local process pool; the results are the same bytes.
     """
+    from .distributed import check_address
     from .outdir import claim
     from .provenance import TIMINGS_FILE, write_timings
 
@@ -263,6 +271,7 @@ def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet
     if isinstance(block, bool) or not isinstance(block, int) or block < 1:
         raise ConfigError(f"block = {block!r} is out of range; valid: an integer >= 1")
     _check_study(study)
+    dask = check_address(dask)
     out = claim(out_dir, "montecarlo", force=force)
     os.makedirs(os.path.join(out_dir, "runs"), exist_ok=True)
     start = time.perf_counter()
@@ -278,7 +287,7 @@ def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet
         print(f"sblf montecarlo: {study.n} runs ({len(rows)} already done), {workers} worker"
               f"{'s' if workers != 1 else ''}, backend {study.backend}", file=sys.stderr)
     if todo:
-        if study.backend == "c":  # compile once here, so that the workers only load the cached library
+        if study.backend == "c" and dask in (None, "local"):  # compile once here, so that the workers only load the cached library
             from .codegen import build_library
             from .run import prepare
             from .uncertain_loop import build_uncertain_loop
@@ -289,7 +298,7 @@ def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet
                                                sampled=study.uncertainty.sampled), prep.scenario.method,
                           label=f"{study.law}/{study.variant}/montecarlo")
         try:
-            _execute(study, out_dir, blocks, workers, threads, rows, out, quiet, start)
+            _execute(study, out_dir, blocks, workers, threads, rows, out, quiet, start, dask)
         except KeyboardInterrupt:
             saved = [i for i in range(study.n) if os.path.exists(os.path.join(out_dir, run_file(i)))]
             out.record(*(run_file(i) for i in saved))
@@ -320,22 +329,30 @@ def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet
     return summary
 
 
-def _execute(study, out_dir, blocks, workers, threads, rows, out, quiet, start) -> None:
+def _execute(study, out_dir, blocks, workers, threads, rows, out, quiet, start, dask=None) -> None:
     def done(block_rows):
         for row in block_rows:
+            _save_run(out_dir, study, row)
             rows[row["index"]] = row
             out.record(run_file(row["index"]))
         if not quiet:
             _progress(len(rows), study.n, start)
 
+    if dask is not None:
+        from .distributed import as_completed_results, dask_client
+
+        with dask_client(dask, workers, quiet) as client:
+            for block_rows in as_completed_results(client, _worker_run, blocks, threads, study):
+                done(block_rows)
+        return
     if workers == 1:
         _worker_init_local(study)
         for b in blocks:
-            done(_worker_run(b, out_dir, threads))
+            done(_worker_run(b, threads))
         return
     pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, initargs=(study,))
     try:
-        for fut in as_completed([pool.submit(_worker_run, b, out_dir, threads) for b in blocks]):
+        for fut in as_completed([pool.submit(_worker_run, b, threads) for b in blocks]):
             done(fut.result())
     except KeyboardInterrupt:
         procs = list((getattr(pool, "_processes", None) or {}).values())

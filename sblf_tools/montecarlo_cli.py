@@ -28,7 +28,7 @@ def _cmd_montecarlo(args) -> int:
                              "near_gap": ref_options.near_gap},
                   store_every=args.store_every)
     summary = run_montecarlo(study, args.out, workers=args.workers, quiet=args.quiet, force=args.force,
-                             threads=args.threads)
+                             threads=args.threads, dask=args.dask)
     if not args.quiet:
         k = summary["kept"]
         counts = ", ".join(f"{c} {v}" for c, v in summary["counts"].items() if v)
@@ -93,6 +93,9 @@ def register_cli(sub) -> None:
                     help="keep every k-th step for the tail rms (the extrema cover every step)")
     mc.add_argument("--backend", choices=("c", "casadi"), default=None,
                     help="c (compiled, default where a compiler exists) or casadi (VM)")
+    mc.add_argument("--dask", metavar="local|tcp://HOST:PORT", default=None,
+                    help="run on dask.distributed: local starts a LocalCluster of --workers processes; an address "
+                         "uses a running scheduler (needs pip install 'sblf_tools[dask]')")
     add_integrator_args(mc)
     mc.add_argument("--quiet", action="store_true", help="no progress on stderr")
     mc.add_argument("--out", required=True, metavar="DIR")

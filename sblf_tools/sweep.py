@@ -168,9 +168,19 @@ _WORKER: dict = {}
 
 
 def _worker_init(law: str, variant: str, backend: str, keep_trajectories: bool = True, recheck: bool = True) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent stops the pool
+    import threading
+
+    if threading.current_thread() is threading.main_thread():  # a pool worker (dask runs tasks in threads)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent stops the pool
     _WORKER.update({"law": law, "variant": variant, "backend": backend, "loops": {}, "keep": keep_trajectories,
-                    "recheck": recheck})
+                    "recheck": recheck, "init": (law, variant, backend, keep_trajectories, recheck)})
+
+
+def _dask_point(point: dict, init: tuple, base: dict, out_dir: str) -> dict:
+    """One point on a dask worker: the worker keeps its loops and libraries across the points of a sweep."""
+    if _WORKER.get("init") != init:
+        _worker_init(*init)
+    return _worker_run(point, base, out_dir)
 
 
 def _worker_run(point: dict, base: dict, out_dir: str) -> dict:
@@ -267,7 +277,7 @@ def _progress(done: int, total: int, failed: int, start: float, stream=sys.stder
 def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str, out_dir: str,
               workers: int | None = None, backend: str = "casadi", quiet: bool = False,
               keep_trajectories: bool = True, recheck: bool = True, resume: bool = True,
-              force: bool = False) -> list[dict]:
+              force: bool = False, dask: str | None = None) -> list[dict]:
     """Run the grid (resuming finished points unless ``resume=False``) and write results.csv / results.json /
     heatmaps.
 
@@ -275,9 +285,13 @@ def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str
     integrator, and its verdict class is the reference's (sblf_tools.verdict). ``out_dir`` is claimed
     (sblf_tools.outdir): files sblf did not write there are refused unless ``force``, and never deleted.
     Wall times go to ``out_dir/timings.json`` only, so results.json/csv are the same on every machine.
+    ``dask`` ("local" or a scheduler address): the points run on dask.distributed instead of the local pool
+    (same results; the workers write into ``out_dir``, which a remote cluster must share).
     """
+    from .distributed import check_address
     from .outdir import claim
 
+    dask = check_address(dask)
     check_params(params)
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise ConfigError(f"workers = {workers!r} is out of range; valid: an integer >= 1 (or None: all cores)")
@@ -300,7 +314,18 @@ def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str
     if not quiet:
         print(f"sblf sweep: {_n(len(points), 'point')} ({len(rows)} already done), {_n(workers, 'worker')}, "
               f"backend {backend}", file=sys.stderr)
-    if todo:
+    if todo and dask is not None:
+        from .distributed import as_completed_results, dask_client
+
+        init = (law, variant, backend, keep_trajectories, recheck)
+        with dask_client(dask, workers, quiet) as client:
+            for row in as_completed_results(client, _dask_point, todo, init, base, out_dir):
+                rows[row["id"]] = row
+                out.record(*row.get("files", ()))
+                failed += row["status"] == "failed"
+                if not quiet:
+                    _progress(len(rows), len(points), failed, start)
+    elif todo:
         pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
                                    initargs=(law, variant, backend, keep_trajectories, recheck))
         try:
@@ -406,7 +431,8 @@ def _cmd_sweep(args) -> int:
 
         set_build_notes(None)
     rows = run_sweep(params, base, args.law, args.variant, args.out, workers=args.workers, backend=backend,
-                     quiet=args.quiet, recheck=not args.no_recheck, resume=not args.no_resume, force=args.force)
+                     quiet=args.quiet, recheck=not args.no_recheck, resume=not args.no_resume, force=args.force,
+                     dask=args.dask)
     failed = [r for r in rows if r["status"] == "failed"]
     if not args.quiet:
         counts = verdict_counts(rows)
@@ -430,6 +456,9 @@ def register_cli(sub) -> None:
     add_design_args(p)
     p.add_argument("--t-final", type=float, metavar="S")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--dask", metavar="local|tcp://HOST:PORT", default=None,
+                   help="run on dask.distributed: local starts a LocalCluster of --workers processes; an address "
+                        "uses a running scheduler (the workers write into --out: a shared file system)")
     p.add_argument("--backend", choices=("c", "casadi"), default=None)
     p.add_argument("--no-recheck", action="store_true",
                    help="do not re-examine points that stop with the reference integrator (verdicts then rest on "
