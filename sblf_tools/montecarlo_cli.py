@@ -8,20 +8,20 @@ __all__ = ["register_cli"]
 
 
 def _cmd_montecarlo(args) -> int:
-    from . import cli
+    from . import cli_args as cli
     from .config import resolve
     from .montecarlo import Study, run_montecarlo
     from .uncertainty import uncertainty_from_table
 
     ref_options = cli.reference_options_from_args(args)
     tables: dict = {}
-    user = cli._user_config(args, tables)
+    user = cli.user_config(args, tables)
     resolve(user)
     unc = uncertainty_from_table(tables.get("uncertainty"), args.vary)
     if not unc.dists and not unc.sampled:
         print("sblf montecarlo: note: no uncertainty declared ([uncertainty] in --config, or --vary KEY=DIST): "
               "every run is the nominal one", file=sys.stderr)
-    backend = cli._select_backend(args.backend, quiet=args.quiet)
+    backend = cli.select_backend(args.backend, quiet=args.quiet)
     study = Study(user_config=user, law=args.law, variant=args.variant, uncertainty=unc, seed=args.seed, n=args.n,
                   backend=backend, integrator=args.integrator, recheck=not args.no_recheck,
                   reference={"method": ref_options.method, "rtol": ref_options.rtol, "atol": ref_options.atol,
@@ -71,7 +71,7 @@ def _seed(text: str) -> int:
 
 
 def register_cli(sub) -> None:
-    from .cli import add_design_args, add_force_arg, add_integrator_args
+    from .cli_args import add_design_args, add_force_arg, add_integrator_args
 
     mc = sub.add_parser("montecarlo", help="robustness study: N runs drawn from declared uncertainty, with verdicts")
     add_design_args(mc)

@@ -24,7 +24,7 @@ from .report_tables import (
     load_saved,
 )
 
-__all__ = ["RunSpec", "default_runs", "reproduce", "source_hash", "register_cli", "SWEEP_GRID"]
+__all__ = ["RunSpec", "default_runs", "reproduce", "source_hash", "SWEEP_GRID"]
 
 REPORT_STORE_EVERY = 50  # 0.05 s at dt = 1e-3: figures stay sharp, reports/paper stays small in git
 
@@ -186,15 +186,15 @@ def _draw(specs: list[RunSpec], out: Path, study: dict | None = None, series: di
 
 
 def _verification(out: Path, quiet: bool, force: bool = False) -> dict | None:
-    from .cli import main as cli_main
+    """``sblf verify --out out/verification`` with its defaults (Settings(), 2 workers), as a function call."""
+    from .verify import run_verify
+    from .verify.context import Settings
 
     vdir = out / "verification"
-    code = cli_main(["verify", "--out", str(vdir)] + (["--quiet"] if quiet else []) + (["--force"] if force else []))
-    if code == 130:
-        raise KeyboardInterrupt
-    if code not in (0, 1) or not (vdir / "verification.json").exists():
-        raise ConfigError(f"the verification did not produce {vdir / 'verification.json'} (sblf verify exit {code}; "
-                          f"its message is above)")
+    log = None if quiet else (lambda s: print(s, file=sys.stderr, flush=True))
+    run_verify(str(vdir), settings=Settings(), log=log, workers=min(2, os.cpu_count() or 1), force=force)
+    if not (vdir / "verification.json").exists():
+        raise ConfigError(f"the verification did not produce {vdir / 'verification.json'}")
     return json.loads((vdir / "verification.json").read_text())
 
 
@@ -358,33 +358,3 @@ def write_text_atomic(path: Path, text: str) -> None:
 
 def _write_json(path: Path, payload) -> None:
     write_json_atomic(path, payload)
-
-
-def _cmd_reproduce(args) -> int:
-    from .cli import _select_backend
-
-    backend = _select_backend(args.backend, quiet=args.quiet)
-    if args.quiet and backend == "c":
-        from .codegen import set_build_notes
-
-        set_build_notes(None)
-    out = reproduce(args.out, backend=backend, quiet=args.quiet, with_sweep=not args.no_sweep,
-                    with_verification=not args.no_verify, redraw_only=args.redraw, force=args.force)
-    if not args.quiet:
-        print(f"  wrote {out}/report.md, {out}/metrics.json, runs/, figures/", file=sys.stderr)
-    return 0
-
-
-def register_cli(sub) -> None:
-    from .cli import add_force_arg
-
-    p = sub.add_parser("reproduce", help="the paper's Section IV + verification -> Markdown report")
-    p.add_argument("--out", default="reports/paper", metavar="DIR")
-    p.add_argument("--backend", choices=("c", "casadi"), default=None)
-    p.add_argument("--no-sweep", action="store_true", help="skip the design study")
-    p.add_argument("--no-verify", action="store_true", help="skip the verification")
-    p.add_argument("--redraw", action="store_true",
-                   help="simulate nothing: redraw figures and report from the runs saved under --out")
-    p.add_argument("--quiet", action="store_true")
-    add_force_arg(p)
-    p.set_defaults(func=_cmd_reproduce)

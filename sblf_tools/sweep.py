@@ -29,7 +29,7 @@ from .config import ConfigError, default_config, resolve
 from .jsonio import write_json_atomic
 from .sweep_plots import _maxnone, heatmaps
 
-__all__ = ["parse_param", "grid_points", "apply_point", "run_sweep", "register_cli", "RUNTIME_KEYS"]
+__all__ = ["parse_param", "grid_points", "apply_point", "run_sweep", "RUNTIME_KEYS", "verdict_counts"]
 
 # Keys that only change runtime inputs (p, x0, horizon), not the generated code.
 RUNTIME_KEYS = {
@@ -414,60 +414,3 @@ def verdict_counts(rows: list[dict]) -> dict[str, int]:
         key = "failed" if r["status"] == "failed" else (r.get("verdict") or "failed")
         counts[key] = counts.get(key, 0) + 1
     return counts
-
-
-def _cmd_sweep(args) -> int:
-    from .cli import _select_backend, _user_config
-
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"--workers = {args.workers} is out of range; valid: an integer >= 1 (default: all cores)")
-    params = [parse_param(p) for p in args.param]
-    base = _user_config(args)
-    if args.t_final is not None:
-        base.setdefault("sim", {})["t_final"] = args.t_final
-    backend = _select_backend(args.backend, quiet=args.quiet)
-    if args.quiet and backend == "c":
-        from .codegen import set_build_notes
-
-        set_build_notes(None)
-    rows = run_sweep(params, base, args.law, args.variant, args.out, workers=args.workers, backend=backend,
-                     quiet=args.quiet, recheck=not args.no_recheck, resume=not args.no_resume, force=args.force,
-                     dask=args.dask)
-    failed = [r for r in rows if r["status"] == "failed"]
-    if not args.quiet:
-        counts = verdict_counts(rows)
-        text = ", ".join(f"{n} {c}" for c, n in counts.items() if n)
-        artefacts = sum(1 for r in rows if r.get("fixed_step_artefact"))
-        art = f" ({artefacts} fixed-step stops were artefacts of the step, re-checked)" if artefacts else ""
-        print(f"  {_n(len(rows), 'point')}: {text}{art}; wrote {args.out}/results.csv, results.json and heatmap_*.png/svg",
-              file=sys.stderr)
-        for r in failed:
-            print(f"  failed {r['params']}: {r['message']}", file=sys.stderr)
-    return 0
-
-
-def register_cli(sub) -> None:
-    from .cli import add_design_args
-
-    p = sub.add_parser("sweep", help="run a parameter grid on all cores (resumable)")
-    p.add_argument("--param", action="append", required=True, metavar="KEY=V1,V2,...",
-                   help="a configuration key and its values, e.g. nn.gamma=0.01,0.1,1 (repeatable); "
-                        "gains.K1_scale / gains.K2_scale scale the configured matrices")
-    add_design_args(p)
-    p.add_argument("--t-final", type=float, metavar="S")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    p.add_argument("--dask", metavar="local|tcp://HOST:PORT", default=None,
-                   help="run on dask.distributed: local starts a LocalCluster of --workers processes; an address "
-                        "uses a running scheduler (the workers write into --out: a shared file system)")
-    p.add_argument("--backend", choices=("c", "casadi"), default=None)
-    p.add_argument("--no-recheck", action="store_true",
-                   help="do not re-examine points that stop with the reference integrator (verdicts then rest on "
-                        "the fixed step alone)")
-    p.add_argument("--no-resume", action="store_true",
-                   help="recompute every point (default: reuse the points of DIR computed from the same configuration "
-                        "and code)")
-    p.add_argument("--quiet", action="store_true")
-    p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--force", action="store_true",
-                   help="write into an --out that holds files sblf did not write (they are never deleted)")
-    p.set_defaults(func=_cmd_sweep)

@@ -160,7 +160,7 @@ def _label(args) -> str:
 
 
 def _cmd_codegen(args) -> int:
-    from ..cli import _user_config
+    from ..cli_args import user_config as _user_config
     from ..config import resolve
     from ..run import prepare
 
@@ -280,7 +280,7 @@ def _cmd_cache_clear(args) -> int:
 
 def register_cli(sub) -> None:
     """Add ``sblf codegen`` and ``sblf cache info|clear`` to the ``sblf`` command (cli._extensions)."""
-    from ..cli import add_design_args
+    from ..cli_args import add_design_args
 
     p = sub.add_parser(
         "codegen",
