@@ -17,10 +17,16 @@ def _cmd_montecarlo(args) -> int:
     tables: dict = {}
     user = cli.user_config(args, tables)
     resolve(user)
-    unc = uncertainty_from_table(tables.get("uncertainty"), args.vary)
-    if not unc.dists and not unc.sampled:
-        print("sblf montecarlo: note: no uncertainty declared ([uncertainty] in --config, or --vary KEY=DIST): "
-              "every run is the nominal one", file=sys.stderr)
+    table = tables.get("uncertainty")
+    if table is None and not args.vary:
+        from .robustness import UNCERTAINTY_SET
+
+        table = UNCERTAINTY_SET
+        if not args.quiet:
+            print("sblf montecarlo: no uncertainty declared ([uncertainty] in --config, or --vary KEY=DIST): drawing "
+                  "from the set U of the report's robustness section (sblf_tools.robustness.UNCERTAINTY_SET)",
+                  file=sys.stderr)
+    unc = uncertainty_from_table(table, args.vary)
     backend = cli.select_backend(args.backend, quiet=args.quiet)
     study = Study(user_config=user, law=args.law, variant=args.variant, uncertainty=unc, seed=args.seed, n=args.n,
                   backend=backend, integrator=args.integrator, recheck=not args.no_recheck,

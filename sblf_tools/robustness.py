@@ -15,9 +15,11 @@ from .uncertainty import uncertainty_from_table
 __all__ = ["ROBUSTNESS_N", "ROBUSTNESS_T_FINAL", "UNCERTAINTY_SET", "STUDIES", "robustness_studies",
            "load_robustness", "robustness_markdown"]
 
-ROBUSTNESS_N = 200  # runs per study of the shipped design
-CONTRAST_N = 50  # runs of the printed design: each ends in a slow reference re-check (~9 s of DOP853 near the
-# barrier); 0 kept of 50 already bounds the kept fraction by 0.071 (95 % Wilson)
+ROBUSTNESS_N = 200  # runs of the shipped design with the sampled-data controller (re-checks: a finer fixed step)
+CONTINUOUS_N = 100  # runs of the shipped design with the continuous controller: about one in four ends in a
+# reference re-check of ~50 s (Radau near the barrier, measured), which bounds the study's size in the main job
+CONTRAST_N = 50  # runs of the printed design: each ends in a reference re-check (~9 s of DOP853 near the barrier);
+# 0 kept of 50 already bounds the kept fraction by 0.071 (95 % Wilson)
 ROBUSTNESS_T_FINAL = 20.0  # s: covers the transient from z1(0) near the barrier and several reference periods
 ROBUSTNESS_SEED = 2014
 # The uncertainty set U (relative plant errors per coefficient; disturbances in the body frame, eq. (1)).
@@ -46,7 +48,8 @@ class StudySpec:
 
 
 STUDIES = (
-    StudySpec("high-gain_continuous", "paper-high-gain", "shipped design (`paper-high-gain`), continuous controller"),
+    StudySpec("high-gain_continuous", "paper-high-gain", "shipped design (`paper-high-gain`), continuous controller",
+              n=CONTINUOUS_N),
     StudySpec("high-gain_sampled", "paper-high-gain",
               "shipped design, 100 Hz sampled-data controller (ZOH) with measurement noise", sampled=True),
     StudySpec("printed_continuous", "paper", "printed design (`paper`), continuous controller, for contrast",
@@ -98,8 +101,8 @@ def robustness_markdown(results: dict) -> str:
 
     q = {level: i for i, level in enumerate(QUANTILES)}
     L = ["## Robustness: Monte Carlo over a stated uncertainty set\n"]
-    L.append(f"`sblf montecarlo` runs of the law `sblf-nn` (printed variant), {ROBUSTNESS_N} runs per study of the "
-             f"shipped design and {CONTRAST_N} of the printed one, "
+    L.append(f"`sblf montecarlo` runs of the law `sblf-nn` (printed variant): {CONTINUOUS_N} (continuous controller) "
+             f"and {ROBUSTNESS_N} (sampled-data) runs of the shipped design, {CONTRAST_N} of the printed one, "
              f"{ROBUSTNESS_T_FINAL:g} s each, seed {ROBUSTNESS_SEED}. Every run draws from the set U below; the plant is "
              "perturbed while the controller keeps the nominal model (for the NN law, what the network must absorb). "
              "Every run that does not end `kept` is re-examined by a second method before its class counts: the "
