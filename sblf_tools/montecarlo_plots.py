@@ -62,12 +62,10 @@ def _fig_peak_tau(rows, n, tau_max):
 
 
 def _scalar_draws(rows) -> dict[str, np.ndarray]:
-    out = {}
-    for key in rows[0]["draws"]:
-        size = len(rows[0]["draws"][key])
-        for i in range(size):
-            label = f"{key}[{i}]" if size > 1 else key
-            out[label] = np.array([r["draws"][key][i] for r in rows], dtype=float)
+    """Every drawn scalar that varies, labelled as in runs.csv (e.g. plant.D[Xu], disturbance.bias[y])."""
+    from .montecarlo import _draw_columns
+
+    out = {label: np.array([r["draws"][key][i] for r in rows], dtype=float) for label, key, i in _draw_columns(rows)}
     return {k: v for k, v in out.items() if np.ptp(v) > 0}
 
 

@@ -410,3 +410,38 @@ def test_study_on_c_with_threads_equals_the_casadi_study(tmp_path):
     run_montecarlo(dataclasses.replace(s, backend="c"), str(tmp_path / "c"), workers=2, threads=2, block=2,
                    quiet=True)
     assert (tmp_path / "vm" / "runs.csv").read_bytes() == (tmp_path / "c" / "runs.csv").read_bytes()
+
+
+@pytest.mark.slow
+def test_interrupted_study_resumes_to_the_same_bytes(tmp_path):
+    """Ctrl-C in the middle: exit 130, the finished runs stay; the same command resumes and its runs.csv equals
+    that of an uninterrupted study."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    def argv(out):
+        return [sys.executable, "-m", "sblf_tools", "montecarlo", "--law", "sblf-ideal", "--variant", "corrected",
+                "--n", "30", "--t-final", "1.0", "--backend", "casadi", "--workers", "1", "--seed", "4",
+                "--vary", "initial.z1_frac=uniform(-0.5,0.5)", "--vary", "plant.D=uniform(-0.5,0.5)", "--quiet",
+                "--out", str(out)]
+
+    out = tmp_path / "mc"
+    proc = subprocess.Popen(argv(out), stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((out / "runs").glob("*.json"))) < 3:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    saved = len(list((out / "runs").glob("*.json")))
+    assert 3 <= saved < 30 and "resumes from them" in err
+    assert not (out / "montecarlo.json").exists()
+    assert subprocess.run(argv(out), capture_output=True).returncode == 0
+    resumed = json.loads((out / "timings.json").read_text())["montecarlo"]["resumed"]
+    assert len(resumed) >= saved - 1  # a run being written at the signal may be redone, never half-read
+    assert subprocess.run(argv(tmp_path / "whole"), capture_output=True).returncode == 0
+    assert (out / "runs.csv").read_bytes() == (tmp_path / "whole" / "runs.csv").read_bytes()
+    assert os.path.exists(out / "figures" / "mc_min_gap_cdf.png")
