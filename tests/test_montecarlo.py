@@ -445,3 +445,25 @@ def test_interrupted_study_resumes_to_the_same_bytes(tmp_path):
     assert subprocess.run(argv(tmp_path / "whole"), capture_output=True).returncode == 0
     assert (out / "runs.csv").read_bytes() == (tmp_path / "whole" / "runs.csv").read_bytes()
     assert os.path.exists(out / "figures" / "mc_min_gap_cdf.png")
+
+
+@pytest.mark.needs_cc
+@pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+def test_generated_c_builds_without_threads_for_targets_without_pthreads(tmp_path, ideal):
+    """-DSBLF_NO_THREADS: the library compiles as strict C99 with no POSIX threads (the batch then runs serially)."""
+    import subprocess
+
+    from sblf_tools.codegen import find_compiler, generate_sources
+    from sblf_tools.codegen.compiler import BASE_CFLAGS, WARNING_CFLAGS
+
+    src = generate_sources(ideal.loop, "rk4")
+    for name, text in src.files.items():
+        (tmp_path / name).write_text(text)
+    cc = find_compiler()
+    cmd = [*cc.argv, *BASE_CFLAGS, "-O1", *WARNING_CFLAGS, "-Wno-unused-parameter", "-DSBLF_NO_THREADS", "-c",
+           "sblf_codegen.c", "-o", "lib.o"]
+    done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    nm = subprocess.run(["nm", "lib.o"], cwd=tmp_path, capture_output=True, text=True)
+    if nm.returncode == 0:
+        assert "sblf_rollout_batch" in nm.stdout and "pthread_create" not in nm.stdout
