@@ -57,6 +57,15 @@ class ClosedLoop:
             labels += [f"u_{i + 1} (held tau_{i + 1})" for i in range(3)]
         return labels
 
+    def barrier_numbers(self, p_value=None) -> np.ndarray:
+        """Nb1 as the monitors see it: numbers, or (parametric design) Nb from ``p_value``. The runtime vector of
+        an uncertain loop (uncertain_loop.Q_LAYOUT) holds no barrier: there Nb is the design's own."""
+        expr = self.design.Nb_expr
+        if isinstance(expr, ca.DM) or not ca.depends_on(expr, self.design.p):
+            return np.asarray(ca.evalf(expr), dtype=float).ravel()
+        value = self.p_value if p_value is None else np.asarray(p_value, dtype=float)
+        return np.asarray(ca.Function("Nb", [self.design.p], [expr])(value), dtype=float).ravel()
+
     @cached_property
     def jump_function(self) -> ca.Function | None:
         """``sblf_jump(t, x, noise, Tc[, p]) -> x_plus`` of a sampled-data loop (None otherwise)."""

@@ -23,7 +23,7 @@ import os
 import signal
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
 import numpy as np
 
@@ -170,11 +170,16 @@ class _Context:
                         recheck=study.recheck and not sampled, reference_options=self.options,
                         recheck_backend=self.backend if study.integrator == "fixed" else None)
         verdict = result.extra["verdict"]
+        if result.status == "interrupted" or verdict["class"] == "interrupted" or (
+                (result.extra.get("recheck") or {}).get("status") == "interrupted"):
+            raise KeyboardInterrupt  # a run cut short by a signal is never saved as finished
         if sampled and study.recheck and verdict["class"] not in ("kept", "interrupted"):
             fine = dataclasses.replace(prep.scenario, dt=sc.dt / REFINE)
             self.backend.sampling = Sampling(sampling.noise, self.every * REFINE, self.period)
             ref, _ = run(Prepared(prep.config, fine, study.law, study.variant, self.loop), backend=self.backend,
                          recheck=False, reference_options=self.options)
+            if ref.status == "interrupted":
+                raise KeyboardInterrupt
             label = f"fixed-step {sc.method} dt = {sc.dt / REFINE:g} s (plant step / {REFINE}, same samples)"
             ref_verdict = classify(ref, label, self.options.near_gap)
             ref_end = ref.extra["stop"]["t"] if ref.status != "completed" else sc.t_final
@@ -297,8 +302,13 @@ def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet
             build_library(build_uncertain_loop(prep.loop.design, saturate=saturate,
                                                sampled=study.uncertainty.sampled), prep.scenario.method,
                           label=f"{study.law}/{study.variant}/montecarlo")
+        from . import interrupt
+
         try:
-            _execute(study, out_dir, blocks, workers, threads, rows, out, quiet, start, dask)
+            # a signal only sets a flag (a KeyboardInterrupt inside a CasADi call surfaces as a SystemError); the
+            # loops below stop at the next run or block, and a run cut short is not saved
+            with interrupt.guard():
+                _execute(study, out_dir, blocks, workers, threads, rows, out, quiet, start, dask)
         except KeyboardInterrupt:
             saved = [i for i in range(study.n) if os.path.exists(os.path.join(out_dir, run_file(i)))]
             out.record(*(run_file(i) for i in saved))
@@ -329,6 +339,13 @@ def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet
     return summary
 
 
+def _stop_if_requested() -> None:
+    from . import interrupt
+
+    if interrupt.requested():
+        raise KeyboardInterrupt
+
+
 def _execute(study, out_dir, blocks, workers, threads, rows, out, quiet, start, dask=None) -> None:
     def done(block_rows):
         for row in block_rows:
@@ -337,6 +354,7 @@ def _execute(study, out_dir, blocks, workers, threads, rows, out, quiet, start, 
             out.record(run_file(row["index"]))
         if not quiet:
             _progress(len(rows), study.n, start)
+        _stop_if_requested()
 
     if dask is not None:
         from .distributed import as_completed_results, dask_client
@@ -352,8 +370,12 @@ def _execute(study, out_dir, blocks, workers, threads, rows, out, quiet, start, 
         return
     pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, initargs=(study,))
     try:
-        for fut in as_completed([pool.submit(_worker_run, b, threads) for b in blocks]):
-            done(fut.result())
+        pending = {pool.submit(_worker_run, b, threads) for b in blocks}
+        while pending:
+            finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                done(fut.result())
+            _stop_if_requested()
     except KeyboardInterrupt:
         procs = list((getattr(pool, "_processes", None) or {}).values())
         for proc in procs:

@@ -274,9 +274,7 @@ def integrate_reference(
         raise ValueError(f"x0 must be a finite vector of shape ({loop.n_states},)")
     p_value = loop.p_value if p_value is None else np.asarray(p_value, dtype=float)
     extra = [p_value] if loop.is_parametric else []
-    Nb = np.asarray(loop.design.Nb, dtype=float)
-    if loop.is_parametric:
-        Nb = np.asarray(p_value[:3], dtype=float)  # PARAM_LAYOUT starts with Nb
+    Nb = loop.barrier_numbers(p_value)  # the Nb the loop's monitors use (from p in a parametric design)
     barrier_law = loop.design.is_barrier
     eta_d = _reference_eta_d(loop)
 

@@ -435,7 +435,7 @@ def test_interrupted_study_resumes_to_the_same_bytes(tmp_path):
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    assert proc.returncode == 130, (err, sorted(p.name for p in (out / "runs").glob("*")))
     saved = len(list((out / "runs").glob("*.json")))
     assert 3 <= saved < 30 and "resumes from them" in err
     assert not (out / "montecarlo.json").exists()
@@ -467,3 +467,24 @@ def test_generated_c_builds_without_threads_for_targets_without_pthreads(tmp_pat
     nm = subprocess.run(["nm", "lib.o"], cwd=tmp_path, capture_output=True, text=True)
     if nm.returncode == 0:
         assert "sblf_rollout_batch" in nm.stdout and "pthread_create" not in nm.stdout
+
+
+def test_reference_integrator_sees_the_design_barrier_on_an_uncertain_loop():
+    """Two methods on one perturbed run agree on the closest approach (the reference integrator once read the
+    barrier from p, which in an uncertain loop holds plant coefficients)."""
+    from sblf_tools.montecarlo import _Context
+    from sblf_tools.run import run
+
+    gaps = {}
+    for integ in ("fixed", "reference"):
+        s = _study(uncertainty=uncertainty_from_table(None, ["plant.M=uniform(-0.3,0.3)"]), integrator=integ,
+                   user_config={"sim": {"t_final": 0.5}}, seed=0)
+        ctx = _Context(s)
+        draws, prep, q, _ = ctx.setup(1)
+        ctx.backend.p_value = q
+        res, _ = run(prep, backend=ctx.backend, integrator=integ, recheck=False)
+        gaps[integ] = res.metrics["min_gap"]
+    assert gaps["fixed"][0] < 0.7  # the run leaves its initial gap of 0.75 on x
+    np.testing.assert_allclose(gaps["reference"], gaps["fixed"], atol=1e-8)
+    loop = build_uncertain_loop(prepare(None, "sblf-ideal", "corrected").loop.design, saturate=False, sampled=False)
+    np.testing.assert_array_equal(loop.barrier_numbers(q), loop.design.Nb)  # Nc1 - A0 = [0.2, 1, pi/4]
