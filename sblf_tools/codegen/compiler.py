@@ -11,7 +11,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["LIB_NAME", "SIM_NAME", "CompileError", "CompilerNotFound", "Compiler", "BuildOptions", "find_compiler", "compiler_available"]
+__all__ = ["LIB_NAME", "SIM_NAME", "FAST_CFLAGS", "CompileError", "CompilerNotFound", "Compiler", "BuildOptions", "find_compiler", "compiler_available"]
 
 
 LIB_NAME = "sblf_codegen"  # sblf_codegen.c/.h; CasADi prefixes its helper symbols with "sblf_codegen_"
@@ -50,6 +50,34 @@ SILENCED_WARNINGS = {
 # NN law: 31.8 -> 29.2 us per RK4 step, same results bitwise, compile time unchanged). clang -O2
 # already does this.
 TUNING_CFLAGS = {"gcc": ("-fvect-cost-model=dynamic",)}
+
+
+# The opt-in fast mode (BuildOptions(fast=True), `sblf simulate --fast`): faster, NOT bitwise equal to the
+# CasADi backend (its deviation is measured in benchmarks/RESULTS.md and bounded by tests/test_fast_mode.py).
+# Each flag, and why it is defensible for this code:
+# -O3: loop vectorisation with the full cost model (the node loops of the NN layer, the RK4 vector loops).
+# -march=native: AVX2/AVX-512 and FMA of this machine; the library is built on the machine that runs it (the
+#   build cache key holds the compiler identity and these flags; a cache shared across CPUs would need a
+#   key with the CPU model: do not share a fast-mode cache between machines).
+# -fno-math-errno: exp/sin/cos need not set errno (nothing here reads errno); required to vectorise exp calls
+#   (glibc's libmvec vector exp, declared in the generated source, see sources.py).
+# -fno-trapping-math: no code here enables or inspects FP exceptions; allows if-conversion and vector code.
+# -fno-signed-zeros, -fassociative-math: reassociation of sums (vectorised reductions: the NN's W^T S and the
+#   RK4 combination); changes rounding at the 1e-16 relative level per sum, the documented deviation.
+# -ffp-contract=fast: fused multiply-add (one rounding instead of two; overrides BASE_CFLAGS' =off).
+# Deliberately NOT used (although -ffast-math sets them): -ffinite-math-only (would let the compiler delete
+#   the isfinite/isnan checks that detect a diverged or non-finite run, and NaN propagation of the metrics),
+#   -freciprocal-math (x/y -> x*(1/y): the barrier terms 1/(Nb^2 - z1^2) are divisions by small numbers near
+#   the barrier, where we want the correctly rounded quotient), -fcx-limited-range (no complex arithmetic).
+FAST_CFLAGS = (
+    "-O3",
+    "-march=native",
+    "-fno-math-errno",
+    "-fno-trapping-math",
+    "-fno-signed-zeros",
+    "-fassociative-math",
+    "-ffp-contract=fast",
+)
 
 
 LDLIBS = ("-lm",)
