@@ -1,14 +1,24 @@
-"""Benchmark: 1000 RK4 steps of the paper's sblf-nn closed loop (1542 states) at dt = 1e-3, four ways.
+"""Benchmark: 1000 RK4 steps of the paper's sblf-nn closed loop (1542 states) at dt = 1e-3, seven ways.
 
-(a) ``c``          the compiled C loop: ``CBackend.advance`` (``sblf_rollout`` in the generated library)
-(b) ``casadi_vm``  a Python loop over the CasADi VM step: ``CasadiBackend.advance``
-(c) ``numpy``      an independent numpy RK4 of the same closed loop, vectorised over the RBF nodes
-                   (:class:`NumpyClosedLoop`, written from the paper's equations, not from sblf_tools)
-(d) ``scipy_rk45`` scipy ``solve_ivp`` RK45 on the numpy right-hand side, rtol 1e-8 (atol 1e-10), over
-                   the same 1 s; us_per_step = wall / 1000 (per millisecond simulated)
+(a) ``c``           the compiled C loop: ``CBackend.advance`` (``sblf_rollout`` in the generated library),
+                    exact mode (bitwise equal to the CasADi backend)
+(a') ``c_fast``     the same in the opt-in fast mode (``BuildOptions(fast=True)``, ``sblf simulate --fast``)
+(h) ``hand_c``      the anchor: a careful hand-written C99 RK4 loop of the same closed loop (``hand_loop.c``,
+                    from the paper's equations; numbers from a data file this script writes), -O2, no fast-math
+(h') ``hand_c_fast`` the same file with the fast mode's flags and glibc's vector exp
+(b) ``casadi_vm``   a Python loop over the CasADi VM step: ``CasadiBackend.advance``
+(c) ``numpy``       an independent numpy RK4 of the same closed loop, vectorised over the RBF nodes
+                    (:class:`NumpyClosedLoop`, written from the paper's equations, not from sblf_tools)
+(d) ``scipy_rk45``  scipy ``solve_ivp`` RK45 on the numpy right-hand side, rtol 1e-8 (atol 1e-10), over
+                    the same 1 s; us_per_step = wall / 1000 (per millisecond simulated)
 
-Each round runs (a)-(d) once, in that order; the medians of ``--rounds`` (>= 5) interleaved rounds
-are reported, so drifts of the machine hit all four alike. The barrier is recorded, not stopped at
+Each round runs every method once, in that order; the medians of ``--rounds`` (>= 5) interleaved rounds
+are reported, so drifts of the machine hit all alike. The ratios ``c / hand_c`` and ``c_fast / hand_c_fast``
+are the compiled loop's distance from hand-written C (targets 1.1 and 1.25). ``batch`` (batched rollouts) is
+reserved in the JSON (null here). The fast mode's deviation from the exact mode is measured per step (max
+relative difference of one step from the same states, over a few hundred states of the paper run) and over
+the paper horizon (100 s of ``paper-high-gain``, which keeps its constraints; the printed law stops at its
+barrier at 0.875 s). The barrier is recorded, not stopped at
 (the printed law crosses the psi barrier at t = 0.875 s): every method takes the same 1000 steps.
 
 Accuracy is measured at t = 0.85 s, before that crossing: past it the printed law's 1/(Nb^2 - z1^2)
@@ -40,12 +50,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _hand_loop import FAST_FLAGS, PLAIN_FLAGS, HandLoop, write_hand_data  # noqa: E402
 from _machine import machine_info  # noqa: E402 (benchmarks/ is the script directory)
 from _numpy_loop import NumpyClosedLoop, check_numpy_rhs  # noqa: E402
 from scipy.integrate import solve_ivp
 
 from sblf_tools import codegen
 from sblf_tools.cache import BuildCache
+from sblf_tools.config import scenario_overlay
 from sblf_tools.run import prepare
 from sblf_tools.simulate import CasadiBackend
 
@@ -55,7 +67,10 @@ N_STEPS = 1000
 DT = 1e-3
 T_ACC = 0.85  # s, accuracy check time (before the psi barrier crossing at 0.875 s)
 TARGETS = {"casadi_vm": 10.0, "numpy": 6.0}  # required speed-up of C over these
-COLD_TARGET_S, CACHED_TARGET_S, RSS_TARGET_MB = 30.0, 1.0, 500.0
+HAND_TARGETS = {"c": 1.1, "c_fast": 1.25}  # issue 11 item 4: c / hand_c and c_fast / hand_c_fast at most these
+COLD_TARGET_S, CACHED_TARGET_S, RSS_TARGET_MB = 10.0, 0.3, 500.0  # issue 11 item 4: cold <= 10 s, cached <= 0.3 s
+HORIZON_SCENARIO, HORIZON_S = "paper-high-gain", 100.0  # the fast-mode trajectory comparison: a run that completes
+N_STEP_SAMPLES = 300  # states of the paper run at which one exact and one fast step are compared
 
 
 # =================================================================================================
@@ -108,6 +123,52 @@ def perf_profile(program: Path, x0_file: Path, repeats: int = 5) -> list[tuple[f
     return rows[:8]
 
 
+def fast_step_deviation(exact, fast, x0: np.ndarray, n_states: int = N_STEP_SAMPLES) -> dict:
+    """One RK4 step of the fast mode against one of the exact mode from the same state, at ``n_states`` states of
+    the exact run (every third step of the first 0.87 s, before the printed law's barrier at 0.875 s).
+
+    ``rel_state``: max over the states of ||x_fast - x_exact||_inf / ||x_exact||_inf after the step;
+    ``rel_increment``: the same difference relative to the step's increment ||x_exact - x||_inf.
+    """
+    every = 3
+    run = exact.advance(0, x0, every * n_states, DT, every, False, 1e8)
+    rel_state = rel_inc = 0.0
+    for k, x in zip(run.k_store[:n_states], run.x_store[:n_states]):
+        xe = exact.advance(int(k), x, 1, DT, 1, False, 1e8).x_last
+        xf = fast.advance(int(k), x, 1, DT, 1, False, 1e8).x_last
+        diff = float(np.abs(xf - xe).max())
+        rel_state = max(rel_state, diff / float(np.abs(xe).max()))
+        rel_inc = max(rel_inc, diff / float(np.abs(xe - x).max()))
+    return {"states": int(min(n_states, len(run.k_store))), "dt": DT, "rel_state": rel_state, "rel_increment": rel_inc}
+
+
+def fast_horizon_deviation(cache: BuildCache) -> dict:
+    """The fast mode against the exact mode over the paper horizon: HORIZON_S of HORIZON_SCENARIO (sblf-nn printed
+    law with the high gains, which keeps its constraints), the same RK4 at dt = 1e-3, rows every 0.1 s."""
+    prep = prepare(scenario_overlay(HORIZON_SCENARIO), "sblf-nn", "printed")
+    sc = prep.scenario
+    n = int(round(HORIZON_S / sc.dt))
+    every = int(round(0.1 / sc.dt))
+    runs = {}
+    for name, opts in (("exact", None), ("fast", codegen.BuildOptions(fast=True))):
+        be = codegen.CBackend(prep.loop, sc.method, cache=cache, options=opts, note=None)
+        runs[name] = be.advance(0, prep.x0(), n, sc.dt, every, False, 1e8)
+    e, f = runs["exact"], runs["fast"]
+    if not (np.array_equal(e.k_store, f.k_store) and e.flag == f.flag == 0):
+        raise AssertionError(f"fast and exact runs of {HORIZON_SCENARIO} differ in length or stop ({e.flag}, {f.flag})")
+    d = np.abs(f.x_store - e.x_store)
+    scale = float(np.abs(e.x_store).max())
+    return {
+        "scenario": HORIZON_SCENARIO, "t_final": HORIZON_S, "dt": sc.dt, "rows": int(len(e.k_store)),
+        "max_abs_state": float(d.max()),
+        "max_rel_state": float(d.max() / scale),  # norm-wise, relative to the largest state entry of the run
+        "max_abs_eta": [float(v) for v in d[:, :3].max(axis=0)],  # x [m], y [m], psi [rad]
+        "max_abs_v": [float(v) for v in d[:, 3:6].max(axis=0)],
+        "max_ratio_exact": [float(v) for v in e.max_ratio], "max_ratio_fast": [float(v) for v in f.max_ratio],
+        "final_rel_state": float(np.abs(f.x_last - e.x_last).max() / np.abs(e.x_last).max()),
+    }
+
+
 def say(text: str) -> None:
     """A progress line (stderr, so that the summary on stdout stays clean)."""
     print(f"bench_simulate: {text}", file=sys.stderr, flush=True)
@@ -152,6 +213,15 @@ def main(argv: list[str] | None = None) -> int:
         say(f"cached start, fresh process: {fresh['imports_s'] + fresh['start_s']:.2f} s "
             f"(imports {fresh['imports_s']:.2f} s; process wall {fresh['process_wall_s']:.2f} s)")
         manifest = c_backend.library.manifest
+        say("cold build of the fast mode ...")
+        t0 = time.perf_counter()
+        c_fast = codegen.CBackend(loop, "rk4", cache=BuildCache(tmp_cache), options=codegen.BuildOptions(fast=True))
+        cold_fast = time.perf_counter() - t0
+        say(f"cold build, fast mode: {cold_fast:.1f} s")
+        data_file = tmp_cache / "hand_loop_data.txt"
+        write_hand_data(data_file, prep.scenario, loop.design.rbf.centres, x0)
+        hand = HandLoop(tmp_cache, PLAIN_FLAGS, data_file, "plain")
+        hand_fast = HandLoop(tmp_cache, FAST_FLAGS, data_file, "fast")
         profile = None
         if not args.no_profile:
             x0_file = tmp_cache / "x0.txt"
@@ -169,6 +239,15 @@ def main(argv: list[str] | None = None) -> int:
         def run_c():
             return c_backend.advance(0, x0, N_STEPS, DT, 10, False, 1e8).x_last
 
+        def run_c_fast():
+            return c_fast.advance(0, x0, N_STEPS, DT, 10, False, 1e8).x_last
+
+        def run_hand():
+            return hand.rk4(x0, N_STEPS, DT)
+
+        def run_hand_fast():
+            return hand_fast.rk4(x0, N_STEPS, DT)
+
         def run_vm():
             return vm_backend.advance(0, x0, N_STEPS, DT, 10, False, 1e8).x_last
 
@@ -182,7 +261,8 @@ def main(argv: list[str] | None = None) -> int:
             scipy_info.update(nfev=int(sol.nfev), steps=int(len(sol.t) - 1), status=int(sol.status))
             return sol.y[:, -1]
 
-        methods = {"c": run_c, "casadi_vm": run_vm, "numpy": run_np, "scipy_rk45": run_scipy}
+        methods = {"c": run_c, "c_fast": run_c_fast, "hand_c": run_hand, "hand_c_fast": run_hand_fast,
+                   "casadi_vm": run_vm, "numpy": run_np, "scipy_rk45": run_scipy}
         times = {m: [] for m in methods}
         finals = {}
         for r in range(args.rounds):
@@ -204,6 +284,9 @@ def main(argv: list[str] | None = None) -> int:
         n_acc = int(round(T_ACC / DT))
         at = {
             "c": c_at(DT),
+            "c_fast": c_fast.advance(0, x0, n_acc, DT, n_acc, False, 1e8).x_last,
+            "hand_c": hand.rk4(x0, n_acc, DT),
+            "hand_c_fast": hand_fast.rk4(x0, n_acc, DT),
             "casadi_vm": vm_backend.advance(0, x0, n_acc, DT, n_acc, False, 1e8).x_last,
             "numpy": nl.rk4(x0, n_acc, DT),
             "scipy_rk45": solve_ivp(nl.rhs, (0.0, T_ACC), x0, method="RK45", rtol=1e-8, atol=1e-10,
@@ -213,23 +296,46 @@ def main(argv: list[str] | None = None) -> int:
         accuracy["reference_error_estimate"] = float(np.abs(ref2 - ref).max() / 15.0)
         say(f"accuracy at t = {T_ACC:g} s against C RK4 dt = 1e-4: "
             + ", ".join(f"{m} {accuracy[m]:.2g}" for m in at))
+        def rel(a, b):
+            return float(np.abs(a - b).max() / np.abs(b).max())
+
         agreement = {
             "c_vs_casadi_vm_1000_steps": float(np.abs(finals["c"] - finals["casadi_vm"]).max()),
+            "hand_c_vs_c_1000_steps_rel": rel(finals["hand_c"], finals["c"]),
+            "hand_c_fast_vs_c_1000_steps_rel": rel(finals["hand_c_fast"], finals["c"]),
+            "c_fast_vs_c_1000_steps_rel": rel(finals["c_fast"], finals["c"]),
             "numpy_vs_c_at_0.85s": float(np.abs(at["numpy"] - at["c"]).max()),
             "numpy_rhs_vs_casadi_rel": rhs_check,
         }
+        if agreement["hand_c_vs_c_1000_steps_rel"] > 1e-9 or agreement["hand_c_fast_vs_c_1000_steps_rel"] > 1e-9:
+            raise AssertionError(f"the hand-written loop does not compute the package's trajectory: {agreement}")
+        say("fast mode vs exact mode: one step from the same state, then the paper horizon ...")
+        fast_dev = {"per_step": fast_step_deviation(c_backend, c_fast, x0),
+                    "horizon": fast_horizon_deviation(BuildCache(tmp_cache))}
+        say(f"fast vs exact: per step {fast_dev['per_step']['rel_state']:.2g} (relative to the state), "
+            f"{fast_dev['per_step']['rel_increment']:.2g} (to the increment); over {HORIZON_S:g} s of "
+            f"{HORIZON_SCENARIO}: {fast_dev['horizon']['max_rel_state']:.2g}")
     finally:
         shutil.rmtree(tmp_cache, ignore_errors=True)
 
     rss_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     rss_children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
     ratios = {m: us[m] / us["c"] for m in ("casadi_vm", "numpy", "scipy_rk45")}
+    hand_ratios = {"c/hand_c": us["c"] / us["hand_c"], "c_fast/hand_c_fast": us["c_fast"] / us["hand_c_fast"]}
     result = {
         "scenario": "paper sblf-nn (printed), 1542 states, 1000 RK4 steps at dt = 1e-3, barrier recorded not stopped",
         "us_per_step": us,
+        "batch": None,  # batched rollouts {runs_per_s, threads, efficiency}: not measured by this version
+        "ratio_to_hand": hand_ratios,
+        "hand_loop": {"source": "benchmarks/hand_loop.c", "plain_flags": list(PLAIN_FLAGS),
+                      "fast_flags": list(FAST_FLAGS)},
+        "fast_mode": {"cflags": c_fast.library.manifest["compiler"]["cflags"], "deviation": fast_dev,
+                      "cold_s": cold_fast},
         "us_per_step_min_max": spread,
         "speedup_of_c": ratios,
-        "targets": {"c_vs_casadi_vm": TARGETS["casadi_vm"], "c_vs_numpy": TARGETS["numpy"], "cold_s": COLD_TARGET_S,
+        "targets": {"c_vs_casadi_vm": TARGETS["casadi_vm"], "c_vs_numpy": TARGETS["numpy"],
+                    "c_vs_hand_c": HAND_TARGETS["c"], "c_fast_vs_hand_c_fast": HAND_TARGETS["c_fast"],
+                    "cold_s": COLD_TARGET_S,
                     "cached_s": CACHED_TARGET_S, "peak_rss_mb": RSS_TARGET_MB},
         "compile_s": {"cold": cold, "cached": cached, "cached_fresh_process": fresh},
         "compile_detail": {"generate_s": manifest["timings"]["generate_s"], "cc_s": manifest["timings"]["compile_s"],
@@ -261,11 +367,15 @@ def main(argv: list[str] | None = None) -> int:
 
 def summary(r: dict) -> str:
     """The measured numbers at a glance (the Markdown section and the JSON hold the rest)."""
-    us, sp, acc, fast = r["us_per_step"], r["us_per_step_min_max"], r["accuracy_at_0.85s_max_abs"], r["speedup_of_c"]
-    lines = [f"{'method':<11s} {'us/step':>9s} {'min - max':>17s} {'C faster':>9s} {'error at 0.85 s':>16s}"]
+    us, sp, acc = r["us_per_step"], r["us_per_step_min_max"], r["accuracy_at_0.85s_max_abs"]
+    lines = [f"{'method':<12s} {'us/step':>9s} {'min - max':>17s} {'/ c':>7s} {'error at 0.85 s':>16s}"]
     for m in us:
-        ratio = "1x" if m == "c" else f"{fast[m]:.1f}x"
-        lines.append(f"{m:<11s} {us[m]:9.1f} {sp[m][0]:8.1f} - {sp[m][1]:6.1f} {ratio:>9s} {acc[m]:16.2g}")
+        lines.append(f"{m:<12s} {us[m]:9.1f} {sp[m][0]:8.1f} - {sp[m][1]:6.1f} {us[m] / us['c']:6.2f}x {acc[m]:16.2g}")
+    hr, dev = r["ratio_to_hand"], r["fast_mode"]["deviation"]
+    lines.append(f"c / hand_c = {hr['c/hand_c']:.2f} (<= {r['targets']['c_vs_hand_c']:g}), c_fast / hand_c_fast = "
+                 f"{hr['c_fast/hand_c_fast']:.2f} (<= {r['targets']['c_fast_vs_hand_c_fast']:g}); fast vs exact: "
+                 f"{dev['per_step']['rel_state']:.2g} per step, {dev['horizon']['max_rel_state']:.2g} over "
+                 f"{dev['horizon']['t_final']:g} s of {dev['horizon']['scenario']}")
     cs, t = r["compile_s"], r["targets"]
     fresh = cs["cached_fresh_process"]
     lines.append(f"build: cold {cs['cold']:.1f} s (<= {t['cold_s']:g}), cached {cs['cached']:.2f} s "
@@ -290,7 +400,10 @@ def write_results(section: str, path: Path = RESULTS_MD) -> None:
 def markdown(r: dict) -> str:
     us, sp, acc = r["us_per_step"], r["us_per_step_min_max"], r["accuracy_at_0.85s_max_abs"]
     label = {
-        "c": "(a) compiled C loop (`CBackend`, `sblf_rollout`)",
+        "c": "(a) compiled C loop (`CBackend`, `sblf_rollout`), exact mode",
+        "c_fast": "(a') the same, fast mode (`BuildOptions(fast=True)`, `--fast`)",
+        "hand_c": "(h) hand-written C99 loop (`hand_loop.c`), -O2",
+        "hand_c_fast": "(h') the same, fast mode's flags + vector exp",
         "casadi_vm": "(b) Python loop over the CasADi VM step (`CasadiBackend`)",
         "numpy": "(c) numpy RK4, vectorised over nodes",
         "scipy_rk45": "(d) scipy `solve_ivp` RK45 on (c)'s RHS, rtol 1e-8",
@@ -301,12 +414,34 @@ def markdown(r: dict) -> str:
         f"Generated by `python benchmarks/bench_simulate.py --write-results` (median of {r['rounds']} interleaved "
         f"rounds). Scenario: {r['scenario']}.",
         "",
-        "| method | us/step (median) | min - max | C is faster by | max abs state error at t = 0.85 s |",
+        "| method | us/step (median) | min - max | time / c | max abs state error at t = 0.85 s |",
         "|---|---:|---:|---:|---:|",
     ]
-    for m in ("c", "casadi_vm", "numpy", "scipy_rk45"):
-        ratio = "1" if m == "c" else f"{r['speedup_of_c'][m]:.1f}x"
-        lines.append(f"| {label[m]} | {us[m]:.1f} | {sp[m][0]:.1f} - {sp[m][1]:.1f} | {ratio} | {acc[m]:.2g} |")
+    for m in ("c", "c_fast", "hand_c", "hand_c_fast", "casadi_vm", "numpy", "scipy_rk45"):
+        lines.append(f"| {label[m]} | {us[m]:.1f} | {sp[m][0]:.1f} - {sp[m][1]:.1f} | {us[m] / us['c']:.2f} "
+                     f"| {acc[m]:.2g} |")
+    hr, fm = r["ratio_to_hand"], r["fast_mode"]
+    dev, hz = fm["deviation"]["per_step"], fm["deviation"]["horizon"]
+    ag0 = r["agreement"]
+    lines += [
+        "",
+        f"Against the hand-written loop: c / hand_c = **{hr['c/hand_c']:.2f}** (target <= "
+        f"{r['targets']['c_vs_hand_c']:g}), c_fast / hand_c_fast = **{hr['c_fast/hand_c_fast']:.2f}** (target <= "
+        f"{r['targets']['c_fast_vs_hand_c_fast']:g}). The hand loop (`benchmarks/hand_loop.c`, from the equations "
+        f"of `_numpy_loop.py`, numbers from a data file written by this script) agrees with the exact C loop after "
+        f"1000 steps to {ag0['hand_c_vs_c_1000_steps_rel']:.1g} relative ({ag0['hand_c_fast_vs_c_1000_steps_rel']:.1g} "
+        f"for its fast build); plain flags `{' '.join(r['hand_loop']['plain_flags'])}`, fast flags "
+        f"`{' '.join(r['hand_loop']['fast_flags'])}`.",
+        "",
+        f"Fast mode (opt-in, never the default; flags `{' '.join(fm['cflags'])}`, cold build {fm['cold_s']:.1f} s): "
+        f"one step from the same state differs from the exact mode by at most {dev['rel_state']:.2g} relative to "
+        f"the state ({dev['rel_increment']:.2g} relative to the step's increment; {dev['states']} states of the "
+        f"paper run, dt = {dev['dt']:g}); over {hz['t_final']:g} s of `{hz['scenario']}` ({hz['rows']} rows) the "
+        f"trajectories differ by at most {hz['max_rel_state']:.2g} relative (max |eta| difference "
+        f"{', '.join(f'{v:.2g}' for v in hz['max_abs_eta'])} m, m, rad; final state {hz['final_rel_state']:.2g} "
+        f"relative; max |z1|/Nb exact {', '.join(f'{v:.6f}' for v in hz['max_ratio_exact'])}, fast "
+        f"{', '.join(f'{v:.6f}' for v in hz['max_ratio_fast'])}).",
+    ]
     cs, cd = r["compile_s"], r["compile_detail"]
     sc = r["scipy_rk45"]
     ag = r["agreement"]
@@ -352,8 +487,12 @@ def markdown(r: dict) -> str:
 
 def target_rows(r: dict) -> list[tuple[str, str, str, bool]]:
     """(target, required, measured, met) of each target."""
-    t, us, cs = r["targets"], r["speedup_of_c"], r["compile_s"]
+    t, us, cs, hr = r["targets"], r["speedup_of_c"], r["compile_s"], r["ratio_to_hand"]
     return [
+        ("exact C loop vs hand-written C (-O2)", f"<= {t['c_vs_hand_c']:g}x", f"{hr['c/hand_c']:.2f}x",
+         hr["c/hand_c"] <= t["c_vs_hand_c"]),
+        ("fast C loop vs hand-written C (fast build)", f"<= {t['c_fast_vs_hand_c_fast']:g}x",
+         f"{hr['c_fast/hand_c_fast']:.2f}x", hr["c_fast/hand_c_fast"] <= t["c_fast_vs_hand_c_fast"]),
         ("C vs CasADi VM loop", f">= {t['c_vs_casadi_vm']:g}x", f"{us['casadi_vm']:.1f}x",
          us["casadi_vm"] >= t["c_vs_casadi_vm"]),
         ("C vs numpy", f">= {t['c_vs_numpy']:g}x", f"{us['numpy']:.1f}x", us["numpy"] >= t["c_vs_numpy"]),

@@ -95,6 +95,8 @@ def _cmd_simulate(args) -> int:
     user = _user_config(args)
     resolve(user)  # the configuration, the compiler and cache, then the output directory: all before any work
     backend = _select_backend(args.backend, quiet=args.quiet)
+    if args.fast and (backend != "c" or args.integrator != "fixed"):
+        raise UsageError("--fast needs the compiled backend and the fixed-step integrator (--backend c)")
     out = claim(args.out, "simulate", force=args.force)
     prep = prepare(user, args.law, args.variant)
     if args.quiet and backend == "c":
@@ -110,7 +112,7 @@ def _cmd_simulate(args) -> int:
               file=sys.stderr)
     with interrupt.guard():  # SIGINT/SIGTERM: the run stops at the next chunk and its partial trajectory is written
         result, record = run(prep, backend=backend, out_dir=args.out, quiet=args.quiet, integrator=args.integrator,
-                             recheck=not args.no_recheck, reference_options=ref_options)
+                             recheck=not args.no_recheck, reference_options=ref_options, fast=args.fast)
         stopped_by = interrupt.requested()
     out.record(*record["files"])
     out.finish()
@@ -225,6 +227,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--backend", choices=("c", "casadi"), default=None,
                      help="c (compiled, default where a compiler exists) or casadi (VM)")
     add_integrator_args(sim)
+    sim.add_argument("--fast", action="store_true",
+                     help="opt-in fast mode of the C backend: -O3 -march=native, a fast-math subset and a vector exp "
+                          "(NOT bitwise equal to the CasADi backend; deviation in benchmarks/RESULTS.md); recorded "
+                          "in run.json")
     sim.add_argument("--quiet", action="store_true", help="no progress on stderr")
     sim.add_argument("--out", required=True, metavar="DIR")
     add_force_arg(sim)

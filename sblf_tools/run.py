@@ -57,13 +57,17 @@ def prepare(user_config: dict | None = None, law: str = "sblf-nn", variant: str 
     return Prepared(config, scenario, law, variant, loop)
 
 
-def make_backend(prep: Prepared, backend: str = "casadi"):
+def make_backend(prep: Prepared, backend: str = "casadi", fast: bool = False):
+    """The fixed-step backend ``backend``; ``fast=True`` (C only): the opt-in fast mode (BuildOptions.fast)."""
+    if fast and backend != "c":
+        raise UsageError(f"fast mode needs the compiled backend (backend = 'c'), not {backend!r}")
     if backend == "casadi":
         return CasadiBackend(prep.loop, prep.scenario.method)
     if backend == "c":
-        from .codegen import CBackend  # compiled backend, see codegen/backend.py
+        from .codegen import BuildOptions, CBackend  # compiled backend, see codegen/backend.py
 
-        return CBackend(prep.loop, prep.scenario.method, label=f"{prep.law}/{prep.variant}")
+        return CBackend(prep.loop, prep.scenario.method, label=f"{prep.law}/{prep.variant}" + ("/fast" if fast else ""),
+                        options=BuildOptions(fast=True) if fast else None)
     raise UsageError(f"backend = {backend!r} is not valid; valid: {', '.join(BACKENDS)}")
 
 
@@ -105,7 +109,7 @@ def run_reference(prep: Prepared, backend="casadi", options: ReferenceOptions | 
 def run(prep: Prepared, backend="casadi", out_dir: str | None = None, quiet: bool = True,
         integrator: str = "fixed", recheck: bool = True,
         reference_options: ReferenceOptions | None = None, recheck_backend=None,
-        timings: bool = True) -> tuple[SimulationResult, dict]:
+        timings: bool = True, fast: bool = False) -> tuple[SimulationResult, dict]:
     """Simulate ``prep`` and give the run its verdict; optionally write ``out_dir``.
 
     ``integrator="fixed"`` (default) runs the fixed-step simulator on ``backend`` (a name or a Backend
@@ -115,6 +119,11 @@ def run(prep: Prepared, backend="casadi", out_dir: str | None = None, quiet: boo
     runs the error-controlled reference integrator only. ``out_dir`` receives trajectory.npz and run.json
     (deterministic) and, with ``timings=True``, the wall times in the untracked timings.json; the names
     written are in ``record["files"]``.
+
+    ``fast=True`` (backend "c" given by name): the opt-in fast mode of the compiled backend (BuildOptions.fast;
+    not bitwise equal to the CasADi backend). ``record["fast"]`` says which mode ran (false for the CasADi
+    backend and the exact C build) and ``record["fast_cflags"]`` the compiler flags of a fast build; a re-check
+    then takes its right-hand side from the same fast library.
     """
     if integrator not in INTEGRATORS:
         raise UsageError(f"integrator = {integrator!r} is not valid; valid: {', '.join(INTEGRATORS)}")
@@ -132,9 +141,14 @@ def run(prep: Prepared, backend="casadi", out_dir: str | None = None, quiet: boo
         "actuator_tau_max": None if sc.tau_max is None else [float(v) for v in sc.tau_max],
     }
     if integrator == "reference":
+        if fast:
+            raise UsageError("fast mode is a fixed-step backend option; the reference integrator does not take it")
         result = run_reference(prep, backend, reference_options, quiet)
     else:
-        be = make_backend(prep, backend) if isinstance(backend, str) else backend
+        be = make_backend(prep, backend, fast=fast) if isinstance(backend, str) else backend
+        record["fast"] = bool(getattr(be, "fast", False))
+        if record["fast"]:
+            record["fast_cflags"] = list(be.library.manifest["compiler"]["cflags"])
         result = simulate(
             prep.loop,
             prep.x0(),

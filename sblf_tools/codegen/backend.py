@@ -35,6 +35,8 @@ class CBackend:
         Runtime parameters of a parametric loop (default ``loop.p_value``); may be reassigned
         between runs (a sweep re-uses one compiled library).
     options : BuildOptions, optional
+        ``BuildOptions(fast=True)``: the opt-in fast mode (not bitwise equal to the CasADi backend; see
+        BuildOptions). ``self.fast`` tells which mode was built.
     cache : BuildCache, optional
     label : str, optional
         Recorded in the manifest of a new build (``sblf cache info``), e.g. ``"sblf-nn/printed/paper"``.
@@ -50,6 +52,7 @@ class CBackend:
         self.loop = loop
         self.method = method
         self.library = build_library(loop, method, options=options, cache=cache, label=label, note=note)
+        self.fast = bool(options is not None and options.fast)
         if self.library.n_states != loop.n_states:  # pragma: no cover - the key covers it
             raise RuntimeError(f"library has {self.library.n_states} states, the loop {loop.n_states}")
         self.p_value = loop.p_value if p_value is None else p_value

@@ -130,6 +130,7 @@ def _build(tmp: Path, sources: Sources, cc: Compiler, cflags: list[str], label: 
             "version": cc.version,
             "family": cc.family,
             "cflags": cflags,
+            "fast": sources.fast,
             "tuning": {
                 f: "gcc -O2 vectorises no loop that needs a runtime alias check; the MX step's vector loops all do"
                 for f in TUNING_CFLAGS.get(cc.family, ())
@@ -209,7 +210,7 @@ def build_library(
             f"{'the options' if options.cc else '$CC' if os.environ.get('CC') else 'the default cc'}) "
             f"cannot compile a C99 program; set CC or install gcc"
         )
-    sources = generate_sources(loop, method)
+    sources = generate_sources(loop, method, fast=options.fast)
     cflags = options.cflags(cc)
     key = _key(sources, cc, cflags)
     cache = cache or BuildCache()

@@ -32,6 +32,7 @@ from .compiler import (
     SIM_NAME,
     TUNING_CFLAGS,
     WARNING_CFLAGS,
+    BuildOptions,
     CompileError,
     compiler_available,
 )
@@ -174,7 +175,8 @@ def _cmd_codegen(args) -> int:
     sc, loop = prep.scenario, prep.loop
     t0 = time.perf_counter()
     try:
-        lib = build_library(loop, sc.method, cache=cache, label=_label(args), note=None if args.quiet else stderr_note)
+        lib = build_library(loop, sc.method, options=BuildOptions(fast=True) if args.fast else None, cache=cache,
+                            label=_label(args) + ("/fast" if args.fast else ""), note=None if args.quiet else stderr_note)
     except CompileError as exc:
         print(f"sblf: error: {exc}", file=sys.stderr)
         return 1
@@ -292,6 +294,9 @@ def register_cli(sub) -> None:
     add_design_args(p)
     p.add_argument("--parametric", action="store_true",
                    help="gains, barrier, NN rates and width as runtime inputs p (one library for a sweep)")
+    p.add_argument("--fast", action="store_true",
+                   help="opt-in fast mode: -O3 -march=native, a fast-math subset, vector exp (not bitwise equal to "
+                        "the CasADi backend; the library runs on this CPU model only)")
     p.add_argument("--quiet", action="store_true", help="no progress or summary on stderr")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--force", action="store_true",

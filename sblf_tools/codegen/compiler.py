@@ -164,14 +164,22 @@ class BuildOptions:
     opt : optimisation flag. -O2 (default): ~8 s for the NN law, ~29 us per RK4 step (2-core VM,
         gcc 12); -O1 compiles ~20 % faster and runs ~25 % slower; -O3 compiles ~30 % slower for no
         measurable gain (measured). Compiler-specific tuning (TUNING_CFLAGS) is added after it.
+        Ignored in fast mode (FAST_CFLAGS brings -O3).
     extra_cflags : appended to the compile command (e.g. ("-march=native",)).
     cc : compiler command; None = ``$CC``, else ``cc``.
+    fast : the opt-in fast mode (never the default): FAST_CFLAGS (-O3 -march=native and the fast-math subset
+        justified next to them) and the vector exp in the generated source. NOT bitwise equal to the CasADi
+        backend; its deviation is measured (benchmarks/RESULTS.md) and bounded by tests/test_fast_mode.py.
     """
 
     opt: str = "-O2"
     extra_cflags: tuple[str, ...] = ()
     cc: str | None = None
+    fast: bool = False
 
     def cflags(self, compiler: Compiler | None = None) -> list[str]:
         tuning = TUNING_CFLAGS.get(compiler.family, ()) if compiler is not None else ()
+        if self.fast:
+            # after BASE_CFLAGS, so that -ffp-contract=fast overrides its =off (the last flag wins)
+            return [*BASE_CFLAGS, *FAST_CFLAGS, *tuning, *WARNING_CFLAGS, *SILENCED_WARNINGS, *self.extra_cflags]
         return [*BASE_CFLAGS, self.opt, *tuning, *WARNING_CFLAGS, *SILENCED_WARNINGS, *self.extra_cflags]

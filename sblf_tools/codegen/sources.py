@@ -31,6 +31,7 @@ class Sources:
     model: dict
     generate_s: float
     method: str
+    fast: bool = False  # generated for the opt-in fast mode (BuildOptions.fast): vector exp declared
 
 
 def _port_info(f: ca.Function, out: bool) -> list[dict]:
@@ -64,8 +65,23 @@ FUNCTION_DOCS = {
 }
 
 
-def generate_sources(loop: ClosedLoop, method: str = "rk4") -> Sources:
-    """Generate ``sblf_codegen.c/.h``, ``sblf_sim.c`` and the ``Makefile`` texts (nothing compiled)."""
+# Fast mode only: glibc's libmvec exports vector variants of exp (_ZGV{b,c,d,e}N{2,4,4,8}v_exp); glibc's own
+# <math.h> declares them only under __FAST_MATH__, which needs -ffinite-math-only (refused, see FAST_CFLAGS).
+# Declared here, the compiler may call them in the vectorised node loops (with -fno-math-errno). gcc only:
+# clang has no simd attribute; other C libraries have no libmvec.
+SIMD_EXP_DECL = """
+/* sblf_tools fast mode: glibc's vector exp (libmvec) for the vectorised node loops */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__GLIBC__)
+__attribute__((simd("notinbranch"))) extern double exp(double);
+#endif
+"""
+
+
+def generate_sources(loop: ClosedLoop, method: str = "rk4", fast: bool = False) -> Sources:
+    """Generate ``sblf_codegen.c/.h``, ``sblf_sim.c`` and the ``Makefile`` texts (nothing compiled).
+
+    ``fast``: the sources of the opt-in fast mode (the vector exp declared after ``<math.h>``).
+    """
     t0 = time.perf_counter()
     fns = library_functions(loop, method)
     gen = ca.CodeGenerator(
@@ -106,6 +122,11 @@ def generate_sources(loop: ClosedLoop, method: str = "rk4") -> Sources:
         "n_axes": len(nodes),
         "lib_name": LIB_NAME,
     }
+    if fast:
+        include = "#include <math.h>\n"
+        if include not in c_text:  # pragma: no cover - CasADi's generated file always includes it
+            raise RuntimeError("generated C has no #include <math.h>; cannot declare the vector exp")
+        c_text = c_text.replace(include, include + SIMD_EXP_DECL, 1)
     c_text = _insert_before_extern_c_end(c_text, ROLLOUT_C.substitute(subst))
     h_text = _insert_before_extern_c_end(h_text, ROLLOUT_H.substitute(subst))
     sim_text = SIM_C.substitute(subst)
@@ -140,9 +161,10 @@ def generate_sources(loop: ClosedLoop, method: str = "rk4") -> Sources:
         "nn_nodes": list(nodes),
         "params_sha256": None if loop.is_parametric else params_sha256(d.p_value),
         "loop_kind": loop.kind,
+        "fast": bool(fast),
     }
     files = {f"{LIB_NAME}.c": c_text, f"{LIB_NAME}.h": h_text, f"{SIM_NAME}.c": sim_text}
-    return Sources(files, functions, model, time.perf_counter() - t0, method)
+    return Sources(files, functions, model, time.perf_counter() - t0, method, fast)
 
 
 def params_sha256(p_value) -> str:
