@@ -186,11 +186,14 @@ class Design:
         exprs = [getattr(self, n) for n in names] + [self.Nb_expr, self.extras["coupling"]]
         subs = ca.substitute(exprs, [self.p], [value])
         fields = dict(zip(names, subs[: len(names)]))
+        extras = {**self.extras, "coupling": subs[-1]}
+        if "tau_of_nn" in extras:  # substituted on its own: the expressions above are not affected by it
+            extras["tau_of_nn"] = ca.substitute(extras["tau_of_nn"], self.p, value)
         return replace(
             self,
             **fields,
             Nb_expr=ca.DM(ca.evalf(subs[len(names)])),
-            extras={**self.extras, "coupling": subs[-1]},
+            extras=extras,
             p=ca.SX(0, 1),
             p_value=np.asarray(value, dtype=float).ravel(),
         )
@@ -327,6 +330,7 @@ def build_design(
         nn_out = ca.SX.zeros(3, 1)
         tau = f_model - K2 @ z2 - coupling
         W_dot = ca.SX(0, 1)
+        extras_nn = {}
     else:
         rbf = build_rbf(scenario.nodes, scenario.width, scenario.centres, scenario.seed, n_inputs=Z.shape[0],
                         box=scenario.centre_box)
@@ -334,14 +338,24 @@ def build_design(
         S = gaussian_basis(rbf, Z, width=prm["width"])
         S_j = [S[:n] for n in rbf.nodes]
         nn_out = ca.vertcat(*[ca.dot(blocks[j], S_j[j]) for j in range(3)])
-        tau = -K2 @ z2 - coupling + nn_out
-        if law.startswith("sblf"):
-            # eq. (20): - sum_i Nb_i^2 (z2^T)^dagger z1^T K1 z1 / (Nb_i^2 - z1_i^2)
-            z1Kz1 = ca.dot(z1, K1 @ z1)
-            den = barrier_gap(z1, Nb)
-            if interpretation.eq20_y_denominator == "psi":
-                den = ca.vertcat(den[0], Nb[2] ** 2 - z1[1] ** 2, den[2])
-            tau = tau - pinv * z1Kz1 * ca.sum1(Nb**2 / den)
+
+        def law_tau(nn):
+            """tau of eq. (20) given the network's output ``nn`` (3x1)."""
+            tau = -K2 @ z2 - coupling + nn
+            if law.startswith("sblf"):
+                # eq. (20): - sum_i Nb_i^2 (z2^T)^dagger z1^T K1 z1 / (Nb_i^2 - z1_i^2)
+                z1Kz1 = ca.dot(z1, K1 @ z1)
+                den = barrier_gap(z1, Nb)
+                if interpretation.eq20_y_denominator == "psi":
+                    den = ca.vertcat(den[0], Nb[2] ** 2 - z1[1] ** 2, den[2])
+                tau = tau - pinv * z1Kz1 * ca.sum1(Nb**2 / den)
+            return tau
+
+        tau = law_tau(nn_out)
+        # The same law with the network's output as a symbol, built by the same operations: what the compiled
+        # rollout evaluates after its own loop over the nodes (codegen/functions.py, nn_kernel_functions).
+        nn_sym = ca.SX.sym("nn_out", 3)
+        extras_nn = {"nn_sym": nn_sym, "tau_of_nn": law_tau(nn_sym)}
         # eq. (21): W_hat_i_dot = -Gamma_i (S_i(Z) z2_i + varsigma_i W_hat_i), Gamma_i = gamma_i I
         gamma, sigma = prm["gamma"], prm["sigma"]
         W_dot = ca.vertcat(*[-gamma[j] * (S_j[j] * z2[j] + sigma[j] * blocks[j]) for j in range(3)])
@@ -377,7 +391,7 @@ def build_design(
         p=p,
         p_value=param_values(scenario),
         Nb_expr=Nb,
-        extras={"coupling": coupling},
+        extras={"coupling": coupling, **extras_nn},
         tau_max=None if scenario.tau_max is None else np.asarray(scenario.tau_max, dtype=float),
     )
     return design if parametric else design.numeric()

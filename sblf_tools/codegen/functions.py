@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
-import casadi as ca
+import logging
+from dataclasses import dataclass
 
-from ..closed_loop import ClosedLoop
+import casadi as ca
+import numpy as np
+
+from ..backstepping import PARAM_LAYOUT
+from ..closed_loop import ClosedLoop, saturate
 from ..simulate import step_function
 
-__all__ = ["library_functions", "reference_functions"]
+__all__ = ["library_functions", "reference_functions", "NNKernel", "nn_kernel_functions"]
+
+log = logging.getLogger(__name__)
 
 
 def _p_inputs(loop: ClosedLoop, mx: bool) -> tuple[list, list[str]]:
@@ -27,6 +34,114 @@ def _dense_sx(f: ca.Function) -> ca.Function:
     return ca.Function(f.name(), ins, [ca.densify(o) for o in outs], f.name_in(), f.name_out())
 
 
+def _p_entry(loop: ClosedLoop, name: str):
+    """Parameter ``name`` of PARAM_LAYOUT: a slice of the symbol p (parametric loop) or its number, as SX."""
+    k = 0
+    for entry, (r, c) in PARAM_LAYOUT:
+        if entry == name:
+            if loop.is_parametric:
+                return loop.design.p[k : k + r * c]
+            return ca.SX(ca.DM(np.asarray(loop.p_value[k : k + r * c], dtype=float)))
+        k += r * c
+    raise KeyError(name)  # pragma: no cover - PARAM_LAYOUT names are fixed
+
+
+@dataclass(frozen=True)
+class NNKernel:
+    """The NN closed loop split at the network, so that the node-wise work is a loop in C, not unrolled code.
+
+    ``pre(t, eta, v[, p]) -> (Z, z2, w2, gamma, sigma)``: the network's input Z (12), z2, width^2 and the
+    rates of (21); the nodes S_k = exp(-|Z - mu_k|^2 / w2) (5), the outputs W_j^T S_j and the updates
+    W_j_dot = -gamma_j (S_j z2_j + sigma_j W_j) (21) are then node loops (the MX ``monitor`` here, the
+    hand-written kernel of rollout.c.in in the rollout); ``post(t, eta, v, nn[, p]) -> (eta_v_dot, ratio,
+    tau)`` finishes the law (20) and the vessel (1) given nn = W^T S. Every operation is the one of the SX graph
+    of the closed loop, in its order (sums left to right), so that the results are bitwise equal to it
+    (checked at generation, see nn_kernel_functions, and by the tests).
+    """
+
+    pre: ca.Function
+    post: ca.Function
+    dot: ca.Function
+    monitor: ca.Function
+    centres: np.ndarray  # l x 12
+    nodes: tuple[int, ...]
+
+
+def _nn_monitor_mx(loop: ClosedLoop, pre: ca.Function, post: ca.Function, dot: ca.Function) -> ca.Function:
+    """``sblf_closed_loop_monitor`` as MX over pre/post: the node-wise work as vector operations (C loops)."""
+    d = loop.design
+    rbf = d.rbf
+    n, n_w = loop.n_states, loop.n_weights
+    pm, p_names = _p_inputs(loop, mx=True)
+    t, x = ca.MX.sym("t"), ca.MX.sym("x", n)
+    eta, v, W = x[0:3], x[3:6], x[6 : 6 + n_w]
+    Z, z2, w2, gamma, sigma = pre(t, eta, v, *pm)
+    sq = None
+    for j in range(rbf.n_inputs):  # rbf.gaussian_basis: sum2((Z^T - mu)^2), summed left to right
+        dj = Z[j] - ca.DM(np.ascontiguousarray(rbf.centres[:, j]))
+        sq = dj * dj if sq is None else sq + dj * dj
+    S = ca.exp(-sq / w2)
+    nn = dot(W, S)  # an SX Function: ca.dot's order, from the first product (an MX dot starts from 0)
+    blocks, starts = [], np.cumsum((0,) + tuple(rbf.nodes))
+    for j, nj in enumerate(rbf.nodes):
+        Wj = W[int(starts[j]) : int(starts[j + 1])]
+        blocks.append((-gamma[j]) * (S[:nj] * z2[j] + sigma[j] * Wj))
+    out6, ratio, tau = post(t, eta, v, nn, *pm)
+    return ca.Function("sblf_closed_loop_monitor", [t, x, *pm], [ca.vertcat(out6, *blocks), ratio, tau],
+                       ["t", "x", *p_names], ["x_dot", "ratio", "tau"])
+
+
+def nn_kernel_functions(loop: ClosedLoop, check_points: int = 3) -> NNKernel | None:
+    """The split NN closed loop (NNKernel) of a nominal adaptive-NN loop, or None where it does not apply
+    (ideal laws, a frozen network, a robustness study's loop) or does not reproduce the SX graph bitwise at
+    ``check_points`` random states (then the unrolled SX monitor is generated, with a warning in the log).
+    """
+    d = loop.design
+    if loop.kind != "nominal" or not d.is_nn or "tau_of_nn" not in d.extras or d.rbf is None:
+        return None
+    if ca.SX(d.W_dot).is_zero():  # nn.adapt = false
+        return None
+    p_sx, p_names = _p_inputs(loop, mx=False)
+    width = _p_entry(loop, "width")
+    w2 = width**2  # the operation of rbf.gaussian_basis (sq(width))
+    pre = ca.Function(
+        "sblf_nn_pre", [d.t, d.eta, d.v, *p_sx],
+        [ca.densify(e) for e in (d.Z, d.z2, w2, _p_entry(loop, "gamma"), _p_entry(loop, "sigma"))],
+        ["t", "eta", "v", *p_names], ["Z", "z2", "w2", "gamma", "sigma"], {"cse": True},
+    )
+    vessel, nn_sym = d.vessel, d.extras["nn_sym"]
+    tau_nn = d.extras["tau_of_nn"]
+    out6 = ca.vertcat(vessel.eta_dot(), vessel.v_dot(saturate(tau_nn, d.tau_max)))  # closed_loop.build_closed_loop
+    post = ca.Function(
+        "sblf_nn_post", [d.t, d.eta, d.v, nn_sym, *p_sx],
+        [ca.densify(e) for e in (out6, ca.fabs(d.z1) / d.Nb_expr, tau_nn)],
+        ["t", "eta", "v", "nn", *p_names], ["eta_v_dot", "ratio", "tau"], {"cse": True},
+    )
+    W, S = ca.SX.sym("W", loop.n_weights), ca.SX.sym("S", d.rbf.n_nodes)
+    starts = np.cumsum((0,) + tuple(d.rbf.nodes))
+    dot = ca.Function(
+        "sblf_nn_dot", [W, S],
+        [ca.vertcat(*[ca.dot(W[int(starts[j]) : int(starts[j + 1])], S[:nj]) for j, nj in enumerate(d.rbf.nodes)])],
+        ["W", "S"], ["nn"],
+    )
+    monitor = _nn_monitor_mx(loop, pre, post, dot)
+    # the split must compute what the closed loop's SX graph computes, bitwise (a changed law would break it)
+    rng = np.random.default_rng(0)
+    pm = [loop.p_value] if loop.is_parametric else []
+    eta_d = ca.Function("eta_d", [d.t], [d.reference.eta_d])
+    for _ in range(check_points):
+        t = float(rng.uniform(0.0, 10.0))
+        eta = np.asarray(eta_d(t), dtype=float).ravel()
+        x = np.concatenate([eta + rng.normal(0.0, 0.05, 3), rng.normal(0.0, 0.5, 3),
+                            rng.normal(0.0, 0.5, loop.n_weights)])
+        a = monitor(t, x, *pm)
+        b = (loop.rhs(t, x, *pm), *loop.monitor(t, x, *pm))
+        if not all(np.array_equal(np.asarray(u), np.asarray(w)) for u, w in zip(a, b)):
+            log.warning("the split NN monitor differs from the closed loop's graph; generating the unrolled one")
+            return None
+    return NNKernel(pre, post, dot, monitor, np.asarray(d.rbf.centres, dtype=float), tuple(d.rbf.nodes))
+
+
 def _increment(rhs, t, x, k1, h, method: str):
     """x_next of one step given k1 = rhs(t, x): the operations of simulate.step_function, in its
     order (so that the results are bitwise equal; tested)."""
@@ -38,7 +153,7 @@ def _increment(rhs, t, x, k1, h, method: str):
     return x + h * k1
 
 
-def library_functions(loop: ClosedLoop, method: str = "rk4") -> dict[str, ca.Function]:
+def library_functions(loop: ClosedLoop, method: str = "rk4", kernel="auto") -> dict[str, ca.Function]:
     """Every Function generated into the library, in generation order, under its C name.
 
     ``sblf_closed_loop_monitor(t, x) -> (x_dot, ratio = |z1|/Nb, tau)``: the closed-loop vector
@@ -49,6 +164,9 @@ def library_functions(loop: ClosedLoop, method: str = "rk4") -> dict[str, ca.Fun
     k1, dt) -> x_next`` (the same step given k1 = f(t, x), for the rollout). Small SX Functions as
     ClosedLoop.named_functions builds them: ``sblf_alpha1`` (eq. (12)), ``sblf_alpha1_dot``,
     ``sblf_vessel_rhs`` (eq. (1)), ``sblf_z1_ratio``. A parametric loop takes p as last input.
+
+    With a ``kernel`` (default "auto": :func:`nn_kernel_functions`, an NNKernel for a nominal NN loop) the monitor is its MX form (the node-wise
+    work as loops over the nodes, the rest in two small CSE'd SX Functions), bitwise equal to the SX graph.
     """
     if method not in ("rk4", "euler"):
         raise ValueError(f"method {method!r}; valid: rk4, euler")
@@ -56,14 +174,19 @@ def library_functions(loop: ClosedLoop, method: str = "rk4") -> dict[str, ca.Fun
     n = loop.n_states
     n_w = int(d.W.shape[0])
     p_sx, p_names = _p_inputs(loop, mx=False)
-    monitor = ca.Function(
-        "sblf_closed_loop_monitor",
-        [d.t, loop.x, *p_sx],
-        [ca.densify(e) for e in (loop.x_dot, ca.fabs(d.z1) / d.Nb_expr, d.tau)],
-        ["t", "x", *p_names],
-        ["x_dot", "ratio", "tau"],
-        {"cse": True},
-    )
+    if isinstance(kernel, str):
+        kernel = nn_kernel_functions(loop)
+    if kernel is not None:
+        monitor = kernel.monitor
+    else:
+        monitor = ca.Function(
+            "sblf_closed_loop_monitor",
+            [d.t, loop.x, *p_sx],
+            [ca.densify(e) for e in (loop.x_dot, ca.fabs(d.z1) / d.Nb_expr, d.tau)],
+            ["t", "x", *p_names],
+            ["x_dot", "ratio", "tau"],
+            {"cse": True},
+        )
     pm, _ = _p_inputs(loop, mx=True)
     t, h = ca.MX.sym("t"), ca.MX.sym("dt")
     x, k1_in = ca.MX.sym("x", n), ca.MX.sym("k1", n)

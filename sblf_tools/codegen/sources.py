@@ -17,7 +17,7 @@ from ..closed_loop import ClosedLoop
 from ..simulate import FLAG_BARRIER, FLAG_DIVERGED, FLAG_NONFINITE, FLAG_OK
 from .c_sources import ROLLOUT_C, ROLLOUT_H, SIM_C, _insert_before_extern_c_end
 from .compiler import LIB_NAME, SIM_NAME
-from .functions import library_functions
+from .functions import NNKernel, library_functions, nn_kernel_functions
 
 __all__ = ["Sources", "generate_sources"]
 
@@ -71,6 +71,7 @@ FUNCTION_DOCS = {
 # clang has no simd attribute; other C libraries have no libmvec.
 SIMD_EXP_DECL = """
 /* sblf_tools fast mode: glibc's vector exp (libmvec) for the vectorised node loops */
+#define SBLF_FAST 1
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__GLIBC__)
 __attribute__((simd("notinbranch"))) extern double exp(double);
 #endif
@@ -83,11 +84,13 @@ def generate_sources(loop: ClosedLoop, method: str = "rk4", fast: bool = False) 
     ``fast``: the sources of the opt-in fast mode (the vector exp declared after ``<math.h>``).
     """
     t0 = time.perf_counter()
-    fns = library_functions(loop, method)
+    kernel = nn_kernel_functions(loop)
+    fns = library_functions(loop, method, kernel)
+    internal = {} if kernel is None else {"sblf_nn_pre": kernel.pre, "sblf_nn_post": kernel.post}
     gen = ca.CodeGenerator(
         LIB_NAME, {"with_header": True, "casadi_real": "double", "casadi_int": "long long int"}
     )
-    for fn in fns.values():
+    for fn in (*fns.values(), *internal.values()):
         gen.add(fn)
     with tempfile.TemporaryDirectory(prefix="sblf-gen-") as tmp:
         gen.generate(tmp + os.sep)
@@ -119,6 +122,11 @@ def generate_sources(loop: ClosedLoop, method: str = "rk4", fast: bool = False) 
         "jump_work": "sblf_jump_work",
         "jump_p_arg": "ws->arg[4] = p;" if n_p else "(void) p;",
         "nodes": ", ".join(str(n) for n in nodes) if nodes else "0",
+        "is_rk4": int(method == "rk4"),
+        "nn_kernel_defs": _kernel_defs(kernel),
+        "nn_distance": _kernel_distance(kernel),
+        "nn_pre_p_arg": "ws->arg[3] = p;" if n_p else "(void) p;",
+        "nn_post_p_arg": "ws->arg[4] = p;" if n_p else "",
         "n_axes": len(nodes),
         "lib_name": LIB_NAME,
     }
@@ -139,6 +147,15 @@ def generate_sources(loop: ClosedLoop, method: str = "rk4", fast: bool = False) 
             "outputs": _port_info(fn, out=True),
             "n_instructions": int(fn.n_instructions()),
             "symbolic": "SX" if fn.is_a("SXFunction") else "MX",
+        }
+    for name, fn in internal.items():
+        functions[name] = {
+            "kind": "casadi-internal",
+            "doc": INTERNAL_DOCS[name],
+            "inputs": _port_info(fn, out=False),
+            "outputs": _port_info(fn, out=True),
+            "n_instructions": int(fn.n_instructions()),
+            "symbolic": "SX",
         }
     functions["sblf_rollout"] = {
         "kind": "handwritten",
@@ -162,9 +179,49 @@ def generate_sources(loop: ClosedLoop, method: str = "rk4", fast: bool = False) 
         "params_sha256": None if loop.is_parametric else params_sha256(d.p_value),
         "loop_kind": loop.kind,
         "fast": bool(fast),
+        "nn_kernel": kernel is not None,
     }
     files = {f"{LIB_NAME}.c": c_text, f"{LIB_NAME}.h": h_text, f"{SIM_NAME}.c": sim_text}
     return Sources(files, functions, model, time.perf_counter() - t0, method, fast)
+
+
+INTERNAL_DOCS = {
+    "sblf_nn_pre": "the rollout's NN kernel, first half: Z = [eta; v; alpha1; alpha1_dot], z2, width^2, gamma, sigma",
+    "sblf_nn_post": "the rollout's NN kernel, second half: (eta_dot, v_dot), |z1|/Nb, tau given nn = W^T S (eq. (20))",
+}
+
+
+def _kernel_defs(kernel: NNKernel | None) -> str:
+    """The constants of the rollout's NN kernel (rollout.c.in, sblf_nn_monitor): sizes and the centres."""
+    if kernel is None:
+        return "#define SBLF_NN_KERNEL 0\n#define SBLF_NN_L 1"
+    l, q = kernel.centres.shape
+    n0, n1, n2 = kernel.nodes
+    rows = [", ".join(repr(float(c)) for c in kernel.centres[:, j]) for j in range(q)]  # repr: exact round trip
+    return "\n".join([
+        "#define SBLF_NN_KERNEL 1",
+        f"#define SBLF_NN_Q {q} /* network inputs */",
+        f"#define SBLF_NN_L {l} /* nodes of the layer; output j uses the first SBLF_NN_Nj */",
+        f"#define SBLF_NN_N0 {n0}",
+        f"#define SBLF_NN_N1 {n1}",
+        f"#define SBLF_NN_N2 {n2}",
+        f"#define SBLF_NN_NMIN {min(kernel.nodes)}",
+        "/* the centres mu_kj of the layer (rbf.py), input-major: sblf_nn_centres[j * SBLF_NN_L + k] */",
+        "static const casadi_real sblf_nn_centres[SBLF_NN_Q * SBLF_NN_L] = {",
+        *[f"  /* j = {j} */ {row}," for j, row in enumerate(rows)],
+        "};",
+    ])
+
+
+def _kernel_distance(kernel: NNKernel | None) -> str:
+    """|Z - mu_k|^2 as rbf.gaussian_basis sums it (left to right over the inputs), one statement per input."""
+    if kernel is None:
+        return ""
+    q = kernel.centres.shape[1]
+    lines = ["    d = Z[0] - c[0];", "    q = d * d;"]
+    for j in range(1, q):
+        lines += [f"    d = Z[{j}] - c[{j} * SBLF_NN_L];", "    q = q + d * d;"]
+    return "\n".join(lines)
 
 
 def params_sha256(p_value) -> str:
