@@ -194,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     prep = prepare(None, "sblf-nn", "printed")
     loop, x0 = prep.loop, prep.x0()
     say(f"closed loop prepared ({x0.size} states) in {time.perf_counter() - t0:.1f} s; "
-        f"{args.rounds} rounds of {N_STEPS} steps x 4 methods follow the builds")
+        f"{args.rounds} rounds of {N_STEPS} steps x 7 methods follow the builds")
     tmp_cache = Path(tempfile.mkdtemp(prefix="sblf-bench-cache-"))
     try:
         # compile: cold (empty cache: generate + compile + load) and cached (same process, fresh graph)
@@ -342,6 +342,10 @@ def main(argv: list[str] | None = None) -> int:
                            "source_bytes": manifest["sizes"]["source_bytes"],
                            "source_lines": manifest["sizes"]["source_lines"],
                            "monitor_instructions": manifest["functions"]["sblf_closed_loop_monitor"]["n_instructions"],
+                           "nn_kernel": manifest["model"].get("nn_kernel", False),
+                           "pre_post_instructions": [manifest["functions"][f]["n_instructions"]
+                                                     for f in ("sblf_nn_pre", "sblf_nn_post")
+                                                     if f in manifest["functions"]],
                            "cflags": manifest["compiler"]["cflags"]},
         "peak_rss_mb": rss_self,
         "peak_rss_children_mb": rss_children,
@@ -461,8 +465,10 @@ def markdown(r: dict) -> str:
         f"| cached start, fresh process (imports {cs['cached_fresh_process']['imports_s']:.2f} s + prepare + load) "
         f"| {cs['cached_fresh_process']['imports_s'] + cs['cached_fresh_process']['start_s']:.2f} | |",
         "",
-        f"Generated C: {cd['source_bytes'] / 1024:.0f} KiB, {cd['source_lines']} lines; the one SX Function "
-        f"(`sblf_closed_loop_monitor`, CSE) has {cd['monitor_instructions']} instructions; code generation "
+        f"Generated C: {cd['source_bytes'] / 1024:.0f} KiB, {cd['source_lines']} lines; the closed loop split at "
+        f"the network (`sblf_nn_pre` / node loops / `sblf_nn_post`, SX with CSE: "
+        f"{' + '.join(str(n) for n in cd['pre_post_instructions'])} instructions; the MX monitor over them "
+        f"{cd['monitor_instructions']}); code generation "
         f"{cd['generate_s']:.2f} s, compiler {cd['cc_s']:.1f} s (library and sblf_sim side by side), flags "
         f"`{' '.join(cd['cflags'])}`.",
         f"Peak RSS: {r['peak_rss_mb']:.0f} MB (this process), {r['peak_rss_children_mb']:.0f} MB (largest child, "
@@ -471,7 +477,7 @@ def markdown(r: dict) -> str:
     ]
     if r.get("profile_c"):
         lines += ["C loop profile (`perf record -e task-clock` of `sblf_sim`, 5 x 1000 steps; "
-                  "`sblf_codegen_f0` is the CSE'd SX monitor):", ""]
+                  "`sblf_nn_monitor` is the rollout's NN kernel, `sblf_codegen_f*` the SX Functions around it):", ""]
         lines += [f"- {pct:.1f} % {sym}" for pct, sym in r["profile_c"]]
         lines.append("")
     lines += closing_note(r)
@@ -521,21 +527,22 @@ def closing_note(r: dict) -> list[str]:
         def share(pred):
             return sum(p for p, sym in prof if pred(sym))
 
-        mon = share(lambda s: s.startswith("sblf_codegen_f0"))
+        kern = share(lambda s: s.startswith("sblf_nn_monitor"))
         exp = share(lambda s: "exp" in s or s == "@plt")
-        step = share(lambda s: "_step_k1" in s)
         roll = share(lambda s: s == "sblf_rollout")
-        n_instr = r["compile_detail"]["monitor_instructions"]
-        per_eval = mon / 100 * r["us_per_step"]["c"] / (4 + extra)
-        per_exp = exp / 100 * r["us_per_step"]["c"] / (512 * (4 + extra)) * 1e3
+        trig = share(lambda s: "sincos" in s or s.startswith("sblf_codegen_f"))
+        evals = 4 + extra
+        per_eval = kern / 100 * r["us_per_step"]["c"] / evals
+        per_exp = exp / 100 * r["us_per_step"]["c"] / (512 * evals) * 1e3
         text += (
-            f" Measured shares: the CSE'd SX graph {mon:.0f} % ({per_eval:.1f} us per evaluation of its {n_instr} "
-            f"instructions, {per_eval / n_instr * 1e3:.2f} ns each: scalar straight-line code), glibc exp "
-            f"{exp:.0f} % (512 Gaussian nodes per evaluation, ~{512 * (4 + extra):.0f} calls per step, "
-            f"{per_exp:.1f} ns each), the MX step's vector loops {step:.0f} %, the rollout's checks {roll:.0f} %. "
-            f"The VM exposes no cycle counters (perf stat: cycles not supported), so shares are from task-clock "
-            f"sampling. A vector exp (glibc's libmvec) is only used under -ffast-math and rounds differently, so "
-            f"further speed would need a formulation that is no longer bitwise equal to the CasADi backend."
+            f" Measured shares: the NN kernel's node loops (eqs. (5), (20)'s W^T S, (21); `sblf_nn_monitor`) "
+            f"{kern:.0f} % ({per_eval:.1f} us per evaluation), glibc's scalar exp {exp:.0f} % (512 nodes per "
+            f"evaluation, ~{512 * evals:.0f} calls per step, {per_exp:.1f} ns each), the rollout (the RK4 "
+            f"combination as fused loops, the stop checks) {roll:.0f} %, the two small SX Functions around the "
+            f"kernel and their sin/cos {trig:.0f} %. The VM exposes no cycle counters (perf stat: cycles not "
+            f"supported), so shares are from task-clock sampling. The exact mode cannot vectorise the exp (glibc's "
+            f"vector exp rounds differently) nor the three sums W_j^T S (their order is the SX graph's); the fast "
+            f"mode does both, which is most of its gain."
         )
     missed = [a for a, _, _, ok in rows if not ok]
     if missed:

@@ -75,9 +75,10 @@ def portable_argv(argv) -> list[str]:
 
 
 def _estimate_s(source_bytes: int) -> tuple[int, int]:
-    """A rough range of the compile time at -O2 from the C size: ~8.5 s for the NN law's 486 KiB on a
-    2-core VM, gcc 12 (measured); at least 1 s."""
-    mid = source_bytes / 486e3 * 8.5
+    """A rough range of the compile time at -O2 from the C size: ~2.9 s for the NN law's 294 KiB on a
+    2-core VM, gcc 12 (measured, with its node-wise work as loops; the former unrolled 486 KiB took ~8.5 s);
+    at least 1 s."""
+    mid = source_bytes / 294e3 * 2.9
     return max(1, round(mid * 0.9)), max(2, round(mid * 1.6))
 
 

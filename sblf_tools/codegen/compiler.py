@@ -46,9 +46,10 @@ SILENCED_WARNINGS = {
 
 
 # Per-compiler tuning, and why: gcc -O2 vectorises only loops that need no runtime alias check, and
-# every vector loop of the MX step (x + h/2 k1, ...) needs one; "dynamic" allows it (measured on the
-# NN law: 31.8 -> 29.2 us per RK4 step, same results bitwise, compile time unchanged). clang -O2
-# already does this.
+# every vector loop of the MX step (x + h/2 k1, ...) and of the rollout's NN kernel needs one; "dynamic"
+# allows it (measured on the NN law: 31.8 -> 29.2 us per RK4 step, same results bitwise, compile time
+# unchanged). clang -O2 already does this. Vectorising elementwise loops never changes results (no
+# reassociation: reductions stay scalar without -fassociative-math).
 TUNING_CFLAGS = {"gcc": ("-fvect-cost-model=dynamic",)}
 
 
@@ -161,9 +162,10 @@ def compiler_available(cc: str | None = None) -> bool:
 class BuildOptions:
     """How the library is compiled (all of it enters the cache key).
 
-    opt : optimisation flag. -O2 (default): ~8 s for the NN law, ~29 us per RK4 step (2-core VM,
-        gcc 12); -O1 compiles ~20 % faster and runs ~25 % slower; -O3 compiles ~30 % slower for no
-        measurable gain (measured). Compiler-specific tuning (TUNING_CFLAGS) is added after it.
+    opt : optimisation flag. -O2 (default): ~3 s for the NN law, ~18 us per RK4 step (2-core VM,
+        gcc 12; benchmarks/RESULTS.md). Measured on the former unrolled code (~8 s, ~29 us): -O1 compiled
+        ~20 % faster and ran ~25 % slower, -O3 compiled ~30 % slower for no measurable gain.
+        Compiler-specific tuning (TUNING_CFLAGS) is added after it.
         Ignored in fast mode (FAST_CFLAGS brings -O3).
     extra_cflags : appended to the compile command (e.g. ("-march=native",)).
     cc : compiler command; None = ``$CC``, else ``cc``.
