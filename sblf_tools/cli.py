@@ -105,7 +105,9 @@ def _cmd_simulate(args) -> int:
         set_build_notes(None)  # no "compiling ..." line either
     if not args.quiet:
         sc = prep.scenario
-        how = (f"{sc.n_steps} {sc.method} steps of {sc.dt:g} s, backend {backend}" if args.integrator == "fixed" else
+        how = (f"{sc.n_steps} {sc.method} steps of {sc.dt:g} s, backend {backend}"
+               + (" (fast mode: not bitwise equal to the CasADi backend)" if args.fast else "")
+               if args.integrator == "fixed" else
                f"reference integrator {ref_options.method} (rtol {ref_options.rtol:g}, atol {ref_options.atol:g}) "
                f"to t = {sc.t_final:g} s, right-hand side from the {backend} backend")
         print(f"sblf simulate: law {args.law}, variant {args.variant}, {prep.loop.n_states} states, {how}",
