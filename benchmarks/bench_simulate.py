@@ -125,12 +125,12 @@ def perf_profile(program: Path, x0_file: Path, repeats: int = 5) -> list[tuple[f
 
 def fast_step_deviation(exact, fast, x0: np.ndarray, n_states: int = N_STEP_SAMPLES) -> dict:
     """One RK4 step of the fast mode against one of the exact mode from the same state, at ``n_states`` states of
-    the exact run (every third step of the first 0.87 s, before the printed law's barrier at 0.875 s).
+    the exact run (every second step of the first 0.6 s, before the printed law's barrier at 0.875 s).
 
     ``rel_state``: max over the states of ||x_fast - x_exact||_inf / ||x_exact||_inf after the step;
     ``rel_increment``: the same difference relative to the step's increment ||x_exact - x||_inf.
     """
-    every = 3
+    every = 2
     run = exact.advance(0, x0, every * n_states, DT, every, False, 1e8)
     rel_state = rel_inc = 0.0
     for k, x in zip(run.k_store[:n_states], run.x_store[:n_states]):
