@@ -25,7 +25,7 @@ class CBackend:
 
     Same :class:`~sblf_tools.simulate.Chunk` as :class:`~sblf_tools.simulate.CasadiBackend` for the
     same arguments, bitwise (see the module docstring). Construction compiles the library on first
-    use of a model (~8 s for the NN law) and loads it from the build cache afterwards.
+    use of a model (~3 s for the NN law) and loads it from the build cache afterwards.
 
     Parameters
     ----------
