@@ -47,7 +47,7 @@ Note = Callable[[str], None]
 
 
 def stderr_note(text: str) -> None:
-    """The default note: one line on stderr (a first compile of the NN law stalls for ~10 s)."""
+    """The default note: one line on stderr (a first compile of the NN law stalls for ~3 s)."""
     print(text, file=sys.stderr, flush=True)
 
 
