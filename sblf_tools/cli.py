@@ -38,6 +38,8 @@ def _cmd_simulate(args) -> int:
     user = _user_config(args)
     resolve(user)  # the configuration, the compiler and cache, then the output directory: all before any work
     backend = _select_backend(args.backend, quiet=args.quiet)
+    if args.fast and (backend != "c" or args.integrator != "fixed"):
+        raise UsageError("--fast needs the compiled backend and the fixed-step integrator (--backend c)")
     out = claim(args.out, "simulate", force=args.force)
     prep = prepare(user, args.law, args.variant)
     if args.quiet and backend == "c":
@@ -46,14 +48,16 @@ def _cmd_simulate(args) -> int:
         set_build_notes(None)  # no "compiling ..." line either
     if not args.quiet:
         sc = prep.scenario
-        how = (f"{sc.n_steps} {sc.method} steps of {sc.dt:g} s, backend {backend}" if args.integrator == "fixed" else
+        how = (f"{sc.n_steps} {sc.method} steps of {sc.dt:g} s, backend {backend}"
+               + (" (fast mode: not bitwise equal to the CasADi backend)" if args.fast else "")
+               if args.integrator == "fixed" else
                f"reference integrator {ref_options.method} (rtol {ref_options.rtol:g}, atol {ref_options.atol:g}) "
                f"to t = {sc.t_final:g} s, right-hand side from the {backend} backend")
         print(f"sblf simulate: law {args.law}, variant {args.variant}, {prep.loop.n_states} states, {how}",
               file=sys.stderr)
     with interrupt.guard():  # SIGINT/SIGTERM: the run stops at the next chunk and its partial trajectory is written
         result, record = run(prep, backend=backend, out_dir=args.out, quiet=args.quiet, integrator=args.integrator,
-                             recheck=not args.no_recheck, reference_options=ref_options)
+                             recheck=not args.no_recheck, reference_options=ref_options, fast=args.fast)
         stopped_by = interrupt.requested()
     out.record(*record["files"])
     out.finish()
@@ -128,6 +132,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--backend", choices=("c", "casadi"), default=None,
                      help="c (compiled, default where a compiler exists) or casadi (VM)")
     add_integrator_args(sim)
+    sim.add_argument("--fast", action="store_true",
+                     help="opt-in fast mode of the C backend: -O3 -march=native, a fast-math subset and a vector exp "
+                          "(NOT bitwise equal to the CasADi backend; deviation in benchmarks/RESULTS.md); recorded "
+                          "in run.json")
     sim.add_argument("--quiet", action="store_true", help="no progress on stderr")
     sim.add_argument("--out", required=True, metavar="DIR")
     add_force_arg(sim)

@@ -47,7 +47,7 @@ Note = Callable[[str], None]
 
 
 def stderr_note(text: str) -> None:
-    """The default note: one line on stderr (a first compile of the NN law stalls for ~10 s)."""
+    """The default note: one line on stderr (a first compile of the NN law stalls for ~3 s)."""
     print(text, file=sys.stderr, flush=True)
 
 
@@ -75,9 +75,10 @@ def portable_argv(argv) -> list[str]:
 
 
 def _estimate_s(source_bytes: int) -> tuple[int, int]:
-    """A rough range of the compile time at -O2 from the C size: ~8.5 s for the NN law's 486 KiB on a
-    2-core VM, gcc 12 (measured); at least 1 s."""
-    mid = source_bytes / 486e3 * 8.5
+    """A rough range of the compile time at -O2 from the C size: ~2.9 s for the NN law's 294 KiB on a
+    2-core VM, gcc 12 (measured, with its node-wise work as loops; the former unrolled 486 KiB took ~8.5 s);
+    at least 1 s."""
+    mid = source_bytes / 294e3 * 2.9
     return max(1, round(mid * 0.9)), max(2, round(mid * 1.6))
 
 
@@ -130,6 +131,7 @@ def _build(tmp: Path, sources: Sources, cc: Compiler, cflags: list[str], label: 
             "version": cc.version,
             "family": cc.family,
             "cflags": cflags,
+            "fast": sources.fast,
             "tuning": {
                 f: "gcc -O2 vectorises no loop that needs a runtime alias check; the MX step's vector loops all do"
                 for f in TUNING_CFLAGS.get(cc.family, ())
@@ -209,7 +211,7 @@ def build_library(
             f"{'the options' if options.cc else '$CC' if os.environ.get('CC') else 'the default cc'}) "
             f"cannot compile a C99 program; set CC or install gcc"
         )
-    sources = generate_sources(loop, method)
+    sources = generate_sources(loop, method, fast=options.fast)
     cflags = options.cflags(cc)
     key = _key(sources, cc, cflags)
     cache = cache or BuildCache()
