@@ -1,6 +1,7 @@
 """Benchmark: batched compiled rollouts (``sblf_rollout_batch``) of the paper's sblf-nn closed loop on 1..T threads.
 
-B independent runs (initial conditions spread over z1(0) in [-0.5, 0.5] Nb1, nominal plant) of ``--steps`` RK4
+B independent runs of the paper's loop (the nominal closed loop of ``sblf simulate``, its NN kernel included;
+initial conditions spread over z1(0) in [-0.5, 0.5] Nb1) of ``--steps`` RK4
 steps at dt = 1e-3 each, in one C call, with 1, 2, ... ``--threads`` threads. Rounds are interleaved (every
 thread count once per round) and the medians of ``--rounds`` are reported: runs per second, steps per second,
 and the parallel efficiency = throughput(T threads) / throughput(1 thread). The results of every thread count
@@ -28,7 +29,6 @@ from _machine import machine_info  # noqa: E402 (benchmarks/ is the script direc
 
 from sblf_tools.codegen import CBackend, rollout_batch
 from sblf_tools.run import prepare
-from sblf_tools.uncertain_loop import build_uncertain_loop
 
 DT = 1e-3
 EFFICIENCY_TARGET = 1.8  # 2 threads on 2 cores (issue "Robustness studies at scale")
@@ -38,13 +38,13 @@ def measure(rounds: int, runs: int, steps: int, max_threads: int, scenario: str 
     from sblf_tools.config import scenario_overlay
 
     prep = prepare(scenario_overlay(scenario), "sblf-nn", "printed")
-    loop = build_uncertain_loop(prep.loop.design, saturate=False, sampled=False)
+    loop = prep.loop
     be = CBackend(loop, "rk4", label="bench_batch")
     sc = prep.scenario
     fracs = np.linspace(-0.5, 0.5, runs)
     eta_d0 = np.array([0.0, 10.0, 0.0])  # eq. (35) at t = 0
     x0s = np.stack([loop.initial_state(eta_d0 + f * sc.Nb, sc.v0) for f in fracs])
-    ps = np.tile(loop.p_value, (runs, 1))
+    ps = None  # the nominal loop has no runtime parameters
     threads = list(range(1, max_threads + 1))
     walls: dict[int, list[float]] = {t: [] for t in threads}
     first = None

@@ -14,8 +14,10 @@
 
 Each round runs every method once, in that order; the medians of ``--rounds`` (>= 5) interleaved rounds
 are reported, so drifts of the machine hit all alike. The ratios ``c / hand_c`` and ``c_fast / hand_c_fast``
-are the compiled loop's distance from hand-written C (targets 1.1 and 1.25). ``batch`` (batched rollouts) is
-reserved in the JSON (null here). The fast mode's deviation from the exact mode is measured per step (max
+are the compiled loop's distance from hand-written C (targets 1.1 and 1.25). ``batch`` is the batched
+rollout (``sblf_rollout_batch``, benchmarks/bench_batch.py: 8 runs x 500 steps of the same loop in one C call on
+1 and all cores' threads, interleaved rounds): runs per second at the largest thread count and the parallel
+efficiency throughput(T) / throughput(1) (target >= 1.8 on 2 cores). The fast mode's deviation from the exact mode is measured per step (max
 relative difference of one step from the same states, over a few hundred states of the paper run) and over
 the paper horizon (100 s of ``paper-high-gain``, which keeps its constraints; the printed law stops at its
 barrier at 0.875 s). The barrier is recorded, not stopped at
@@ -318,6 +320,13 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         shutil.rmtree(tmp_cache, ignore_errors=True)
 
+    say("batched rollouts (8 runs x 500 steps, 1 and all threads) ...")
+    from bench_batch import EFFICIENCY_TARGET
+    from bench_batch import measure as measure_batch
+
+    batch = measure_batch(max(5, args.rounds), 8, 500, os.cpu_count() or 2)
+    say(f"batch: {batch['batch']['runs_per_s']:.1f} runs/s at {batch['batch']['threads']} threads, efficiency "
+        f"{batch['batch']['efficiency']:.2f}x")
     rss_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     rss_children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
     ratios = {m: us[m] / us["c"] for m in ("casadi_vm", "numpy", "scipy_rk45")}
@@ -325,7 +334,8 @@ def main(argv: list[str] | None = None) -> int:
     result = {
         "scenario": "paper sblf-nn (printed), 1542 states, 1000 RK4 steps at dt = 1e-3, barrier recorded not stopped",
         "us_per_step": us,
-        "batch": None,  # batched rollouts {runs_per_s, threads, efficiency}: not measured by this version
+        "batch": batch["batch"],
+        "batch_detail": {k: batch[k] for k in ("n_states", "runs", "steps", "rounds", "threads")},
         "ratio_to_hand": hand_ratios,
         "hand_loop": {"source": "benchmarks/hand_loop.c", "plain_flags": list(PLAIN_FLAGS),
                       "fast_flags": list(FAST_FLAGS)},
@@ -335,7 +345,7 @@ def main(argv: list[str] | None = None) -> int:
         "speedup_of_c": ratios,
         "targets": {"c_vs_casadi_vm": TARGETS["casadi_vm"], "c_vs_numpy": TARGETS["numpy"],
                     "c_vs_hand_c": HAND_TARGETS["c"], "c_fast_vs_hand_c_fast": HAND_TARGETS["c_fast"],
-                    "cold_s": COLD_TARGET_S,
+                    "cold_s": COLD_TARGET_S, "batch_efficiency": EFFICIENCY_TARGET,
                     "cached_s": CACHED_TARGET_S, "peak_rss_mb": RSS_TARGET_MB},
         "compile_s": {"cold": cold, "cached": cached, "cached_fresh_process": fresh},
         "compile_detail": {"generate_s": manifest["timings"]["generate_s"], "cc_s": manifest["timings"]["compile_s"],
@@ -505,6 +515,9 @@ def target_rows(r: dict) -> list[tuple[str, str, str, bool]]:
         ("cold codegen + compile", f"<= {t['cold_s']:g} s", f"{cs['cold']:.1f} s", cs["cold"] <= t["cold_s"]),
         ("cached start", f"<= {t['cached_s']:g} s", f"{cs['cached']:.2f} s", cs["cached"] <= t["cached_s"]),
         ("peak RSS", f"<= {t['peak_rss_mb']:g} MB", f"{r['peak_rss_mb']:.0f} MB", r["peak_rss_mb"] <= t["peak_rss_mb"]),
+        (f"batched rollouts: parallel efficiency at {r['batch']['threads']} threads", f">= {t['batch_efficiency']:g}x",
+         f"{r['batch']['efficiency']:.2f}x ({r['batch']['runs_per_s']:.1f} runs/s)",
+         r["batch"]["efficiency"] >= t["batch_efficiency"]),
     ]
 
 
