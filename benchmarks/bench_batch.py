@@ -7,7 +7,7 @@ thread count once per round) and the medians of ``--rounds`` are reported: runs 
 and the parallel efficiency = throughput(T threads) / throughput(1 thread). The results of every thread count
 are checked bitwise against the 1-thread batch before any number is reported.
 
-The paper's printed law crosses its psi barrier at t = 0.875 s, so the horizon (500 steps = 0.5 s) stays
+The paper's printed law crosses its psi barrier at t = 0.875 s, so the horizon (800 steps = 0.8 s) stays
 before it: every run takes the same number of steps, and the efficiency measures the threads, not the stops.
 
 Usage::
@@ -75,9 +75,9 @@ def measure(rounds: int, runs: int, steps: int, max_threads: int, scenario: str 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rounds", type=int, default=5)
-    ap.add_argument("--runs", type=int, default=8)
-    ap.add_argument("--steps", type=int, default=500)
+    ap.add_argument("--rounds", type=int, default=9)
+    ap.add_argument("--runs", type=int, default=16)
+    ap.add_argument("--steps", type=int, default=800)
     ap.add_argument("--threads", type=int, default=os.cpu_count() or 2)
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args()

@@ -15,7 +15,7 @@
 Each round runs every method once, in that order; the medians of ``--rounds`` (>= 5) interleaved rounds
 are reported, so drifts of the machine hit all alike. The ratios ``c / hand_c`` and ``c_fast / hand_c_fast``
 are the compiled loop's distance from hand-written C (targets 1.1 and 1.25). ``batch`` is the batched
-rollout (``sblf_rollout_batch``, benchmarks/bench_batch.py: 8 runs x 500 steps of the same loop in one C call on
+rollout (``sblf_rollout_batch``, benchmarks/bench_batch.py: 16 runs x 800 steps of the same loop in one C call on
 1 and all cores' threads, interleaved rounds): runs per second at the largest thread count and the parallel
 efficiency throughput(T) / throughput(1) (target >= 1.8 on 2 cores). The fast mode's deviation from the exact mode is measured per step (max
 relative difference of one step from the same states, over a few hundred states of the paper run) and over
@@ -320,11 +320,11 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         shutil.rmtree(tmp_cache, ignore_errors=True)
 
-    say("batched rollouts (8 runs x 500 steps, 1 and all threads) ...")
+    say("batched rollouts (16 runs x 800 steps, 1 and all threads) ...")
     from bench_batch import EFFICIENCY_TARGET
     from bench_batch import measure as measure_batch
 
-    batch = measure_batch(max(5, args.rounds), 8, 500, os.cpu_count() or 2)
+    batch = measure_batch(max(9, args.rounds), 16, 800, os.cpu_count() or 2)
     say(f"batch: {batch['batch']['runs_per_s']:.1f} runs/s at {batch['batch']['threads']} threads, efficiency "
         f"{batch['batch']['efficiency']:.2f}x")
     rss_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
