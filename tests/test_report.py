@@ -141,3 +141,28 @@ def test_redraw_regenerates_the_committed_report_byte_for_byte(tmp_path, committ
             text = (ROOT / rel).read_text()
             assert "/work/" not in text and "/home/" not in text and "/tmp/" not in text, rel
             assert '"git_commit"' not in text and '"wall_s"' not in text and '"seconds"' not in text, rel
+
+
+def test_committed_robustness_section_matches_its_studies(committed):
+    """Each robustness study under reports/paper/robustness/ is complete, its counts add up, its Wilson interval
+    is recomputable from them, and report.md / metrics.json quote exactly those numbers."""
+    from sblf_tools.montecarlo import wilson_interval
+    from sblf_tools.robustness import STUDIES
+
+    metrics = json.loads((PAPER / "metrics.json").read_text())
+    text = (PAPER / "report.md").read_text()
+    assert "## Robustness: Monte Carlo over a stated uncertainty set" in text
+    for spec in STUDIES:
+        d = PAPER / "robustness" / spec.name
+        mc = json.loads((d / "montecarlo.json").read_text())
+        assert mc["n"] == spec.n and sum(mc["counts"].values()) == spec.n
+        rows = (d / "runs.csv").read_text().splitlines()
+        assert len(rows) == spec.n + 1
+        kept = sum(1 for r in rows[1:] if r.split(",")[1] == "kept")
+        assert kept == mc["kept"]["count"] == metrics["robustness"][spec.name]["kept"]["count"]
+        assert mc["kept"]["wilson95"] == pytest.approx(list(wilson_interval(kept, spec.n)), abs=1e-15)
+        lo, hi = mc["kept"]["wilson95"]
+        assert f"| {spec.role} | {spec.n} | {kept} = " in text and f"[{lo:.3f}, {hi:.3f}]" in text
+        for fig in ("mc_min_gap_cdf", "mc_peak_tau_cdf", "mc_worst_draws"):
+            assert (d / "figures" / f"{fig}.png").exists()
+        assert not (d / "runs").exists()  # the main job keeps no per-run resume files
