@@ -196,6 +196,7 @@ class _Context:
             "axis": verdict.get("axis"),
             "state": verdict.get("state"),
             "fixed_step_artefact": verdict.get("fixed_step_artefact"),
+            "near_contact": bool(verdict.get("near_contact")),
             "min_gap": verdict["min_gap"],
             "peak_abs_tau": m["max_abs_tau"],
             "rms_z1_tail": m["rms_z1_tail"],
@@ -439,7 +440,7 @@ def summarise(study: Study, rows: list[dict]) -> dict:
     decided = n - counts["unresolved"] - counts["interrupted"]
     config, sc = resolve(study.user_config)
     unc = study.uncertainty
-    controller = "continuous (the exact state)"
+    controller = "continuous-time controller on the exact state"
     if unc.sampled:
         m, period = unc.control_period(sc.dt)
         controller = (f"sampled-data: zero-order hold at {1.0 / period:g} Hz (T_c = {period:g} s = {m} steps), "
@@ -463,6 +464,9 @@ def summarise(study: Study, rows: list[dict]) -> dict:
                  "decided": decided, "fraction_of_decided": kept / decided if decided else None,
                  "wilson95_of_decided": list(wilson_interval(kept, decided)) if decided else None},
         "fixed_step_artefacts": sum(r.get("fixed_step_artefact") is True for r in rows),
+        # kept, but within near_gap of a barrier: in double precision a fragile statement (the verdict's flag)
+        "kept_near_contact": sum(r["class"] == "kept" and bool(r.get("near_contact")) for r in rows),
+        "near_gap": study.reference.get("near_gap", 1e-3),
         "quantile_levels": list(QUANTILES),
         "quantiles": per_axis,
         "worst": [{"index": r["index"], "class": r["class"], "min_gap": r["min_gap"], "draws": r["draws"]}
@@ -496,7 +500,7 @@ def _draw_columns(rows: list[dict]) -> list[tuple[str, str, int]]:
 
 def _write_csv(path: str, rows: list[dict]) -> None:
     draw_cols = _draw_columns(rows)
-    header = ["index", "class", "status", "t_stop", "axis", "state", "fixed_step_artefact"]
+    header = ["index", "class", "status", "t_stop", "axis", "state", "fixed_step_artefact", "near_contact"]
     header += [f"{key}_{ax}" for key in ("min_gap", "peak_abs_tau", "rms_z1_tail") for ax in _AXES]
     header += [c[0] for c in draw_cols]
     tmp = f"{path}.{os.getpid()}.tmp"
@@ -505,7 +509,7 @@ def _write_csv(path: str, rows: list[dict]) -> None:
         w.writerow(header)
         for r in rows:
             line = [r["index"], r["class"], r["status"], _cell(r["t_stop"]), r["axis"] or "", r["state"] or "",
-                    _cell(r["fixed_step_artefact"])]
+                    _cell(r["fixed_step_artefact"]), _cell(bool(r.get("near_contact")))]
             line += [_cell(r[key][i]) for key in ("min_gap", "peak_abs_tau", "rms_z1_tail") for i in range(3)]
             line += [_cell(r["draws"][k][i]) for _, k, i in draw_cols]
             w.writerow(line)

@@ -128,7 +128,7 @@ def robustness_markdown(results: dict) -> str:
         classes = ", ".join(f"{c} {v}" for c, v in s["counts"].items() if v)
         gap = s["quantiles"]["min_gap"]["all"]["values"]
         tau = [s["quantiles"]["peak_abs_tau"][ax]["values"][q[0.95]] for ax in ("x", "y", "psi")]
-        L.append(f"| {spec.role} | {s['n']} | {k['count']} = {_num(k['fraction'])} [{lo:.3f}, {hi:.3f}] | {classes} | "
+        L.append(f"| {spec.role} | {s['n']} | {k['count']} ({k['fraction']:.3f}; [{lo:.3f}, {hi:.3f}]) | {classes} | "
                  f"{_num(gap[q[0.01]])} / {_num(gap[q[0.05]])} / {_num(gap[q[0.5]])} | "
                  f"{', '.join(_num(t, '.4g') for t in tau)} |")
     L.append("")
@@ -138,8 +138,11 @@ def robustness_markdown(results: dict) -> str:
             continue
         art = s.get("fixed_step_artefacts", 0)
         worst = s["worst"][0] if s["worst"] else None
-        L.append(f"- **{spec.name}** ({s['controller']}): {s['counts']['kept']} of {s['n']} runs kept; "
-                 f"{art} fixed-step stop{'s' if art != 1 else ''} re-classified by the second method"
+        near = s.get("kept_near_contact", 0)
+        L.append(f"- **{spec.name}** ({s['controller']}): {s['counts']['kept']} of {s['n']} runs kept, {near} of them "
+                 f"within {s.get('near_gap', 1e-3):g} of a barrier (near contact: kept in double precision by the "
+                 f"reference solution, a fragile margin); {art} fixed-step stop{'s' if art != 1 else ''} "
+                 f"re-classified by the second method"
                  + (f"; worst run #{worst['index']} ({worst['class']}, closest approach "
                     f"{_num(min(g for g in worst['min_gap'] if g is not None))})" if worst else "")
                  + f". Figures: `robustness/{spec.name}/figures/` (CDFs of the closest approach and of the peak "

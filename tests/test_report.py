@@ -162,7 +162,9 @@ def test_committed_robustness_section_matches_its_studies(committed):
         assert kept == mc["kept"]["count"] == metrics["robustness"][spec.name]["kept"]["count"]
         assert mc["kept"]["wilson95"] == pytest.approx(list(wilson_interval(kept, spec.n)), abs=1e-15)
         lo, hi = mc["kept"]["wilson95"]
-        assert f"| {spec.role} | {spec.n} | {kept} = " in text and f"[{lo:.3f}, {hi:.3f}]" in text
+        assert f"| {spec.role} | {spec.n} | {kept} ({kept / spec.n:.3f}; [{lo:.3f}, {hi:.3f}]) |" in text
+        near = sum(1 for r in rows[1:] if r.split(",")[1] == "kept" and r.split(",")[7] == "true")
+        assert near == mc["kept_near_contact"] and f"kept, {near} of them within" in text
         for fig in ("mc_min_gap_cdf", "mc_peak_tau_cdf", "mc_worst_draws"):
             assert (d / "figures" / f"{fig}.png").exists()
         assert not (d / "runs").exists()  # the main job keeps no per-run resume files
