@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -66,15 +67,19 @@ class Study:
     reference: dict = dataclasses.field(default_factory=dict)  # ReferenceOptions keyword arguments
     store_every: int = 100
 
-    def fingerprint(self, index: int) -> str:
+    @functools.cached_property
+    def _fingerprint_base(self) -> str:
+        """Everything a run is computed from except its index (resolved config, code), built once per study."""
         from .provenance import source_hash
 
         config, _ = resolve(self.user_config)
-        text = json.dumps({"config": config, "law": self.law, "variant": self.variant, "seed": self.seed,
+        return json.dumps({"config": config, "law": self.law, "variant": self.variant, "seed": self.seed,
                            "uncertainty": self.uncertainty.describe(), "integrator": self.integrator,
                            "recheck": self.recheck, "reference": self.reference, "store_every": self.store_every,
-                           "source": source_hash(), "index": index}, sort_keys=True)
-        return hashlib.sha256(text.encode()).hexdigest()
+                           "source": source_hash()}, sort_keys=True)
+
+    def fingerprint(self, index: int) -> str:
+        return hashlib.sha256(f"{self._fingerprint_base}|{index}".encode()).hexdigest()
 
 
 # --- one run -------------------------------------------------------------------------------------------
@@ -293,16 +298,8 @@ def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet
         print(f"sblf montecarlo: {study.n} runs ({len(rows)} already done), {workers} worker"
               f"{'s' if workers != 1 else ''}, backend {study.backend}", file=sys.stderr)
     if todo:
-        if study.backend == "c" and dask in (None, "local"):  # compile once here, so that the workers only load the cached library
-            from .codegen import build_library
-            from .run import prepare
-            from .uncertain_loop import build_uncertain_loop
-
-            prep = prepare(study.user_config, study.law, study.variant)
-            saturate = prep.scenario.tau_max is not None or "actuator.tau_max" in study.uncertainty.dists
-            build_library(build_uncertain_loop(prep.loop.design, saturate=saturate,
-                                               sampled=study.uncertainty.sampled), prep.scenario.method,
-                          label=f"{study.law}/{study.variant}/montecarlo")
+        if (dask is None and workers == 1) or (study.backend == "c" and dask in (None, "local")):
+            _worker_init_local(study)  # this process's context; it compiles once, so that workers only load the library
         from . import interrupt
 
         try:

@@ -52,28 +52,23 @@ def _num(v) -> str:
     return "-" if v is None else f"{v:.4g}"
 
 
-def _positive_int(text: str) -> int:
+def _int_at_least(lo: int):
+    """An argparse type: an integer >= ``lo``."""
     import argparse
 
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} is out of range; valid: an integer >= 1")
-    return value
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < lo:
+            raise argparse.ArgumentTypeError(f"{value} is out of range; valid: an integer >= {lo}")
+        return value
+
+    return parse
 
 
-def _seed(text: str) -> int:
-    import argparse
-
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{value} is out of range; valid: an integer >= 0")
-    return value
+_positive_int, _seed = _int_at_least(1), _int_at_least(0)
 
 
 def register_cli(sub) -> None:

@@ -314,29 +314,28 @@ def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str
     if not quiet:
         print(f"sblf sweep: {_n(len(points), 'point')} ({len(rows)} already done), {_n(workers, 'worker')}, "
               f"backend {backend}", file=sys.stderr)
+    def take(row: dict) -> None:
+        nonlocal failed
+        rows[row["id"]] = row
+        out.record(*row.get("files", ()))
+        failed += row["status"] == "failed"
+        if not quiet:
+            _progress(len(rows), len(points), failed, start)
+
     if todo and dask is not None:
         from .distributed import as_completed_results, dask_client
 
         init = (law, variant, backend, keep_trajectories, recheck)
         with dask_client(dask, workers, quiet) as client:
             for row in as_completed_results(client, _dask_point, todo, init, base, out_dir):
-                rows[row["id"]] = row
-                out.record(*row.get("files", ()))
-                failed += row["status"] == "failed"
-                if not quiet:
-                    _progress(len(rows), len(points), failed, start)
+                take(row)
     elif todo:
         pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
                                    initargs=(law, variant, backend, keep_trajectories, recheck))
         try:
             futures = [pool.submit(_worker_run, point, base, out_dir) for point in todo]
             for fut in as_completed(futures):
-                row = fut.result()
-                rows[row["id"]] = row
-                out.record(*row.get("files", ()))
-                failed += row["status"] == "failed"
-                if not quiet:
-                    _progress(len(rows), len(points), failed, start)
+                take(fut.result())
         except KeyboardInterrupt:
             procs = list((getattr(pool, "_processes", None) or {}).values())
             for proc in procs:  # stop the points in flight now, and wait until they wrote their last byte
