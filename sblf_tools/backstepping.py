@@ -199,6 +199,15 @@ class Design:
         )
 
     @property
+    def axis_names(self) -> tuple[str, ...]:
+        return ("x", "y", "psi")
+
+    @property
+    def constraint_kind(self) -> str:
+        """"symmetric": constant |z1_i| < Nb_i (monitors use |z1|/Nb); otherwise see ``bounds_function``."""
+        return "symmetric"
+
+    @property
     def is_nn(self) -> bool:
         return self.law.endswith("-nn")
 

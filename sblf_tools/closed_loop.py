@@ -51,6 +51,15 @@ class ClosedLoop:
         return int(self.design.W.shape[0])
 
     @property
+    def n_axes(self) -> int:
+        """n, the number of outputs eta (and of velocities v, torques tau)."""
+        return int(self.design.eta.shape[0])
+
+    @property
+    def axis_names(self) -> tuple[str, ...]:
+        return tuple(self.design.axis_names)
+
+    @property
     def labels(self) -> list[str]:
         labels = state_labels(self.design.rbf.nodes if self.design.rbf is not None else ())
         if self.kind == "sampled":
