@@ -1,30 +1,20 @@
-"""Backstepping design, eqs. (11)-(21): z1, alpha1, exact alpha1_dot, z2, the control laws, adaptation.
+"""The generic BLF backstepping derivation (eqs. (10)-(21) generalised) of a declared design, and the paper's
+design (:mod:`~sblf_tools.paper`) as one instance of it.
 
-Laws
-----
-``sblf-ideal``  model-based law (18) with the SBLF (8)
-``sblf-nn``     adaptive NN law (20) with update law (21)
-``quad-ideal``  law (18) re-derived for V1 = 1/2 z1^T z1 (the paper's "without constraints")
-``quad-nn``     law (20)-(21) re-derived for V1 = 1/2 z1^T z1
+:func:`derive` turns a :class:`~sblf_tools.declaration.Declaration` (plant eta_dot = J v, M v_dot + n = tau + d;
+reference; output constraint; barrier; law) into a :class:`Design`: z1, alpha1 with the barrier's per-axis
+factor (and the k_dot/k term of a time-varying bound), the exact alpha1_dot by AD, z2, V1, V2, the coupling
+term, tau of the model-based law (18) or of the adaptive law (20) with update law (21).
 
-Variants
---------
-``printed``   the equations as printed. Where the print is an evident typo we follow the evident
-              intent and make the literal reading selectable (see ``Interpretation``).
-``minimal``   the smallest change that makes the printed design consistent: the printed alpha1
-              (12) (stabilising for diagonal K1, with V1_dot <= -z1^T K1 z1 + coupling) and the
-              coupling term J^T Lambda^-1 z1 of the corrected variant in (18)/(20).
-``corrected`` the laws that make the printed Lyapunov identities true (see derivations/):
-              alpha1 (12) with the per-axis factor Lambda = diag(Nb_i^2 - z1_i^2) instead of the
-              scalar Nb^T Nb - z1^T z1, and the coupling term of (18)/(20) as J^T Lambda^-1 z1
-              instead of sum_i I_i J^T z1 / (Nb_i^2 - z1_i^2) = Lambda^-1 J^T z1.
-The quadratic designs are textbook (alpha1 = J^T(-K1 z1 + eta_d_dot), coupling J^T z1); both
-variants coincide for them.
+The paper's laws (:func:`build_design`) are ``sblf-ideal`` (18), ``sblf-nn`` (20)-(21), and ``quad-ideal`` /
+``quad-nn`` re-derived for V1 = 1/2 z1^T z1 (the paper's "without constraints"); its variants ``printed``,
+``minimal`` and ``corrected`` are described in :mod:`~sblf_tools.paper`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
@@ -40,25 +30,28 @@ from .api_checks import (
     check_vessel,
     show,
 )
-from .barrier import barrier_gap, quadratic_v1, sblf_v1
+from .barrier import barrier_gap
 from .config import Scenario
+from .constraint import Constraint
 from .errors import UsageError
+from .plant import Plant
 from .rbf import RBFLayer, build_rbf, gaussian_basis
-from .reference import Reference, paper_reference
-from .vessel import Vessel, build_vessel
+from .reference import Reference
+from .vessel import Vessel
 
 __all__ = [
     "Interpretation",
     "Design",
     "build_design",
-    "alpha1_expr",
+    "derive",
     "alpha1_dot_expr",
-    "coupling_expr",
     "pinv_row",
     "pinv_exact",
     "PARAM_LAYOUT",
     "param_values",
     "param_symbols",
+    "param_layout",
+    "declaration_param_values",
 ]
 
 
@@ -80,7 +73,7 @@ def pinv_exact(z2: ca.SX) -> ca.SX:
     CasADi's if_else discards the unselected branch's NaN (if_else_zero), so z2 = 0 gives exactly 0.
     """
     n2 = ca.dot(z2, z2)
-    return ca.if_else(n2 > 0, z2 / n2, ca.DM.zeros(3, 1))
+    return ca.if_else(n2 > 0, z2 / n2, ca.DM.zeros(z2.shape[0], 1))
 
 
 def pinv_row(z2: ca.SX, mode: str, delta: float) -> ca.SX:
@@ -93,22 +86,6 @@ def pinv_row(z2: ca.SX, mode: str, delta: float) -> ca.SX:
     return z2 / (ca.dot(z2, z2) + delta)
 
 
-def alpha1_expr(law: str, variant: str, J, z1, eta_d_dot, K1, Nb) -> ca.SX:
-    """Virtual control alpha1, eq. (12), per law and variant."""
-    check_law(law)
-    check_variant(variant)
-    if law.startswith("quad"):
-        return J.T @ (-K1 @ z1 + eta_d_dot)
-    if variant in ("printed", "minimal"):
-        # eq. (12): alpha1 = J^T [-(Nb^T Nb - z1^T z1) K1 z1 + eta_d_dot]
-        factor = ca.dot(Nb, Nb) - ca.dot(z1, z1)
-        return J.T @ (-factor * (K1 @ z1) + eta_d_dot)
-    # corrected: per-axis factor Lambda = diag(Nb_i^2 - z1_i^2), so that (13) holds with
-    # V1_dot = -z1^T K1 z1 + z1^T Lambda^-1 J z2.
-    lam = barrier_gap(z1, Nb)
-    return J.T @ (-lam * (K1 @ z1) + eta_d_dot)
-
-
 def alpha1_dot_expr(alpha1, eta, v, t, J) -> ca.SX:
     """Exact alpha1_dot = d(alpha1)/d(eta) J(eta) v + d(alpha1)/dt (eta_d, eta_d_dot are functions of t).
 
@@ -118,33 +95,21 @@ def alpha1_dot_expr(alpha1, eta, v, t, J) -> ca.SX:
     return ca.jacobian(alpha1, eta) @ (J @ v) + ca.jacobian(alpha1, t)
 
 
-def coupling_expr(law: str, variant: str, J, z1, Nb) -> ca.SX:
-    """The term of (18)/(20) that cancels the z1-z2 coupling of (13) (enters tau with a minus sign)."""
-    check_law(law)
-    check_variant(variant)
-    if law.startswith("quad"):
-        return J.T @ z1
-    lam = barrier_gap(z1, Nb)
-    if variant == "printed":
-        # eq. (18): sum_i I_i J^T z1 / (Nb_i^2 - z1_i^2) = Lambda^-1 J^T z1
-        return (J.T @ z1) / lam
-    return J.T @ (z1 / lam)
-
-
 @dataclass(frozen=True)
 class Design:
-    """All expressions of one law and variant, built once, in the symbols t, eta, v, W.
+    """All expressions of one declared design, built once, in the symbols t, eta, v, W.
 
-    ``W`` stacks the weight vectors W_hat_1, W_hat_2, W_hat_3 (0x1 for the ideal laws).
+    ``W`` stacks the weight vectors W_hat_1 ... W_hat_n (0x1 for the model-based laws). ``vessel`` is the
+    plant (:class:`~sblf_tools.plant.Plant`; the name is the paper's).
     """
 
     law: str
     variant: str
-    vessel: Vessel
+    vessel: Plant
     reference: Reference
     rbf: RBFLayer | None
     interpretation: Interpretation
-    Nb: np.ndarray
+    Nb: np.ndarray | None  # the constant symmetric bound (None for other constraints)
     K1: np.ndarray
     K2: np.ndarray
     t: ca.SX
@@ -157,18 +122,57 @@ class Design:
     z2: ca.SX
     V1: ca.SX
     V2: ca.SX  # V1 + 1/2 z2^T M z2 (eq. (14)); the W_tilde term of (23) needs the unknown W*
-    f_model: ca.SX  # C v + D v + g - d + M alpha1_dot: what the NN must learn, eq. (22)
+    f_model: ca.SX  # n - d + M alpha1_dot (- 1/2 M_dot z2 for M(eta)): what the NN must learn, eq. (22)
     Z: ca.SX  # NN input [eta; v; alpha1; alpha1_dot]
     S: ca.SX  # all l Gaussian nodes S(Z), eq. (5)
     nn_out: ca.SX  # W_hat^T S(Z) (zeros for the ideal laws)
     pinv: ca.SX  # (z2^T)^dagger as configured
     tau: ca.SX
     W_dot: ca.SX  # eq. (21), stacked like W
-    p: ca.SX  # runtime parameters (PARAM_LAYOUT); 0x1 once substituted
+    p: ca.SX  # runtime parameters (param_layout); 0x1 once substituted
     p_value: np.ndarray  # the scenario's numbers for p
-    Nb_expr: ca.SX  # Nb as it enters the expressions (from p, or numbers)
+    Nb_expr: ca.SX  # Nb as it enters the expressions (from p, or numbers); k_upper for other constraints
     extras: dict = field(default_factory=dict)
     tau_max: np.ndarray | None = None  # actuator limit applied by the closed loop (None: no limit)
+    constraint: Constraint | None = None
+    barrier_kind: str = "log"
+    law_kind: str = "adaptive-rbf"
+    Lambda: ca.SX | None = None  # per-axis barrier factor: dV1/dz1_i = z1_i / Lambda_i (None: quadratic)
+    psi: ca.SX | None = None  # dV1/dt|_z1 = sum_i z1_i psi_i / Lambda_i (None: constant bounds)
+    name: str = "zhao-he-ge-2014"
+    param_layout: tuple = ()
+    declaration: object = None
+
+    @property
+    def plant(self) -> Plant:
+        return self.vessel
+
+    @property
+    def n_axes(self) -> int:
+        return int(self.eta.shape[0])
+
+    @property
+    def axis_names(self) -> tuple[str, ...]:
+        return tuple(self.vessel.axis_names)
+
+    @property
+    def constraint_kind(self) -> str:
+        """"symmetric": constant |z1_i| < Nb_i; "asymmetric", "time-varying": see ``bounds_function``."""
+        return self.constraint.kind
+
+    @property
+    def ratio(self) -> ca.SX:
+        """Per-axis distance to the constraint in units of the bound (1 at the barrier), constraint.ratio."""
+        return self.constraint.ratio(self.z1)
+
+    @property
+    def bounds_function(self) -> ca.Function:
+        """(t[, p]) -> (k_lower, k_upper): z1_i in (-k_lower_i(t), k_upper_i(t))."""
+        lo, up = self.constraint.bounds(self.t)
+        ins, names = [self.t], ["t"]
+        if self.is_parametric:
+            ins, names = ins + [self.p], names + ["p"]
+        return ca.Function("sblf_bounds", ins, [lo, up], names, ["k_lower", "k_upper"])
 
     @property
     def is_parametric(self) -> bool:
@@ -180,7 +184,7 @@ class Design:
             return self
         if p_value is not None:
             check_array(p_value, "p_value", (int(self.p.shape[0]),), exact=False,
-                        what=f"{int(self.p.shape[0])} finite numbers in PARAM_LAYOUT order")
+                        what=f"{int(self.p.shape[0])} finite numbers in param_layout order")
         value = ca.DM(self.p_value if p_value is None else np.asarray(p_value, dtype=float))
         names = [n for n in _EXPR_FIELDS]
         exprs = [getattr(self, n) for n in names] + [self.Nb_expr, self.extras["coupling"]]
@@ -189,31 +193,32 @@ class Design:
         extras = {**self.extras, "coupling": subs[-1]}
         if "tau_of_nn" in extras:  # substituted on its own: the expressions above are not affected by it
             extras["tau_of_nn"] = ca.substitute(extras["tau_of_nn"], self.p, value)
+        # Bounds, Lambda and psi on their own too (the same reason).
+        c = self.constraint
+        lo, up = (ca.DM(ca.evalf(e)) if not ca.depends_on(e, self.t) else e
+                  for e in ca.substitute([ca.SX(c.k_lower), ca.SX(c.k_upper)], [self.p], [value]))
+        Nb_num = ca.DM(ca.evalf(subs[len(names)])) if not ca.depends_on(subs[len(names)], self.t) else subs[len(names)]
+        if c.kind == "symmetric":
+            lo = up = Nb_num
+        opt = {k: ca.substitute(getattr(self, k), self.p, value) for k in ("Lambda", "psi") if getattr(self, k) is not None}
         return replace(
             self,
             **fields,
-            Nb_expr=ca.DM(ca.evalf(subs[len(names)])),
+            **opt,
+            Nb_expr=Nb_num,
             extras=extras,
+            constraint=replace(c, k_lower=lo, k_upper=up),
             p=ca.SX(0, 1),
             p_value=np.asarray(value, dtype=float).ravel(),
         )
 
     @property
-    def axis_names(self) -> tuple[str, ...]:
-        return ("x", "y", "psi")
-
-    @property
-    def constraint_kind(self) -> str:
-        """"symmetric": constant |z1_i| < Nb_i (monitors use |z1|/Nb); otherwise see ``bounds_function``."""
-        return "symmetric"
-
-    @property
     def is_nn(self) -> bool:
-        return self.law.endswith("-nn")
+        return self.law_kind == "adaptive-rbf"
 
     @property
     def is_barrier(self) -> bool:
-        return self.law.startswith("sblf")
+        return self.barrier_kind != "quadratic"
 
     def node_counts(self) -> dict[str, int]:
         """CasADi SX node counts of the key expressions (code size grows with them)."""
@@ -237,8 +242,8 @@ def _nn_weights(rbf: RBFLayer) -> tuple[ca.SX, list[ca.SX]]:
     return W, blocks
 
 
-# Runtime parameter vector p (order fixed; matrices column-major as CasADi reshapes): a compiled
-# library with p as an input serves every gain/barrier/NN-rate setting without recompiling.
+# Runtime parameter vector p of the paper's design (order fixed; matrices column-major as CasADi reshapes): a
+# compiled library with p as an input serves every gain/barrier/NN-rate setting without recompiling.
 PARAM_LAYOUT: tuple[tuple[str, tuple[int, int]], ...] = (
     ("Nb", (3, 1)),
     ("K1", (3, 3)),
@@ -250,8 +255,18 @@ PARAM_LAYOUT: tuple[tuple[str, tuple[int, int]], ...] = (
 )
 
 
+def param_layout(n: int, constraint_kind: str) -> tuple[tuple[str, tuple[int, int]], ...]:
+    """PARAM_LAYOUT for n axes: the constant bounds (Nb, or k_a and k_b; none when time-varying), K1, K2,
+    the NN rates, width and the pinv delta."""
+    bounds = {"symmetric": (("Nb", (n, 1)),), "asymmetric": (("k_a", (n, 1)), ("k_b", (n, 1))),
+              "time-varying": ()}[constraint_kind]
+    return bounds + (("K1", (n, n)), ("K2", (n, n)), ("gamma", (n, 1)), ("sigma", (n, 1)), ("width", (1, 1)),
+                     ("pinv_delta", (1, 1)))
+
+
 def param_values(scenario: Scenario) -> np.ndarray:
-    """The numeric p of ``scenario`` in PARAM_LAYOUT order."""
+    """The numeric p of the paper's ``scenario`` in PARAM_LAYOUT order (the NN numbers also for the ideal laws,
+    so that one sweep library serves both)."""
     parts = {
         "Nb": scenario.Nb,
         "K1": np.asarray(scenario.K1).flatten(order="F"),
@@ -264,11 +279,27 @@ def param_values(scenario: Scenario) -> np.ndarray:
     return np.concatenate([np.asarray(parts[name], dtype=float).ravel() for name, _ in PARAM_LAYOUT])
 
 
-def param_symbols() -> tuple[ca.SX, dict[str, ca.SX]]:
-    size = sum(r * c for _, (r, c) in PARAM_LAYOUT)
+def declaration_param_values(decl, layout) -> np.ndarray:
+    """The numbers of ``decl`` in ``layout`` order (NN rates 0 and width 1 for a model-based law)."""
+    n, law, c = decl.n_axes, decl.law, decl.constraint
+    net = law.network
+    parts = {
+        "Nb": c.k_upper, "k_a": c.k_lower, "k_b": c.k_upper,
+        "K1": np.asarray(law.K1, dtype=float).flatten(order="F"),
+        "K2": np.asarray(law.K2, dtype=float).flatten(order="F"),
+        "gamma": np.broadcast_to(np.asarray(net.gamma if net else 0.0, dtype=float), (n,)),
+        "sigma": np.broadcast_to(np.asarray(net.sigma if net else 0.0, dtype=float), (n,)),
+        "width": [net.width if net else 1.0],
+        "pinv_delta": [law.pinv_delta],
+    }
+    return np.concatenate([np.asarray(parts[name], dtype=float).ravel() for name, _ in layout])
+
+
+def param_symbols(layout=PARAM_LAYOUT) -> tuple[ca.SX, dict[str, ca.SX]]:
+    size = sum(r * c for _, (r, c) in layout)
     p = ca.SX.sym("p", size)
     out, k = {}, 0
-    for name, (r, c) in PARAM_LAYOUT:
+    for name, (r, c) in layout:
         out[name] = ca.reshape(p[k : k + r * c], r, c)
         k += r * c
     return p, out
@@ -283,12 +314,14 @@ def build_design(
     interpretation: Interpretation | None = None,
     parametric: bool = False,
 ) -> Design:
-    """Build every expression of ``law``/``variant`` for ``scenario`` (eqs. (11)-(21)).
+    """The paper's design ``law``/``variant`` for ``scenario`` (eqs. (11)-(21)): its declaration
+    (:func:`sblf_tools.paper.paper_declaration`) through the generic :func:`derive`.
 
-    The graph is always built with the runtime parameters p (PARAM_LAYOUT) as symbols, once.
     ``parametric=False`` (default) substitutes the scenario's numbers, so every expression depends
     on t, eta, v, W only; ``parametric=True`` keeps p free (``Design.p``, value ``Design.p_value``).
     """
+    from .paper import paper_declaration
+
     # Every argument is checked before any symbolic work (api_checks: one-line errors naming the argument).
     check_scenario(scenario, paper_reference=reference is None)
     check_law(law)
@@ -305,54 +338,99 @@ def build_design(
     if reference is not None:
         check_reference(reference)
         check_reference_start(scenario, reference)
-    vessel = vessel if vessel is not None else build_vessel(scenario)
-    eta, v, t = vessel.eta, vessel.v, vessel.t
-    if reference is None:
-        reference = paper_reference(t)
-    elif not ca.is_equal(reference.t, t):
-        reference = Reference(
-            reference.name,
-            t,
-            *[ca.substitute(e, reference.t, t) for e in (reference.eta_d, reference.eta_d_dot, reference.eta_d_ddot)],
-        )
-    p, prm = param_symbols()
-    Nb, K1, K2 = prm["Nb"], prm["K1"], prm["K2"]
-    J = vessel.J
-    M = ca.DM(vessel.M)
+    decl = paper_declaration(scenario, law, variant, vessel=vessel, reference=reference,
+                             interpretation=interpretation)
+    return derive(decl, parametric=parametric, law_name=law, variant=variant, interpretation=interpretation,
+                  layout=PARAM_LAYOUT, p_value=param_values(scenario))
+
+
+def derive(decl, parametric: bool = False, law_name: str | None = None, variant: str | None = None,
+           interpretation: Interpretation | None = None, layout=None, p_value=None) -> Design:
+    """Every expression of the declared design ``decl`` (declaration.Declaration), one derivation path.
+
+    Step 1 (eqs. (10)-(13) generalised): z1 = eta - eta_d; with the barrier's factor Lambda_i and time term
+    psi_i (barrier.barrier_terms), alpha1 = J^-1 (-Lambda K1 z1 - psi + eta_d_dot) gives
+    V1_dot = -z1^T K1 z1 + z1^T Lambda^-1 J z2 exactly (Lambda = diag(Nb_i^2 - z1_i^2): the corrected (12)).
+    alpha1_dot by AD (chain rule through eta_dot = J v and t). Step 2 (eqs. (14)-(18)): V2 = V1 + 1/2 z2^T M z2,
+    coupling J^T Lambda^-1 z1, tau = n - d + M alpha1_dot - 1/2 M_dot z2 - K2 z2 - coupling (model-based), or
+    eq. (20) with the RBF network W_hat^T S(Z) in place of the model and the update law (21).
+    """
+    from .barrier import BARRIER_ALIASES, barrier_terms
+
+    plant, law = decl.plant, decl.law
+    n = plant.n_axes
+    eta, v, t = plant.eta, plant.v, plant.t
+    interpretation = interpretation or Interpretation(eq20_y_denominator=law.eq20_y_denominator)
+    c = decl.constraint
+    layout = layout or param_layout(n, c.kind)
+    p, prm = param_symbols(layout)
+    K1, K2 = prm["K1"], prm["K2"]
+    if c.kind == "symmetric":
+        cs = replace(c, k_lower=prm["Nb"], k_upper=prm["Nb"])
+    elif c.kind == "asymmetric":
+        cs = replace(c, k_lower=prm["k_a"], k_upper=prm["k_b"])
+    else:
+        cs = c
+    barrier = BARRIER_ALIASES[decl.barrier]
+    reference = decl.reference
+    J, J_inv = plant.J, plant.J_inv
+    M = ca.DM(plant.M) if plant.M_is_constant else plant.M_expr
 
     z1 = eta - reference.eta_d  # Step 1: z1 := eta - eta_d
-    alpha1 = alpha1_expr(law, variant, J, z1, reference.eta_d_dot, K1, Nb)
+    V1, lam, psi = barrier_terms(barrier, z1, cs, t)
+    k_lower, k_upper = cs.bounds(t)
+    ctx = SimpleNamespace(J=J, J_inv=J_inv, z1=z1, eta_d_dot=reference.eta_d_dot, K1=K1, K2=K2, k_lower=k_lower,
+                          k_upper=k_upper, Nb=k_upper, Lambda=lam, t=t, eta=eta, v=v)
+    if law.alpha1 is not None:
+        alpha1 = ca.SX(law.alpha1(ctx))
+    elif lam is None:
+        alpha1 = J_inv @ (-K1 @ z1 + reference.eta_d_dot)
+    else:
+        inner = -lam * (K1 @ z1) + reference.eta_d_dot
+        alpha1 = J_inv @ (inner - psi if psi is not None else inner)
     alpha1_dot = alpha1_dot_expr(alpha1, eta, v, t, J)
     z2 = v - alpha1  # z2 := v - alpha1
-    V1 = sblf_v1(z1, Nb) if law.startswith("sblf") else quadratic_v1(z1)
     V2 = V1 + 0.5 * ca.dot(z2, M @ z2)
-    f_model = vessel.forces() + M @ alpha1_dot
-    coupling = coupling_expr(law, variant, J, z1, Nb)
-    pinv = pinv_row(z2, scenario.pinv_mode, prm["pinv_delta"])
+    f_model = plant.forces() + M @ alpha1_dot
+    if not plant.M_is_constant:  # z2^T (1/2 M_dot) z2 of V2_dot, cancelled in the law
+        f_model = f_model - 0.5 * (plant.M_dot() @ z2)
+    if law.coupling is not None:
+        coupling = ca.SX(law.coupling(ctx))
+    elif lam is None:
+        coupling = J.T @ z1
+    else:
+        # Lambda built afresh: the same operations as the alpha1 of Step 1, a separate subexpression (the paper's
+        # generated code has always computed it twice; CSE is the C compiler's job).
+        coupling = J.T @ (z1 / barrier_terms(barrier, z1, cs, t)[1])
+    pinv = pinv_row(z2, law.pinv_mode, prm["pinv_delta"])
     Z = ca.vertcat(eta, v, alpha1, alpha1_dot)
 
     rbf = None
-    if law.endswith("-ideal"):
+    if law.kind == "model-based":
         # eq. (18): tau = C v + D v + g - d + M alpha1_dot - K2 z2 - (coupling)
         W = ca.SX(0, 1)
         S = ca.SX(0, 1)
-        nn_out = ca.SX.zeros(3, 1)
+        nn_out = ca.SX.zeros(n, 1)
         tau = f_model - K2 @ z2 - coupling
         W_dot = ca.SX(0, 1)
         extras_nn = {}
     else:
-        rbf = build_rbf(scenario.nodes, scenario.width, scenario.centres, scenario.seed, n_inputs=Z.shape[0],
-                        box=scenario.centre_box)
+        net = law.network
+        nodes = tuple(net.nodes) if isinstance(net.nodes, (tuple, list)) else (int(net.nodes),) * n
+        box = net.centre_box
+        rbf = build_rbf(nodes, net.width, net.centres, net.seed, n_inputs=Z.shape[0],
+                        box=None if box is None else np.broadcast_to(np.asarray(box, dtype=float), (int(Z.shape[0]),)))
         W, blocks = _nn_weights(rbf)
         S = gaussian_basis(rbf, Z, width=prm["width"])
-        S_j = [S[:n] for n in rbf.nodes]
-        nn_out = ca.vertcat(*[ca.dot(blocks[j], S_j[j]) for j in range(3)])
+        S_j = [S[:k] for k in rbf.nodes]
+        nn_out = ca.vertcat(*[ca.dot(blocks[j], S_j[j]) for j in range(n)])
 
         def law_tau(nn):
-            """tau of eq. (20) given the network's output ``nn`` (3x1)."""
+            """tau of eq. (20) given the network's output ``nn`` (n x 1)."""
             tau = -K2 @ z2 - coupling + nn
-            if law.startswith("sblf"):
+            if law.eq20_term:
                 # eq. (20): - sum_i Nb_i^2 (z2^T)^dagger z1^T K1 z1 / (Nb_i^2 - z1_i^2)
+                Nb = cs.k_upper
                 z1Kz1 = ca.dot(z1, K1 @ z1)
                 den = barrier_gap(z1, Nb)
                 if interpretation.eq20_y_denominator == "psi":
@@ -363,23 +441,24 @@ def build_design(
         tau = law_tau(nn_out)
         # The same law with the network's output as a symbol, built by the same operations: what the compiled
         # rollout evaluates after its own loop over the nodes (codegen/functions.py, nn_kernel_functions).
-        nn_sym = ca.SX.sym("nn_out", 3)
+        nn_sym = ca.SX.sym("nn_out", n)
         extras_nn = {"nn_sym": nn_sym, "tau_of_nn": law_tau(nn_sym)}
         # eq. (21): W_hat_i_dot = -Gamma_i (S_i(Z) z2_i + varsigma_i W_hat_i), Gamma_i = gamma_i I
         gamma, sigma = prm["gamma"], prm["sigma"]
-        W_dot = ca.vertcat(*[-gamma[j] * (S_j[j] * z2[j] + sigma[j] * blocks[j]) for j in range(3)])
-        if not scenario.nn_adapt:  # nn.adapt = false: the network is frozen at W0 (no-NN baseline)
+        W_dot = ca.vertcat(*[-gamma[j] * (S_j[j] * z2[j] + sigma[j] * blocks[j]) for j in range(n)])
+        if not net.adapt:  # nn.adapt = false: the network is frozen at W0 (no-NN baseline)
             W_dot = ca.SX.zeros(W_dot.shape)
+    Nb_value = np.asarray(c.k_upper, dtype=float).ravel() if c.kind == "symmetric" else None
     design = Design(
-        law=law,
-        variant=variant,
-        vessel=vessel,
+        law=law_name or f"{barrier}-{'nn' if law.kind == 'adaptive-rbf' else 'ideal'}",
+        variant=variant if variant is not None else decl.variant,
+        vessel=plant,
         reference=reference,
         rbf=rbf,
         interpretation=interpretation,
-        Nb=np.asarray(scenario.Nb, dtype=float),
-        K1=np.asarray(scenario.K1, dtype=float),
-        K2=np.asarray(scenario.K2, dtype=float),
+        Nb=Nb_value,
+        K1=np.asarray(law.K1, dtype=float),
+        K2=np.asarray(law.K2, dtype=float),
         t=t,
         eta=eta,
         v=v,
@@ -398,9 +477,17 @@ def build_design(
         tau=tau,
         W_dot=W_dot,
         p=p,
-        p_value=param_values(scenario),
-        Nb_expr=Nb,
+        p_value=declaration_param_values(decl, layout) if p_value is None else np.asarray(p_value, dtype=float),
+        Nb_expr=cs.k_upper,
         extras={"coupling": coupling, **extras_nn},
-        tau_max=None if scenario.tau_max is None else np.asarray(scenario.tau_max, dtype=float),
+        tau_max=None if decl.sim.tau_max is None else np.asarray(decl.sim.tau_max, dtype=float),
+        constraint=cs,
+        barrier_kind=barrier,
+        law_kind=law.kind,
+        Lambda=lam,
+        psi=psi,
+        name=decl.name,
+        param_layout=tuple(layout),
+        declaration=decl,
     )
     return design if parametric else design.numeric()

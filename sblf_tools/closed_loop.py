@@ -22,9 +22,15 @@ __all__ = ["ClosedLoop", "build_closed_loop", "saturate", "OUTPUT_NAMES", "state
 OUTPUT_NAMES = ("eta_d", "z1", "z2", "alpha1", "alpha1_dot", "tau", "V1", "V2", "nn_out", "f_model", "tau_applied")
 
 
-def state_labels(n_weights_per_axis: tuple[int, ...] = ()) -> list[str]:
+_PAPER_AXES = ("x", "y", "psi")
+
+
+def state_labels(n_weights_per_axis: tuple[int, ...] = (), axis_names: tuple[str, ...] = _PAPER_AXES) -> list[str]:
     """Human-readable names of the state entries (used in stop messages)."""
-    labels = ["eta_x", "eta_y", "eta_psi", "v_u (surge)", "v_v (sway)", "v_r (yaw rate)"]
+    if tuple(axis_names) == _PAPER_AXES:
+        labels = ["eta_x", "eta_y", "eta_psi", "v_u (surge)", "v_v (sway)", "v_r (yaw rate)"]
+    else:
+        labels = [f"eta_{a}" for a in axis_names] + [f"v_{a}" for a in axis_names]
     for j, n in enumerate(n_weights_per_axis):
         labels += [f"W_hat_{j + 1}[{k}]" for k in range(n)]
     return labels
@@ -61,9 +67,9 @@ class ClosedLoop:
 
     @property
     def labels(self) -> list[str]:
-        labels = state_labels(self.design.rbf.nodes if self.design.rbf is not None else ())
+        labels = state_labels(self.design.rbf.nodes if self.design.rbf is not None else (), self.axis_names)
         if self.kind == "sampled":
-            labels += [f"u_{i + 1} (held tau_{i + 1})" for i in range(3)]
+            labels += [f"u_{i + 1} (held tau_{i + 1})" for i in range(self.n_axes)]
         return labels
 
     def barrier_numbers(self, p_value=None) -> np.ndarray:
@@ -111,22 +117,22 @@ class ClosedLoop:
 
     @cached_property
     def z1_ratio(self) -> ca.Function:
-        """|z1_i| / Nb_i, the barrier check done after every step."""
+        """|z1_i| / Nb_i (constraint.ratio in general: 1 at the barrier), the barrier check done after every step."""
         d = self.design
-        return self.function("sblf_z1_ratio", [d.t, self.x], [ca.fabs(d.z1) / d.Nb_expr], ["t", "x"], ["ratio"])
+        return self.function("sblf_z1_ratio", [d.t, self.x], [d.ratio], ["t", "x"], ["ratio"])
 
     @cached_property
     def monitor(self) -> ca.Function:
         """(|z1|/Nb, tau) at (t, x): what the stop conditions and metrics need after each step."""
         d = self.design
         return self.function(
-            "sblf_monitor", [d.t, self.x], [ca.fabs(d.z1) / d.Nb_expr, d.tau], ["t", "x"], ["ratio", "tau"]
+            "sblf_monitor", [d.t, self.x], [d.ratio, d.tau], ["t", "x"], ["ratio", "tau"]
         )
 
     def named_functions(self) -> dict[str, ca.Function]:
         """The controller and model as separate Functions (for code generation and verification)."""
         d = self.design
-        tau_sym = ca.SX.sym("tau", 3)
+        tau_sym = ca.SX.sym("tau", self.n_axes)
         fn = self.function
         fns = {
             "sblf_alpha1": fn("sblf_alpha1", [d.t, d.eta], [d.alpha1], ["t", "eta"], ["alpha1"]),
@@ -149,23 +155,25 @@ class ClosedLoop:
         return fns
 
     def initial_state(self, eta0, v0, W0: float = 0.0) -> np.ndarray:
-        check_array(eta0, "eta0", (3,), exact=False)
-        check_array(v0, "v0", (3,), exact=False)
+        n = self.n_axes
+        check_array(eta0, "eta0", (n,), exact=False)
+        check_array(v0, "v0", (n,), exact=False)
         check_number(W0, "W0")
         n_w = int(self.design.W.shape[0])
-        held = np.zeros(3 if self.kind == "sampled" else 0)  # u before the first sample (set at t = 0)
+        held = np.zeros(n if self.kind == "sampled" else 0)  # u before the first sample (set at t = 0)
         return np.concatenate([np.asarray(eta0, float), np.asarray(v0, float), np.full(n_w, float(W0)), held])
 
 
 def saturate(tau: ca.SX, tau_max: np.ndarray | None) -> ca.SX:
     """Per-axis actuator saturation min(max(tau_i, -tau_max_i), tau_max_i); ``tau`` itself for no limit."""
-    if not isinstance(tau, (ca.SX, ca.MX)) or tau.shape != (3, 1):
-        raise UsageError(f"tau = {show(tau)} is not valid; valid: a 3x1 CasADi SX or MX expression")
+    if not isinstance(tau, (ca.SX, ca.MX)) or tau.shape[1] != 1:
+        raise UsageError(f"tau = {show(tau)} is not valid; valid: an n x 1 CasADi SX or MX expression")
     if tau_max is None:
         return tau
-    check_array(tau_max, "tau_max", (3,), lo=0.0, exact=False,
-                what="None (no limit) or 3 finite numbers > 0 [N, N, N m]")
-    limit = ca.DM(np.asarray(tau_max, dtype=float).reshape(3, 1))
+    n = tau.shape[0]
+    check_array(tau_max, "tau_max", (n,), lo=0.0, exact=False,
+                what=f"None (no limit) or {n} finite numbers > 0 (one per axis)")
+    limit = ca.DM(np.asarray(tau_max, dtype=float).reshape(n, 1))
     return ca.fmin(ca.fmax(tau, -limit), limit)
 
 

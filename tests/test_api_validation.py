@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from sblf_tools.api_checks import M_COND_LIMIT
-from sblf_tools.backstepping import Interpretation, alpha1_expr, build_design, pinv_row
+from sblf_tools.backstepping import Interpretation, build_design, pinv_row
+from sblf_tools.paper import alpha1_expr
 from sblf_tools.barrier import ablf_scalar, quadratic_v1, sblf_scalar, sblf_v1
 from sblf_tools.closed_loop import build_closed_loop, saturate
 from sblf_tools.config import ConfigError, resolve
@@ -193,7 +194,7 @@ CASES = [
     (lambda: build_closed_loop("design"), UsageError, ["design = 'design'", "build_design"]),
     (lambda: saturate(X3, [1.0, 0.0, 1.0]), UsageError, ["tau_max = [1.0, 0.0, 1.0]", "3 finite numbers > 0"]),
     (lambda: saturate(X3, [1.0, 2.0]), UsageError, ["tau_max = [1.0, 2.0]", "shape (2,)", "3 finite numbers > 0"]),
-    (lambda: saturate(ca.SX.sym("u", 2), None), UsageError, ["tau = SX 2x1", "3x1"]),
+    (lambda: saturate(ca.SX.sym("u", 2, 2), None), UsageError, ["tau = SX 2x2", "n x 1"]),
 ]
 
 
@@ -218,7 +219,7 @@ def test_closed_loop_and_parametric_arguments(ideal_loop):
         ideal_loop.initial_state([0.0, 0.0], [0.0, 0.0, 0.0])
     with pytest.raises(UsageError, match=r"W0 = nan is not finite; valid: a finite number"):
         ideal_loop.initial_state([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], W0=NAN)
-    with pytest.raises(UsageError, match=r"p_value = .* has shape \(3,\); valid: 29 finite numbers in PARAM_LAYOUT"):
+    with pytest.raises(UsageError, match=r"p_value = .* has shape \(3,\); valid: 29 finite numbers in param_layout"):
         ideal_loop.design.numeric(np.zeros(3))
 
 

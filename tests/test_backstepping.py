@@ -3,7 +3,8 @@
 import casadi as ca
 import numpy as np
 
-from sblf_tools.backstepping import coupling_expr, pinv_exact, pinv_row
+from sblf_tools.backstepping import pinv_exact, pinv_row
+from sblf_tools.paper import coupling_expr
 from sblf_tools.vessel import rotation
 
 
