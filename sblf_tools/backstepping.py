@@ -450,7 +450,7 @@ def derive(decl, parametric: bool = False, law_name: str | None = None, variant:
             W_dot = ca.SX.zeros(W_dot.shape)
     Nb_value = np.asarray(c.k_upper, dtype=float).ravel() if c.kind == "symmetric" else None
     design = Design(
-        law=law_name or f"{barrier}-{'nn' if law.kind == 'adaptive-rbf' else 'ideal'}",
+        law=law_name or f"{decl.barrier}-{'nn' if law.kind == 'adaptive-rbf' else 'ideal'}",
         variant=variant if variant is not None else decl.variant,
         vessel=plant,
         reference=reference,

@@ -107,7 +107,7 @@ def paper_declaration(scenario, law: str = "sblf-nn", variant: str = "corrected"
                      divergence_limit=float(scenario.divergence_limit), seed=int(scenario.seed),
                      tau_max=None if scenario.tau_max is None else tuple(scenario.tau_max))
     return Declaration(name=NAME, plant=plant, reference=reference, constraint=symmetric(scenario.Nb),
-                       barrier=barrier, law=rule, sim=sim, variant=variant,
+                       barrier=barrier, law=rule, sim=sim, variant=variant, info={"law": law},
                        description="Zhao, He, Ge, IEEE TCST 2014: Cybership II with the SBLF (8), laws (18), (20)-(21)",
                        source="Zhao, He, Ge, Adaptive Neural Network Control of a Fully Actuated Marine Surface "
                               "Vessel With Multiple Output Constraints, IEEE TCST 22(4), 2014")

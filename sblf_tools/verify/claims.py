@@ -83,8 +83,8 @@ class Claim:
             raise ClaimError(f"claim {id!r}: the id must be a non-empty string")
         self.id = id
         label = f"claim '{id}' ({variant})"
-        if variant not in VARIANTS:
-            raise ClaimError(f"{label}: variant must be one of {', '.join(VARIANTS)}")
+        if not _valid_variant(variant):
+            raise ClaimError(f"{label}: variant must be one of {', '.join(VARIANTS)} or a declared design's variant name")
         if kind not in KINDS:
             raise ClaimError(f"{label}: kind must be one of {', '.join(KINDS)}, got {kind!r}")
         if sense not in ("<=", ">="):
@@ -195,7 +195,7 @@ class Claim:
                 scale = sc if sc.numel() == lhs.numel() else ca.repmat(sc, lhs.numel(), 1)
             assume = ca.vertcat(*[ca.vec(a) for a in self._assume]) if self._assume else ca.SX.zeros(0, 1)
             self._fn = ca.Function(
-                f"sblf_verify_{_safe(self.id)}_{self.variant}", [x], [lhs, rhs, scale, assume],
+                f"sblf_verify_{_safe(self.id)}_{_safe(self.variant)}", [x], [lhs, rhs, scale, assume],
                 ["x"], ["lhs", "rhs", "scale", "assume"],
             )
         return self._fn
@@ -253,6 +253,12 @@ def _tolerance(value, name: str, label: str) -> float:
     if not (np.isfinite(v) and v >= 0.0):
         raise ClaimError(f"{label}: {name} = {value!r} is out of range; valid: a finite number >= 0")
     return v
+
+
+def _valid_variant(variant) -> bool:
+    """The paper's variants, or a declared design's (a name: letters, digits, '-', '_', '.')."""
+    return variant in VARIANTS or (isinstance(variant, str) and bool(variant)
+                                   and all(ch.isalnum() or ch in "-_." for ch in variant))
 
 
 def _safe(s: str) -> str:
@@ -330,8 +336,8 @@ class TrajectoryClaim:
         if integrator not in ("fixed", "reference"):
             raise ClaimError(f"{label}: integrator must be 'fixed' or 'reference', got {integrator!r}")
         self.integrator = integrator
-        if variant not in VARIANTS:
-            raise ClaimError(f"{label}: variant must be one of {', '.join(VARIANTS)}")
+        if not _valid_variant(variant):
+            raise ClaimError(f"{label}: variant must be one of {', '.join(VARIANTS)} or a declared design's variant name")
         if not isinstance(initial, Domain) or not initial.variables:
             raise ClaimError(f"{label}: empty domain: no initial-condition variables")
         for v in initial.variables:

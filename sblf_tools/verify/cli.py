@@ -32,7 +32,7 @@ MAX_WORKERS = 256
 
 def run_verify(out_dir, config_file: str | None = None, patterns: str | None = None, claims_files: Sequence | None = None,
                settings: Settings | None = None, log: Callable[[str], None] | None = None, user_config: dict | None = None,
-               workers: int = 1, force: bool = False):
+               workers: int = 1, force: bool = False, design_file: str | None = None, design_options: dict | None = None):
     """Load, select, verify and write: what ``sblf verify`` does. Returns (payload, results).
 
     ``out_dir`` is claimed first (:func:`sblf_tools.outdir.claim`, refused with a UsageError before any work);
@@ -44,10 +44,17 @@ def run_verify(out_dir, config_file: str | None = None, patterns: str | None = N
     try:
         user = load_toml(config_file) if config_file else (user_config or {})
         ctx = Context(user, settings)
-        files = [Path(f) for f in claims_files] if claims_files else default_claim_files()
-        claims = []
-        for f in files:
-            claims += load_claims_file(f, ctx)
+        if design_file is not None:
+            files = [Path(design_file)]
+            claims = declared_claims(design_file, design_options or {}, ctx.settings)
+            from .constants import design_constants
+
+            ctx._constants = design_constants([c.design_of for c in claims])
+        else:
+            files = [Path(f) for f in claims_files] if claims_files else default_claim_files()
+            claims = []
+            for f in files:
+                claims += load_claims_file(f, ctx)
         selected = select_claims(claims, patterns)
         # refuse bad claims before the long work: compile each and check its domain
         for c in selected:
@@ -65,7 +72,7 @@ def run_verify(out_dir, config_file: str | None = None, patterns: str | None = N
     payload = write_json(out.file("verification.json"), results, ctx,
                          {"claims_files": shown, "patterns": patterns}, display=display)
     out.record("counterexamples.npz")
-    title = None if not claims_files else claims_title(shown)
+    title = None if not (claims_files or design_file) else claims_title(shown)
     write_markdown(out.file("verification.md"), payload, title=title)
     total = time.perf_counter() - t_start
     write_timings(out.path, "verify", {"total_seconds": round(total, 2), "workers": n_workers,
@@ -73,6 +80,20 @@ def run_verify(out_dir, config_file: str | None = None, patterns: str | None = N
     out.record(TIMINGS_FILE)
     out.finish()
     return payload, results
+
+
+def declared_claims(design_file, options: dict, settings: Settings) -> list:
+    """The generated claims (verify/generated.py) of every variant of ``design_file`` (or the one given)."""
+    from ..declared import design_variants, prepare_declared
+    from .generated import design_claims
+
+    variants = [options["variant"]] if options.get("variant") else [v or None for v in design_variants(design_file)]
+    claims = []
+    for variant in variants:
+        prep = prepare_declared(design_file, law=options.get("law"), variant=variant)
+        claims += design_claims(prep.loop.design, prep.scenario, horizon=prep.scenario.t_final,
+                                ic_samples=settings.ic_samples)
+    return claims
 
 
 def _first_missing(path: Path) -> Path | None:
@@ -145,8 +166,12 @@ def _cmd_verify(args) -> int:
     )
     log = None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
     t0 = time.perf_counter()
+    if args.design and args.claims_file:
+        raise UsageError("--design and --claims-file exclude each other: --design verifies the claims generated from "
+                         "the declaration")
     payload, results = run_verify(args.out, args.config, args.claims, args.claims_file, settings, log,
-                                  workers=args.workers, force=args.force)
+                                  workers=args.workers, force=args.force, design_file=args.design,
+                                  design_options={"law": args.law, "variant": args.variant})
     counts = summary_counts(results)
     if not args.quiet:
         capped = [c["id"] + ":" + c["variant"] for c in payload["claims"] if c.get("reproducible") is False]
@@ -185,6 +210,10 @@ def register_cli(subparsers) -> None:
     p.add_argument("--claims", metavar="PATTERN", help="comma-separated id patterns, e.g. 'eq13,eq2*' or 'eq19:corrected'")
     p.add_argument("--claims-file", metavar="FILE.py", action="append",
                    help="claims module (defines claims(ctx) or CLAIMS); repeatable; replaces the default set")
+    p.add_argument("--design", metavar="FILE.py", help="a design declaration: verify its generated claims (V1_dot and "
+                                                       "V2_dot identities, barrier invariance) for each variant")
+    p.add_argument("--law", default=None, help="with --design: the declaration's law option (e.g. sblf-ideal)")
+    p.add_argument("--variant", default=None, help="with --design: one variant (default: all the file declares)")
     p.add_argument("--out", metavar="DIR", help="output directory (required unless --recheck); refused when it holds "
                                                 "files sblf did not write, unless --force")
     p.add_argument("--force", action="store_true",

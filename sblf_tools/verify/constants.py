@@ -27,7 +27,7 @@ from fractions import Fraction
 
 import numpy as np
 
-__all__ = ["ConstantMap", "exact_constants"]
+__all__ = ["ConstantMap", "exact_constants", "design_constants", "constant_map"]
 
 
 def _short(x: float) -> bool:
@@ -105,21 +105,51 @@ def _inverse(M: np.ndarray) -> list[list[Fraction]]:
 def exact_constants(ctx) -> ConstantMap:
     """The map for the designs of a verification context (its scenario and vessel)."""
     sc = ctx.scenario
-    cm = ConstantMap()
     from ..vessel import build_vessel
 
     try:
         vessel = build_vessel(sc)
     except Exception:  # noqa: BLE001 - no vessel: barrier constants only
         vessel = None
-    bases = [float(b) for b in np.ravel(sc.Nb)]
-    gains = sorted({float(g) for g in np.concatenate([np.ravel(sc.gamma), np.ravel(sc.sigma), np.ravel(sc.K1),
-                                                     np.ravel(sc.K2), [sc.width, sc.pinv_delta]]) if g != 0.0})
+    gains = np.concatenate([np.ravel(sc.gamma), np.ravel(sc.sigma), np.ravel(sc.K1), np.ravel(sc.K2),
+                            [sc.width, sc.pinv_delta]])
+    return constant_map(np.ravel(sc.Nb), gains, zip(np.ravel(sc.gamma), np.ravel(sc.sigma)),
+                        None if vessel is None else np.asarray(vessel.M, dtype=float))
+
+
+def design_constants(designs) -> ConstantMap:
+    """The map for declared designs (backstepping.Design): their constant bounds, gains, NN rates and constant M."""
+    bases, gains, rates, M = [], [], [], None
+    for d in designs:
+        c = d.constraint
+        for k in (c.k_lower, c.k_upper):
+            try:
+                bases += [float(b) for b in np.ravel(np.asarray(k, dtype=float))]
+            except (TypeError, ValueError, RuntimeError):  # a time-varying bound: an expression, no base number
+                pass
+        gains += list(np.ravel(d.K1)) + list(np.ravel(d.K2))
+        decl = d.declaration
+        net = getattr(getattr(decl, "law", None), "network", None)
+        if net is not None:
+            gamma = np.broadcast_to(np.asarray(net.gamma, dtype=float), (d.n_axes,))
+            sigma = np.broadcast_to(np.asarray(net.sigma, dtype=float), (d.n_axes,))
+            gains += list(gamma) + list(sigma) + [float(net.width)]
+            rates += list(zip(gamma, sigma))
+        if d.vessel.M_is_constant:
+            M = np.asarray(d.vessel.M, dtype=float)
+    return constant_map(sorted(set(bases)), gains, rates, M)
+
+
+def constant_map(bases, gains, rates, M) -> ConstantMap:
+    """Candidates from the barrier numbers ``bases``, the ``gains``, the NN ``rates`` (gamma_i, sigma_i) and M."""
+    cm = ConstantMap()
+    bases = [float(b) for b in bases]
+    gains = sorted({float(g) for g in gains if g != 0.0})
     for b in bases + gains:
         for rounded, exact, name in _pow_variants(b):
             cm.add(rounded, exact, name)
     nb = [Fraction(b) for b in bases]
-    cm.add(float(np.dot(sc.Nb, sc.Nb)), sum(x * x for x in nb), "Nb^T Nb")
+    cm.add(float(np.dot(bases, bases)), sum(x * x for x in nb), "Nb^T Nb")
     cm.add(sum(b * b for b in bases), sum(x * x for x in nb), "Nb^T Nb")
     # products and quotients among the barrier's numbers only: a product of unrelated gains (0.01 * 110) can
     # round to a typed constant of another role (the reference's 1.1) and must not capture it
@@ -127,12 +157,11 @@ def exact_constants(ctx) -> ConstantMap:
         cm.add(a * b, Fraction(a) * Fraction(b), f"{a!r}*{b!r}")
         cm.add(a / b, Fraction(a) / Fraction(b), f"{a!r}/{b!r}")
     # the adaptation's products sigma_i gamma_i (alpha of (34), sigma_i / lambda_max(Gamma_i^-1))
-    for g, sg in zip(np.ravel(sc.gamma), np.ravel(sc.sigma)):
+    for g, sg in rates:
         cm.add(float(sg) * float(g), Fraction(float(sg)) * Fraction(float(g)), "sigma_i*gamma_i")
         cm.add(float(sg) / float(g), Fraction(float(sg)) / Fraction(float(g)), "sigma_i/gamma_i")
-    if vessel is not None:
-        M = np.asarray(vessel.M, dtype=float)
-        Minv = np.asarray(vessel.M_inv, dtype=float)
+    if M is not None:
+        Minv = np.linalg.inv(M)
         ex = _inverse(M)
         for i in range(M.shape[0]):
             for j in range(M.shape[1]):
