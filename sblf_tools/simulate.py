@@ -20,6 +20,7 @@ from . import interrupt
 from .closed_loop import OUTPUT_NAMES, ClosedLoop
 from .errors import UsageError
 from .jsonio import write_json_atomic
+from .metrics import RMS_WINDOW_S, finite_or_none, run_metrics, windowed_rms  # noqa: F401  (re-exported)
 from .provenance import source_hash, versions  # noqa: F401  (re-exported)
 
 __all__ = [
@@ -36,11 +37,15 @@ __all__ = [
     "write_run",
     "AXES",
     "AXIS_KEYS",
+    "axis_label",
+    "is_symmetric",
+    "bounds_at",
+    "noise_width",
     "evaluate_rows",
     "run_metrics",
 ]
 
-AXES = ("x (north)", "y (east)", "psi (heading)")
+AXES = ("x (north)", "y (east)", "psi (heading)")  # the paper's axes as messages name them
 FLAG_OK, FLAG_BARRIER, FLAG_NONFINITE, FLAG_DIVERGED = 0, 1, 2, 3
 STATUS = {FLAG_OK: "completed", FLAG_BARRIER: "barrier", FLAG_NONFINITE: "nonfinite", FLAG_DIVERGED: "diverged"}
 
@@ -84,33 +89,45 @@ class Chunk:
     x_store: np.ndarray  # (rows, n_states)
     k_last: int  # index of the last step taken (the state x_last is at t = k_last * dt)
     x_last: np.ndarray
-    max_ratio: np.ndarray  # (3,) over every step of the chunk
-    max_abs_tau: np.ndarray  # (3,) over every step of the chunk
-    first_violation_k: int | None  # first step with some |z1_i| >= Nb_i
+    max_ratio: np.ndarray  # (n_axes,) over every step of the chunk
+    max_abs_tau: np.ndarray  # (n_axes,) over every step of the chunk
+    first_violation_k: int | None  # first step with some ratio_i >= 1
     flag: int  # FLAG_*
     flag_index: int  # offending state (nonfinite/diverged) or axis (barrier); -1 if none
-    max_ratio_k: np.ndarray = field(default_factory=lambda: np.full(3, -1, dtype=np.int64))  # first step of max_ratio
+    max_ratio_k: np.ndarray | None = None  # first step of max_ratio (None: -1 for every axis)
+
+    def __post_init__(self):
+        if self.max_ratio_k is None:
+            self.max_ratio_k = np.full(len(self.max_ratio), -1, dtype=np.int64)
 
 
 @dataclass(frozen=True)
 class Sampling:
     """A sampled-data loop's controller timing: a jump before step k whenever (k - 1) % every == 0, with the
-    noise row (k - 1) // every (``noise``: (rows, 6) = [eta; v] noise) and the control period ``period``."""
+    noise row (k - 1) // every (``noise``: (rows, 2 n) = [eta; v] noise) and the control period ``period``."""
 
     noise: np.ndarray
     every: int
     period: float
 
 
-def check_sampling(sampling, last_step: int) -> Sampling:
-    """``sampling`` if it covers the control instants up to ``last_step``, else a clear error."""
+def noise_width(loop: ClosedLoop) -> int:
+    """Entries of one noise row of a sampled-data loop: the jump's noise input ([eta; v], 2 n)."""
+    if loop.jump_inputs:
+        return int(loop.jump_inputs[0].numel())
+    return 2 * loop.n_axes
+
+
+def check_sampling(sampling, last_step: int, width: int = 6) -> Sampling:
+    """``sampling`` if it covers the control instants up to ``last_step`` with rows of ``width``, else a clear
+    error."""
     if not isinstance(sampling, Sampling):
         raise UsageError(f"a sampled-data loop needs backend.sampling = Sampling(noise, every, period); "
                          f"got {sampling!r}")
     need = (last_step - 1) // sampling.every + 1
     noise = np.asarray(sampling.noise)
-    if noise.ndim != 2 or noise.shape[1] != 6 or len(noise) < need or not np.isfinite(noise).all():
-        raise UsageError(f"sampling.noise has shape {noise.shape}; valid: >= {need} finite rows of 6 "
+    if noise.ndim != 2 or noise.shape[1] != width or len(noise) < need or not np.isfinite(noise).all():
+        raise UsageError(f"sampling.noise has shape {noise.shape}; valid: >= {need} finite rows of {width} "
                          f"([eta; v] at each control instant up to step {last_step})")
     return sampling
 
@@ -141,14 +158,15 @@ class CasadiBackend:
         extra = self.extra
         x = np.asarray(x0, dtype=float)
         ks, xs = [], []
-        max_ratio = np.zeros(3)
-        max_ratio_k = np.full(3, -1, dtype=np.int64)
-        max_tau = np.zeros(3)
+        n_axes = self.loop.n_axes
+        max_ratio = np.zeros(n_axes)
+        max_ratio_k = np.full(n_axes, -1, dtype=np.int64)
+        max_tau = np.zeros(n_axes)
         first_violation = None
         flag, index = FLAG_OK, -1
         k = k0
         jump = self.loop.jump_function
-        sampling = check_sampling(self.sampling, k0 + n) if jump is not None else None
+        sampling = check_sampling(self.sampling, k0 + n, noise_width(self.loop)) if jump is not None else None
         for k in range(k0 + 1, k0 + n + 1):
             if sampling is not None and (k - 1) % sampling.every == 0:  # a control instant
                 row = sampling.noise[(k - 1) // sampling.every]
@@ -201,12 +219,52 @@ class SimulationResult:
     extra: dict = field(default_factory=dict)
 
 
-def _stop_message(flag: int, index: int, t: float, loop: ClosedLoop, x: np.ndarray, ratio_row: np.ndarray | None) -> str:
+def axis_label(loop: ClosedLoop, index: int) -> str:
+    """The name of axis ``index`` in messages (the paper's with its direction)."""
+    names = tuple(loop.axis_names)
+    return AXES[index] if names == AXIS_KEYS else names[index]
+
+
+def is_symmetric(loop: ClosedLoop) -> bool:
+    """True for the constant symmetric constraint |z1_i| < Nb_i (ratio |z1_i|/Nb_i computed from Nb)."""
+    return loop.design.constraint_kind == "symmetric"
+
+
+def bounds_at(loop: ClosedLoop, t: float, extra: list) -> tuple[np.ndarray, np.ndarray] | None:
+    """(k_lower, k_upper) at t of a general constraint -k_lower_i < z1_i < k_upper_i (None if not declared)."""
+    fn = getattr(loop.design, "bounds_function", None)
+    if fn is None:
+        return None
+    args = [t] + (list(extra) if fn.n_in() > 1 else [])
+    lower, upper = fn(*args)
+    return np.asarray(lower, dtype=float).ravel(), np.asarray(upper, dtype=float).ravel()
+
+
+def _barrier_message(index: int, t: float, loop: ClosedLoop, r: float, z1: float | None, extra: list) -> str:
+    """The barrier stop of a general constraint: z1_i against the bound it reached at t."""
+    i = index + 1
+    bounds = bounds_at(loop, t, extra)
+    if bounds is None or z1 is None:
+        where = f"ratio_{i} = {r:.6g} >= 1"
+    elif z1 >= 0:
+        where = f"z1_{i} = {z1:.6g} >= k_upper_{i}(t) = {bounds[1][index]:.6g} (ratio {r:.6g})"
+    else:
+        where = f"z1_{i} = {z1:.6g} <= -k_lower_{i}(t) = {-bounds[0][index]:.6g} (ratio {r:.6g})"
+    return (f"barrier reached at t = {t:.6g} s on axis {axis_label(loop, index)}: {where}; the barrier Lyapunov "
+            f"function is undefined beyond it, so the run stops (partial trajectory kept)")
+
+
+def _stop_message(flag: int, index: int, t: float, loop: ClosedLoop, x: np.ndarray, ratio_row: np.ndarray | None,
+                  z1_row: np.ndarray | None = None, extra: list = ()) -> str:
+    if flag == FLAG_BARRIER and not is_symmetric(loop):
+        r = float(ratio_row[index]) if ratio_row is not None else float("nan")
+        z1 = float(z1_row[index]) if z1_row is not None else None
+        return _barrier_message(index, t, loop, r, z1, list(extra))
     if flag == FLAG_BARRIER:
         Nb = loop.design.Nb
         r = float(ratio_row[index]) if ratio_row is not None else float("nan")
         return (
-            f"barrier reached at t = {t:.6g} s on axis {AXES[index]}: |z1_{index + 1}| = {r * Nb[index]:.6g} "
+            f"barrier reached at t = {t:.6g} s on axis {axis_label(loop, index)}: |z1_{index + 1}| = {r * Nb[index]:.6g} "
             f">= Nb1_{index + 1} = {Nb[index]:.6g} (ratio {r:.6g}); the SBLF (8) is undefined beyond it, "
             f"so the run stops (partial trajectory kept)"
         )
@@ -221,25 +279,31 @@ def _stop_message(flag: int, index: int, t: float, loop: ClosedLoop, x: np.ndarr
     return f"completed: all steps to t = {t:.6g} s taken"
 
 
+_SCALAR_OUTPUTS = ("V1", "V2")
+
+
 def evaluate_rows(loop: ClosedLoop, ts: np.ndarray, xs: np.ndarray, extra: list) -> dict[str, np.ndarray]:
-    """The trajectory.npz columns (t, eta, v, W_norm and OUTPUT_NAMES) of states ``xs`` at times ``ts``."""
+    """The trajectory.npz columns (t, eta, v, W_norm and OUTPUT_NAMES) of states ``xs`` at times ``ts``.
+
+    ``W_norm`` has one column per weight block W_hat_j (n columns of zeros for a law without weights)."""
     ts = np.asarray(ts, dtype=float)
     xs = np.asarray(xs, dtype=float).reshape(len(ts), -1)
+    n = loop.n_axes
     n_w = int(loop.design.W.shape[0])
-    nodes = loop.design.rbf.nodes if loop.design.rbf is not None else ()
-    rows: dict[str, np.ndarray] = {"t": ts, "eta": xs[:, 0:3], "v": xs[:, 3:6]}
+    nodes = tuple(loop.design.rbf.nodes) if loop.design.rbf is not None else ()
+    rows: dict[str, np.ndarray] = {"t": ts, "eta": xs[:, 0:n], "v": xs[:, n : 2 * n]}
     if n_w and len(ts):
-        splits = np.cumsum((6,) + nodes)
+        splits = np.cumsum((2 * n,) + nodes)
         rows["W_norm"] = np.stack(
-            [np.linalg.norm(xs[:, splits[j] : splits[j + 1]], axis=1) for j in range(3)], axis=1
+            [np.linalg.norm(xs[:, splits[j] : splits[j + 1]], axis=1) for j in range(len(nodes))], axis=1
         )
     else:
-        rows["W_norm"] = np.zeros((len(ts), 3))
+        rows["W_norm"] = np.zeros((len(ts), len(nodes) if n_w else n))
     if len(ts):
         out = loop.outputs.map(len(ts))(ts[None, :], xs.T, *extra)
         for name, value in zip(OUTPUT_NAMES, out):
             arr = np.asarray(value).T
-            rows[name] = arr[:, 0] if arr.shape[1] == 1 else arr
+            rows[name] = arr[:, 0] if name in _SCALAR_OUTPUTS else arr
     return rows
 
 
@@ -278,7 +342,7 @@ def simulate(
     t_start = time.perf_counter()
     store(np.array([0]), x0[None, :])
     max_ratio = np.asarray(loop.z1_ratio(0.0, x0, *extra)).ravel()
-    max_ratio_k = np.zeros(3, dtype=np.int64)
+    max_ratio_k = np.zeros(loop.n_axes, dtype=np.int64)
     max_tau = np.abs(outputs_tau(loop, 0.0, x0, extra))
     first_violation_k = 0 if (max_ratio >= 1.0).any() else None
     k, x = 0, x0
@@ -306,9 +370,14 @@ def simulate(
     wall = time.perf_counter() - t_start
     arrays = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
     n_w = int(loop.design.W.shape[0])
-    arrays["W_final"] = np.asarray(x[6:6 + n_w], dtype=float)
-    last_ratio = np.abs(arrays["z1"][-1]) / loop.design.Nb
-    message = _stop_message(flag, index, k * dt, loop, x, last_ratio)
+    n2 = 2 * loop.n_axes
+    arrays["W_final"] = np.asarray(x[n2:n2 + n_w], dtype=float)
+    z1_last = np.asarray(arrays["z1"][-1], dtype=float).reshape(-1)
+    if is_symmetric(loop):
+        last_ratio = np.abs(z1_last) / loop.design.Nb
+    else:
+        last_ratio = np.asarray(loop.z1_ratio(k * dt, x, *extra), dtype=float).ravel()
+    message = _stop_message(flag, index, k * dt, loop, x, last_ratio, z1_last, extra)
     metrics = run_metrics(arrays, max_ratio, max_ratio_k * dt, max_tau, first_violation_k, dt, Nc1)
     stop = stop_info(flag, index, k * dt, loop)
     status = STATUS[flag]
@@ -317,7 +386,8 @@ def simulate(
         message = (f"interrupted by {interrupt.requested()} at t = {k * dt:.6g} s of {n_steps * dt:.6g} s "
                    f"({k} of {n_steps} steps); partial trajectory kept")
         stop["reason"] = message
-    return SimulationResult(arrays, status, message, metrics, wall, backend.name, {"stop": stop})
+    return SimulationResult(arrays, status, message, metrics, wall, backend.name,
+                            {"stop": stop, "axis_names": tuple(loop.axis_names)})
 
 
 def _check_loop_arguments(dt, n_steps, store_every, divergence_limit, chunk_steps) -> None:
@@ -340,72 +410,16 @@ def outputs_tau(loop: ClosedLoop, t: float, x: np.ndarray, extra: list) -> np.nd
 
 
 AXIS_KEYS = ("x", "y", "psi")
-RMS_WINDOW_S = 10.0  # s, the window of metrics.rms_z1_windows
 
 
 def stop_info(flag: int, index: int, t: float, loop: ClosedLoop) -> dict:
     """Where a run stopped: time, and the axis (barrier) or the state (non-finite, diverged)."""
     info = {"t": float(t), "axis": None, "state": None}
     if flag == FLAG_BARRIER:
-        info["axis"] = AXIS_KEYS[index]
+        info["axis"] = loop.axis_names[index]
     elif flag in (FLAG_NONFINITE, FLAG_DIVERGED):
         info["state"] = loop.labels[index] if index < len(loop.labels) else f"x[{index}]"
     return info
-
-
-def run_metrics(arrays, max_ratio, max_ratio_t, max_tau, first_violation_t_or_k, dt, Nc1=None) -> dict:
-    """The metrics of run.json from the stored rows and the every-step maxima.
-
-    ``max_ratio`` / ``min_gap`` / ``max_abs_tau`` cover every step (for the reference integrator:
-    every accepted step, with the closest approach located between steps); ``max_eta_ratio``,
-    ``rms_z1_tail`` and ``rms_z1_windows`` are taken over the stored rows. The first violation is a
-    step index (times ``dt``) or, with ``dt = None``, already a time. Non-finite values become None.
-    """
-    t = arrays["t"]
-    z1 = arrays["z1"]
-    finite = np.isfinite(z1).all(axis=1)
-    t_end = t[-1]
-    tail = finite & (t >= 0.9 * t_end)
-    rms = np.sqrt(np.mean(z1[tail] ** 2, axis=0)) if tail.any() else np.full(3, np.nan)
-    max_ratio = np.asarray(max_ratio, dtype=float)
-    fv = first_violation_t_or_k
-    first_t = None if fv is None else float(fv * dt if dt is not None else fv)
-    metrics = {
-        "max_ratio": [finite_or_none(r) for r in max_ratio],
-        "min_gap": [finite_or_none(1.0 - r) for r in max_ratio],
-        "min_gap_t": [finite_or_none(v) for v in np.asarray(max_ratio_t, dtype=float)],
-        "constraint_violated": bool(fv is not None),
-        "first_violation_t": first_t,
-        "rms_z1_tail": [finite_or_none(r) for r in rms],
-        "rms_z1_windows": windowed_rms(t[finite], z1[finite]),
-        "max_abs_tau": [finite_or_none(v) for v in max_tau],
-    }
-    if Nc1 is not None:
-        eta = arrays["eta"]
-        ok = np.isfinite(eta).all(axis=1)
-        ratio = np.abs(eta[ok]) / np.asarray(Nc1, dtype=float) if ok.any() else np.full((1, 3), np.nan)
-        metrics["max_eta_ratio"] = [finite_or_none(r) for r in ratio.max(axis=0)]
-    return metrics
-
-
-def finite_or_none(value) -> float | None:
-    value = float(value)
-    return value if np.isfinite(value) else None
-
-
-def windowed_rms(t: np.ndarray, z1: np.ndarray, window: float = RMS_WINDOW_S) -> dict:
-    """rms of z1 per axis over consecutive windows [k w, (k+1) w) of the stored rows: Theorem 3.2's
-    asymptotic tracking shows as a sequence decaying to 0, an ultimate bound as a plateau."""
-    if len(t) == 0:
-        return {"window_s": window, "t_start": [], "rms": []}
-    n_win = max(1, int(np.ceil(t[-1] / window - 1e-9)))
-    starts, values = [], []
-    for k in range(n_win):
-        sel = (t >= k * window) & ((t < (k + 1) * window) if k < n_win - 1 else (t <= t[-1]))
-        if sel.any():
-            starts.append(k * window)
-            values.append([float(v) for v in np.sqrt(np.mean(z1[sel] ** 2, axis=0))])
-    return {"window_s": window, "t_start": starts, "rms": values}
 
 
 def save_npz_atomic(path: str, arrays: dict) -> None:

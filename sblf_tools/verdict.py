@@ -2,8 +2,9 @@
 
 Classes (``verdict.class`` in run.json)
 ---------------------------------------
-``kept``        every |z1_i| < Nb_i over the horizon (and so |eta_i| < Nc1_i, as |eta_d| <= A0)
-``crossed``     some |z1_i| reached Nb_i (for the barrier laws the run stops there)
+``kept``        every |z1_i| < Nb_i over the horizon (and so |eta_i| < Nc1_i, as |eta_d| <= A0); for a general
+                constraint every ratio_i < 1 (z1_i inside (-k_lower_i(t), k_upper_i(t)))
+``crossed``     some |z1_i| reached Nb_i, or some ratio_i reached 1 (for the barrier laws the run stops there)
 ``unresolved``  the error-controlled integration broke down (step below the spacing of doubles, stall,
                 budget) before the horizon: in double precision nobody can say whether it crosses
 ``diverged``    some |state| exceeded sim.divergence_limit
@@ -23,7 +24,7 @@ kept, null (with ``constraint_violated_reason``) for unresolved.
 
 from __future__ import annotations
 
-from .simulate import SimulationResult, finite_or_none
+from .simulate import AXIS_KEYS, SimulationResult, finite_or_none
 
 __all__ = ["CLASSES", "classify", "combine_with_recheck", "apply_verdict", "constraint_violated", "summary_line"]
 
@@ -33,19 +34,22 @@ _STATUS_CLASS = {"barrier": "crossed", "unresolved": "unresolved", "diverged": "
 
 
 def classify(result: SimulationResult, integrator: str, near_gap: float = 1e-3) -> dict:
-    """The verdict of one run from its status and metrics (no re-check)."""
+    """The verdict of one run from its status and metrics (no re-check); axes named by
+    ``result.extra["axis_names"]`` (default: the paper's x, y, psi)."""
     m = result.metrics
     stop = result.extra.get("stop", {})
+    names = tuple(result.extra.get("axis_names", AXIS_KEYS))
+    n = len(names)
     cls = _STATUS_CLASS.get(result.status)
     axis, t = stop.get("axis"), stop.get("t")
     if cls in (None, "interrupted"):  # kept (or interrupted), unless a law without barrier stop went past one
         if m.get("first_violation_t") is not None:
             cls, t = "crossed", m["first_violation_t"]
             gaps = [g if g is not None else float("inf") for g in m["min_gap"]]
-            axis = ("x", "y", "psi")[min(range(3), key=lambda i: gaps[i])]
+            axis = names[min(range(n), key=lambda i: gaps[i])]
         elif cls is None:
             cls, axis, t = "kept", None, None
-    gaps = m.get("min_gap") or [None] * 3
+    gaps = m.get("min_gap") or [None] * n
     near = any(g is not None and 0.0 < g < near_gap for g in gaps)
     verdict = {
         "class": cls,
@@ -53,8 +57,8 @@ def classify(result: SimulationResult, integrator: str, near_gap: float = 1e-3) 
         "t": finite_or_none(t) if t is not None else None,
         "state": stop.get("state"),
         "min_gap": gaps,
-        "min_gap_t": m.get("min_gap_t") or [None] * 3,
-        "peak_abs_tau": m.get("max_abs_tau") or [None] * 3,
+        "min_gap_t": m.get("min_gap_t") or [None] * n,
+        "peak_abs_tau": m.get("max_abs_tau") or [None] * n,
         "near_contact": near,
         "fixed_step_artefact": None,
         "integrator": integrator,
