@@ -13,10 +13,11 @@ time (1159 steps, 21.6k evaluations); Radau (~65 s) and BDF (~10 s), given the e
 Jacobian (13k non-zeros), reach the same breakdown time to 2.5e-9 relative and serve as cross-checks.
 CVODES with a dense Jacobian did not reach 1.6 s within 5 minutes (CASADI-NOTES), so it is not used.
 
-What it decides, at every accepted step [t_old, t_new] (gap_i = 1 - |z1_i|/Nb_i, z1 = eta - eta_d):
+What it decides, at every accepted step [t_old, t_new] (gap_i = 1 - |z1_i|/Nb_i, z1 = eta - eta_d; for a
+general constraint gap_i = 1 - ratio_i with the loop's own ``z1_ratio``):
 - **barrier contact** (gap = 0) located as an event on the solver's dense output (root of
-  Nb_i^2 - z1_i^2 by brentq): terminal for the barrier laws (the SBLF is undefined beyond), recorded
-  for the quadratic laws;
+  Nb_i^2 - z1_i^2, or of 1 - ratio_i, by brentq): terminal for the barrier laws (the SBLF is undefined
+  beyond), recorded for the quadratic laws;
 - **closest approach** per axis: the smallest gap over the step, refined between sample points of the
   dense output (bounded scalar minimisation), with its time;
 - **integration breakdown** as its own stop reason (``unresolved``): the solver fails (step below the
@@ -30,20 +31,26 @@ gap is below ``near_gap`` (so the approach to the barrier can be plotted), the e
 
 from __future__ import annotations
 
-import ctypes
 import time
 from collections import deque
 from dataclasses import asdict, dataclass
 from typing import Callable
 
-import casadi as ca
 import numpy as np
 from scipy import optimize
 from scipy.integrate import BDF, DOP853, LSODA, RK45, Radau
 
 from . import interrupt
 from .closed_loop import ClosedLoop
-from .simulate import AXIS_KEYS, SimulationResult, evaluate_rows, finite_or_none, run_metrics
+from .reference_rhs import (
+    RhsEvaluator,
+    _jacobian,
+    _ratio_evaluator,
+    _reference_eta_d,
+    casadi_evaluator,
+    compiled_evaluator,
+)
+from .simulate import SimulationResult, evaluate_rows, finite_or_none, is_symmetric, run_metrics
 
 __all__ = ["ReferenceOptions", "METHODS", "RhsEvaluator", "compiled_evaluator", "casadi_evaluator",
            "integrate_reference"]
@@ -112,115 +119,6 @@ class ReferenceOptions:
         return asdict(self)
 
 
-class RhsEvaluator:
-    """(x_dot, ratio = |z1|/Nb, tau) at (t, x), counting evaluations."""
-
-    name = "?"
-
-    def __init__(self):
-        self.n_eval = 0
-
-    def monitor(self, t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        raise NotImplementedError
-
-    def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
-        return self.monitor(t, x)[0]
-
-
-class _CompiledEvaluator(RhsEvaluator):
-    name = "compiled C (sblf_eval_monitor)"
-
-    def __init__(self, library, n_states: int, p_value: np.ndarray | None):
-        super().__init__()
-        self.fn = library.dll.sblf_eval_monitor
-        vp = ctypes.c_void_p
-        self.fn.argtypes = [ctypes.c_double, vp, vp, vp, vp, vp]
-        self.fn.restype = ctypes.c_int
-        self.x = np.zeros(n_states)
-        self.x_dot = np.zeros(n_states)
-        self.ratio = np.zeros(3)
-        self.tau = np.zeros(3)
-        self.p = np.ascontiguousarray(p_value if p_value is not None and len(p_value) else np.zeros(1), dtype=float)
-
-    def monitor(self, t, x):
-        self.n_eval += 1
-        self.x[:] = x
-        if not np.isfinite(self.x).all():  # the C guard refuses non-finite input: propagate NaN instead
-            nan = np.full(self.x.size, np.nan)
-            return nan, np.full(3, np.nan), np.full(3, np.nan)
-        rc = self.fn(float(t), self.x.ctypes.data, self.p.ctypes.data, self.x_dot.ctypes.data,
-                     self.ratio.ctypes.data, self.tau.ctypes.data)
-        if rc != 0:
-            raise RuntimeError(f"sblf_eval_monitor failed with code {rc} at t = {t!r}")
-        return self.x_dot.copy(), self.ratio.copy(), self.tau.copy()
-
-
-class _CasadiEvaluator(RhsEvaluator):
-    name = "CasADi VM"
-
-    def __init__(self, loop: ClosedLoop, p_value: np.ndarray | None):
-        super().__init__()
-        self.extra = [p_value] if loop.is_parametric else []
-        self.rhs_fn = loop.rhs
-        d = loop.design
-        ins = [d.t, loop.x] + ([d.p] if loop.is_parametric else [])
-        # one graph for the three outputs (CSE), as the compiled library's monitor
-        self.mon_fn = ca.Function("sblf_closed_loop_monitor_vm", ins, [loop.x_dot, ca.fabs(d.z1) / d.Nb_expr, d.tau],
-                                  {"cse": True})
-
-    def rhs(self, t, x):  # the solver's stage evaluations need x_dot only
-        self.n_eval += 1
-        return np.asarray(self.rhs_fn(t, x, *self.extra)).ravel()
-
-    def monitor(self, t, x):
-        self.n_eval += 1
-        x_dot, ratio, tau = self.mon_fn(t, x, *self.extra)
-        return np.asarray(x_dot).ravel(), np.asarray(ratio).ravel(), np.asarray(tau).ravel()
-
-
-def compiled_evaluator(loop: ClosedLoop, library, p_value=None) -> RhsEvaluator:
-    """The closed loop of a loaded :class:`~sblf_tools.codegen.CompiledLibrary` (its CSE'd monitor)."""
-    return _CompiledEvaluator(library, loop.n_states, loop.p_value if p_value is None else p_value)
-
-
-def casadi_evaluator(loop: ClosedLoop, p_value=None) -> RhsEvaluator:
-    return _CasadiEvaluator(loop, loop.p_value if p_value is None else p_value)
-
-
-def _jacobian(loop: ClosedLoop, p_value, dense: bool) -> Callable:
-    """The exact d(x_dot)/dx by CasADi AD, sparse (CSC) or dense, for the implicit methods."""
-    import scipy.sparse as sp
-
-    jac_expr = ca.jacobian(loop.x_dot, loop.x)
-    inputs = [loop.design.t, loop.x] + ([loop.design.p] if loop.is_parametric else [])
-    fn = ca.Function("sblf_closed_loop_jac_x", inputs, [jac_expr])
-    extra = [p_value] if loop.is_parametric else []
-    rows, cols = (np.asarray(v) for v in jac_expr.sparsity().get_triplet())
-    n = loop.n_states
-
-    def jac(t, x):
-        values = np.asarray(fn(t, x, *extra).nonzeros())
-        mat = sp.csc_matrix((values, (rows, cols)), shape=(n, n))
-        return mat.toarray() if dense else mat
-
-    return jac
-
-
-def _reference_eta_d(loop: ClosedLoop) -> Callable[[np.ndarray], np.ndarray]:
-    ref = loop.design.reference
-    fn = ca.Function("sblf_eta_d", [ref.t], [ref.eta_d])
-    cache: dict[int, ca.Function] = {}
-
-    def eta_d(ts: np.ndarray) -> np.ndarray:  # (n,) -> (n, 3)
-        ts = np.atleast_1d(np.asarray(ts, dtype=float))
-        m = cache.get(len(ts))
-        if m is None:
-            m = cache[len(ts)] = fn.map(len(ts))
-        return np.asarray(m(ts[None, :])).T
-
-    return eta_d
-
-
 @dataclass
 class _Tracker:
     """Per-axis extrema and events along the accepted steps."""
@@ -233,8 +131,8 @@ class _Tracker:
     first_cross_t: float | None = None
     first_cross_axis: int | None = None
 
-    def update_gap(self, ts: np.ndarray, gaps: np.ndarray) -> None:  # gaps (n, 3)
-        for i in range(3):
+    def update_gap(self, ts: np.ndarray, gaps: np.ndarray) -> None:  # gaps (m, n_axes)
+        for i in range(len(self.min_gap)):
             j = int(np.argmin(gaps[:, i]))
             if gaps[j, i] < self.min_gap[i]:
                 self.min_gap[i] = gaps[j, i]
@@ -274,12 +172,18 @@ def integrate_reference(
         raise ValueError(f"x0 must be a finite vector of shape ({loop.n_states},)")
     p_value = loop.p_value if p_value is None else np.asarray(p_value, dtype=float)
     extra = [p_value] if loop.is_parametric else []
-    Nb = loop.barrier_numbers(p_value)  # the Nb the loop's monitors use (from p in a parametric design)
+    n_axes, names = loop.n_axes, tuple(loop.axis_names)
+    symmetric = is_symmetric(loop)
+    # the Nb the loop's monitors use (from p in a parametric design); a general constraint: the loop's ratio
+    Nb = loop.barrier_numbers(p_value) if symmetric else None
     barrier_law = loop.design.is_barrier
     eta_d = _reference_eta_d(loop)
+    ratio_of = _ratio_evaluator(loop, extra)
 
-    def gaps_at(ts: np.ndarray, etas: np.ndarray) -> np.ndarray:
-        return 1.0 - np.abs(etas - eta_d(ts)) / Nb
+    def gaps_at(ts: np.ndarray, xs: np.ndarray) -> np.ndarray:  # (m,), (m, n_states) -> (m, n_axes)
+        if symmetric:
+            return 1.0 - np.abs(xs[:, :n_axes] - eta_d(ts)) / Nb
+        return 1.0 - ratio_of(ts, xs)
 
     def make_solver(method: str, t0: float, y0: np.ndarray):
         kwargs = {}
@@ -293,7 +197,7 @@ def integrate_reference(
 
     t_wall = time.perf_counter()
     _, ratio0, tau0 = evaluator.monitor(0.0, x0)
-    tr = _Tracker(Nb, 1.0 - ratio0, np.zeros(3), np.abs(tau0), np.zeros(3))
+    tr = _Tracker(Nb, 1.0 - ratio0, np.zeros(n_axes), np.abs(tau0), np.zeros(n_axes))
     store_t: list[float] = [0.0]
     store_x: list[np.ndarray] = [x0.copy()]
     grid_next = 1
@@ -335,18 +239,22 @@ def integrate_reference(
         ts = np.linspace(t_old, t_new, options.samples + 2)
         xs = np.asarray(dense(ts)).T
         xs[-1] = x_new
-        g = gaps_at(ts, xs[:, :3])
+        g = gaps_at(ts, xs)
         crossed_axis = None
         if tr.first_cross_t is None and (g <= 0.0).any():
             j = int(np.argmax((g <= 0.0).any(axis=1)))  # first sample at or beyond a barrier
-            axes = [i for i in range(3) if g[j, i] <= 0.0]
+            axes = [i for i in range(n_axes) if g[j, i] <= 0.0]
             t_hits = []
             for i in axes:
                 lo = ts[j - 1] if j > 0 else t_old
 
-                def f(tt, i=i):
-                    z = float(np.asarray(dense(tt))[i]) - float(eta_d(tt)[0, i])
-                    return Nb[i] ** 2 - z * z
+                if symmetric:
+                    def f(tt, i=i):
+                        z = float(np.asarray(dense(tt))[i]) - float(eta_d(tt)[0, i])
+                        return Nb[i] ** 2 - z * z
+                else:
+                    def f(tt, i=i):  # gap_i = 1 - ratio_i: z1_i/k_upper_i(t) or -z1_i/k_lower_i(t)
+                        return 1.0 - float(ratio_of(np.array([tt]), np.asarray(dense(tt))[None, :])[0, i])
 
                 t_hits.append(optimize.brentq(f, lo, ts[j], xtol=1e-15, rtol=4 * np.finfo(float).eps)
                               if f(lo) > 0 else lo)
@@ -354,7 +262,7 @@ def integrate_reference(
             crossed_axis, t_hit = axes[k], t_hits[k]
             if tr.first_cross_t is None:
                 tr.first_cross_t, tr.first_cross_axis = t_hit, crossed_axis
-                events.append({"kind": "barrier contact", "t": t_hit, "axis": AXIS_KEYS[crossed_axis]})
+                events.append({"kind": "barrier contact", "t": t_hit, "axis": names[crossed_axis]})
             tr.min_gap[crossed_axis] = min(tr.min_gap[crossed_axis], 0.0)
             if tr.min_gap[crossed_axis] == 0.0:
                 tr.min_gap_t[crossed_axis] = t_hit
@@ -362,17 +270,21 @@ def integrate_reference(
                 before = ts < t_hit
                 x_hit = np.asarray(dense(t_hit), dtype=float)
                 ts = np.append(ts[before], t_hit)
-                g = np.vstack([g[before], gaps_at(np.array([t_hit]), x_hit[None, :3])])
+                g = np.vstack([g[before], gaps_at(np.array([t_hit]), x_hit[None, :])])
                 g[-1, crossed_axis] = 0.0
                 t_new, x_new = t_hit, x_hit
         tr.update_gap(ts, g)
         # refine the closest approach between samples (the gap of a graze can be 1e-9 or less)
-        for i in range(3):
+        for i in range(n_axes):
             j = int(np.argmin(g[:, i]))
             if 0 < j < len(ts) - 1 and g[j, i] < 0.5 and g[j, i] > 0:
-                def gi(tt, i=i):
-                    z = float(np.asarray(dense(tt))[i]) - float(eta_d(tt)[0, i])
-                    return 1.0 - abs(z) / Nb[i]
+                if symmetric:
+                    def gi(tt, i=i):
+                        z = float(np.asarray(dense(tt))[i]) - float(eta_d(tt)[0, i])
+                        return 1.0 - abs(z) / Nb[i]
+                else:
+                    def gi(tt, i=i):
+                        return 1.0 - float(ratio_of(np.array([tt]), np.asarray(dense(tt))[None, :])[0, i])
 
                 res = optimize.minimize_scalar(gi, bounds=(ts[j - 1], ts[j + 1]), method="bounded",
                                                options={"xatol": max(1e-16, 1e-6 * (ts[j + 1] - ts[j - 1]))})
@@ -395,7 +307,7 @@ def integrate_reference(
         x_last, t_last = x_new, t_new
         if crossed_axis is not None and barrier_law:
             status = "barrier"
-            stop_t, stop_axis = tr.first_cross_t, AXIS_KEYS[tr.first_cross_axis]
+            stop_t, stop_axis = tr.first_cross_t, names[tr.first_cross_axis]
             reason = (f"the reference solution reaches the barrier on axis {stop_axis} at t = {stop_t:.9g} s "
                       f"(event located on the dense output)")
             if store_t[-1] != stop_t:
@@ -459,7 +371,7 @@ def integrate_reference(
     xs_all = np.asarray(store_x)[order]
     keep = np.concatenate([[True], np.diff(ts_all) > 0])
     arrays = evaluate_rows(loop, ts_all[keep], xs_all[keep], extra)
-    arrays["W_final"] = np.asarray(x_last[6:], dtype=float) if int(loop.design.W.shape[0]) else np.zeros(0)
+    arrays["W_final"] = np.asarray(x_last[2 * n_axes:], dtype=float) if int(loop.design.W.shape[0]) else np.zeros(0)
     _, ratio_end, tau_end = evaluator.monitor(t_last, x_last) if np.isfinite(x_last).all() else (None, None, None)
     first = tr.first_cross_t
     metrics = run_metrics(arrays, 1.0 - tr.min_gap, tr.min_gap_t, tr.peak_tau, first, None, Nc1)
@@ -469,7 +381,7 @@ def integrate_reference(
             "gap_at_stop": gaps_end, "tau_at_stop": None if tau_end is None else [finite_or_none(v) for v in tau_end]}
     if status == "unresolved":
         tight = int(np.argmin(gaps_end)) if gaps_end is not None else None
-        stop["axis"] = AXIS_KEYS[tight] if tight is not None else None
+        stop["axis"] = names[tight] if tight is not None else None
     stats = {
         "name": "reference",
         "method": options.method,
@@ -486,15 +398,15 @@ def integrate_reference(
         "near_contact_rows": n_near,
         "stored_rows": int(keep.sum()),
     }
-    message = _message(status, stop, metrics, t_final)
+    message = _message(status, stop, metrics, t_final, "1 - |z1_i|/Nb_i" if symmetric else "1 - ratio_i")
     return SimulationResult(arrays, status, message, metrics, wall, f"reference ({options.method})",
-                            {"stop": stop, "integrator": stats, "events": events})
+                            {"stop": stop, "integrator": stats, "events": events, "axis_names": names})
 
 
-def _message(status: str, stop: dict, metrics: dict, t_final: float) -> str:
+def _message(status: str, stop: dict, metrics: dict, t_final: float, gap: str = "1 - |z1_i|/Nb_i") -> str:
     gaps = ", ".join("-" if g is None else f"{g:.3g}" for g in metrics["min_gap"])
     if status == "completed":
-        return f"completed (reference integrator): t = {t_final:g} s reached; closest gaps 1 - |z1_i|/Nb_i = [{gaps}]"
+        return f"completed (reference integrator): t = {t_final:g} s reached; closest gaps {gap} = [{gaps}]"
     at = f"t = {stop['t']:.9g} s"
     where = f" on axis {stop['axis']}" if stop.get("axis") else (f" ({stop['state']})" if stop.get("state") else "")
     tau = stop.get("tau_at_stop")
