@@ -6,7 +6,7 @@ import numpy as np
 
 from ..cache import BuildCache
 from ..closed_loop import ClosedLoop
-from ..simulate import Chunk, check_sampling
+from ..simulate import Chunk, check_sampling, noise_width
 from .build import DEFAULT_NOTE, build_library
 from .compiler import BuildOptions
 from .library import _ROLLOUT_ERRORS, _ptr
@@ -97,9 +97,10 @@ class CBackend:
         x_last = np.zeros(nx, dtype=np.float64)
         n_stored = np.zeros(1, dtype=np.int64)
         k_last = np.zeros(1, dtype=np.int64)
-        max_ratio = np.zeros(3, dtype=np.float64)
-        max_ratio_k = np.zeros(3, dtype=np.int64)
-        max_tau = np.zeros(3, dtype=np.float64)
+        na = loop.n_axes
+        max_ratio = np.zeros(na, dtype=np.float64)
+        max_ratio_k = np.zeros(na, dtype=np.int64)
+        max_tau = np.zeros(na, dtype=np.float64)
         first = np.zeros(1, dtype=np.int64)
         flag = np.zeros(1, dtype=np.int32)
         index = np.zeros(1, dtype=np.int32)
@@ -110,7 +111,7 @@ class CBackend:
             _ptr(index),
         )  # fmt: skip
         if loop.kind == "sampled":
-            sampling = check_sampling(self.sampling, k0 + n)
+            sampling = check_sampling(self.sampling, k0 + n, noise_width(loop))
             noise = np.ascontiguousarray(sampling.noise, dtype=np.float64)
             rc = self.library.rollout_sampled(*args, _ptr(noise), len(noise), sampling.every, sampling.period)
         else:
@@ -166,7 +167,7 @@ def rollout_batch(backend: CBackend, x0s, ps, n_steps: int, dt: float, *, store_
     if loop.kind == "sampled":
         if samplings is None or len(samplings) != B:
             raise ValueError(f"a sampled-data loop needs {B} Samplings, got {samplings!r:.60}")
-        checked = [check_sampling(s, n_steps) for s in samplings]
+        checked = [check_sampling(s, n_steps, noise_width(loop)) for s in samplings]
         every, period = checked[0].every, checked[0].period
         if any(s.every != every or s.period != period for s in checked):
             raise ValueError("the runs of one batch share the control period (every, period)")
@@ -180,9 +181,10 @@ def rollout_batch(backend: CBackend, x0s, ps, n_steps: int, dt: float, *, store_
     n_stored = np.zeros(B, dtype=np.int64)
     x_last = np.zeros((B, nx), dtype=np.float64)
     k_last = np.zeros(B, dtype=np.int64)
-    max_ratio = np.zeros((B, 3), dtype=np.float64)
-    max_ratio_k = np.zeros((B, 3), dtype=np.int64)
-    max_tau = np.zeros((B, 3), dtype=np.float64)
+    na = loop.n_axes
+    max_ratio = np.zeros((B, na), dtype=np.float64)
+    max_ratio_k = np.zeros((B, na), dtype=np.int64)
+    max_tau = np.zeros((B, na), dtype=np.float64)
     first = np.zeros(B, dtype=np.int64)
     flag = np.zeros(B, dtype=np.int32)
     index = np.zeros(B, dtype=np.int32)

@@ -10,7 +10,8 @@ import numpy as np
 
 from ..backstepping import PARAM_LAYOUT
 from ..closed_loop import ClosedLoop, saturate
-from ..simulate import step_function
+from ..errors import UsageError
+from ..simulate import is_symmetric, step_function
 
 __all__ = ["library_functions", "reference_functions", "NNKernel", "nn_kernel_functions"]
 
@@ -34,10 +35,20 @@ def _dense_sx(f: ca.Function) -> ca.Function:
     return ca.Function(f.name(), ins, [ca.densify(o) for o in outs], f.name_in(), f.name_out())
 
 
+def ratio_expr(loop: ClosedLoop) -> ca.SX:
+    """The monitored ratio as an expression in the loop's symbols: |z1|/Nb for the symmetric constraint, else
+    the loop's own ``z1_ratio`` (z1_i/k_upper_i(t) or -z1_i/k_lower_i(t))."""
+    d = loop.design
+    if is_symmetric(loop):
+        return ca.fabs(d.z1) / d.Nb_expr
+    return loop.z1_ratio(d.t, loop.x, *([d.p] if loop.is_parametric else []))
+
+
 def _p_entry(loop: ClosedLoop, name: str):
-    """Parameter ``name`` of PARAM_LAYOUT: a slice of the symbol p (parametric loop) or its number, as SX."""
+    """Parameter ``name`` of the design's layout (PARAM_LAYOUT unless it declares ``param_layout``): a slice of
+    the symbol p (parametric loop) or its number, as SX."""
     k = 0
-    for entry, (r, c) in PARAM_LAYOUT:
+    for entry, (r, c) in getattr(loop.design, "param_layout", None) or PARAM_LAYOUT:
         if entry == name:
             if loop.is_parametric:
                 return loop.design.p[k : k + r * c]
@@ -74,7 +85,8 @@ def _nn_monitor_mx(loop: ClosedLoop, pre: ca.Function, post: ca.Function, dot: c
     n, n_w = loop.n_states, loop.n_weights
     pm, p_names = _p_inputs(loop, mx=True)
     t, x = ca.MX.sym("t"), ca.MX.sym("x", n)
-    eta, v, W = x[0:3], x[3:6], x[6 : 6 + n_w]
+    na = loop.n_axes
+    eta, v, W = x[0:na], x[na : 2 * na], x[2 * na : 2 * na + n_w]
     Z, z2, w2, gamma, sigma = pre(t, eta, v, *pm)
     sq = None
     for j in range(rbf.n_inputs):  # rbf.gaussian_basis: sum2((Z^T - mu)^2), summed left to right
@@ -86,8 +98,8 @@ def _nn_monitor_mx(loop: ClosedLoop, pre: ca.Function, post: ca.Function, dot: c
     for j, nj in enumerate(rbf.nodes):
         Wj = W[int(starts[j]) : int(starts[j + 1])]
         blocks.append((-gamma[j]) * (S[:nj] * z2[j] + sigma[j] * Wj))
-    out6, ratio, tau = post(t, eta, v, nn, *pm)
-    return ca.Function("sblf_closed_loop_monitor", [t, x, *pm], [ca.vertcat(out6, *blocks), ratio, tau],
+    eta_v_dot, ratio, tau = post(t, eta, v, nn, *pm)
+    return ca.Function("sblf_closed_loop_monitor", [t, x, *pm], [ca.vertcat(eta_v_dot, *blocks), ratio, tau],
                        ["t", "x", *p_names], ["x_dot", "ratio", "tau"])
 
 
@@ -101,6 +113,24 @@ def nn_kernel_functions(loop: ClosedLoop, check_points: int = 3) -> NNKernel | N
         return None
     if ca.SX(d.W_dot).is_zero():  # nn.adapt = false
         return None
+    if len(d.rbf.nodes) != loop.n_axes:  # the kernel pairs W_hat_j with z2_j, eq. (21)
+        return None
+    try:
+        kernel = _split_functions(loop)
+    except (RuntimeError, AttributeError, KeyError, NotImplementedError, UsageError) as exc:  # e.g. a ratio depending on W
+        log.warning("no split NN monitor for this loop (%s); generating the unrolled one", exc)
+        return None
+    n, q = loop.n_axes, kernel.centres.shape[1]
+    sizes = [int(kernel.pre.numel_out(i)) for i in range(kernel.pre.n_out())]
+    if sizes != [q, n, 1, n, n]:  # the C kernel's arrays: Z[q], z2[n], w2, gamma[n], sigma[n]
+        log.warning("the split NN pre function has outputs of sizes %s; generating the unrolled monitor", sizes)
+        return None
+    return kernel if _bitwise_equal(loop, kernel.monitor, check_points) else None
+
+
+def _split_functions(loop: ClosedLoop) -> NNKernel:
+    """pre, post, dot and the MX monitor of the split NN loop (NNKernel)."""
+    d = loop.design
     p_sx, p_names = _p_inputs(loop, mx=False)
     width = _p_entry(loop, "width")
     w2 = width**2  # the operation of rbf.gaussian_basis (sq(width))
@@ -111,10 +141,11 @@ def nn_kernel_functions(loop: ClosedLoop, check_points: int = 3) -> NNKernel | N
     )
     vessel, nn_sym = d.vessel, d.extras["nn_sym"]
     tau_nn = d.extras["tau_of_nn"]
-    out6 = ca.vertcat(vessel.eta_dot(), vessel.v_dot(saturate(tau_nn, d.tau_max)))  # closed_loop.build_closed_loop
+    tau_applied = tau_nn if d.tau_max is None else saturate(tau_nn, d.tau_max)
+    eta_v_dot = ca.vertcat(vessel.eta_dot(), vessel.v_dot(tau_applied))  # closed_loop.build_closed_loop
     post = ca.Function(
         "sblf_nn_post", [d.t, d.eta, d.v, nn_sym, *p_sx],
-        [ca.densify(e) for e in (out6, ca.fabs(d.z1) / d.Nb_expr, tau_nn)],
+        [ca.densify(e) for e in (eta_v_dot, ratio_expr(loop), tau_nn)],
         ["t", "eta", "v", "nn", *p_names], ["eta_v_dot", "ratio", "tau"], {"cse": True},
     )
     W, S = ca.SX.sym("W", loop.n_weights), ca.SX.sym("S", d.rbf.n_nodes)
@@ -125,21 +156,27 @@ def nn_kernel_functions(loop: ClosedLoop, check_points: int = 3) -> NNKernel | N
         ["W", "S"], ["nn"],
     )
     monitor = _nn_monitor_mx(loop, pre, post, dot)
-    # the split must compute what the closed loop's SX graph computes, bitwise (a changed law would break it)
+    return NNKernel(pre, post, dot, monitor, np.asarray(d.rbf.centres, dtype=float), tuple(d.rbf.nodes))
+
+
+def _bitwise_equal(loop: ClosedLoop, monitor: ca.Function, check_points: int) -> bool:
+    """The split must compute what the closed loop's SX graph computes, bitwise (a changed law would break it)."""
+    d = loop.design
+    n = loop.n_axes
     rng = np.random.default_rng(0)
     pm = [loop.p_value] if loop.is_parametric else []
     eta_d = ca.Function("eta_d", [d.t], [d.reference.eta_d])
     for _ in range(check_points):
         t = float(rng.uniform(0.0, 10.0))
         eta = np.asarray(eta_d(t), dtype=float).ravel()
-        x = np.concatenate([eta + rng.normal(0.0, 0.05, 3), rng.normal(0.0, 0.5, 3),
+        x = np.concatenate([eta + rng.normal(0.0, 0.05, n), rng.normal(0.0, 0.5, n),
                             rng.normal(0.0, 0.5, loop.n_weights)])
         a = monitor(t, x, *pm)
         b = (loop.rhs(t, x, *pm), *loop.monitor(t, x, *pm))
         if not all(np.array_equal(np.asarray(u), np.asarray(w)) for u, w in zip(a, b)):
             log.warning("the split NN monitor differs from the closed loop's graph; generating the unrolled one")
-            return None
-    return NNKernel(pre, post, dot, monitor, np.asarray(d.rbf.centres, dtype=float), tuple(d.rbf.nodes))
+            return False
+    return True
 
 
 def _increment(rhs, t, x, k1, h, method: str):
@@ -182,7 +219,7 @@ def library_functions(loop: ClosedLoop, method: str = "rk4", kernel="auto") -> d
         monitor = ca.Function(
             "sblf_closed_loop_monitor",
             [d.t, loop.x, *p_sx],
-            [ca.densify(e) for e in (loop.x_dot, ca.fabs(d.z1) / d.Nb_expr, d.tau)],
+            [ca.densify(e) for e in (loop.x_dot, ratio_expr(loop), d.tau)],
             ["t", "x", *p_names],
             ["x_dot", "ratio", "tau"],
             {"cse": True},
@@ -190,7 +227,8 @@ def library_functions(loop: ClosedLoop, method: str = "rk4", kernel="auto") -> d
     pm, _ = _p_inputs(loop, mx=True)
     t, h = ca.MX.sym("t"), ca.MX.sym("dt")
     x, k1_in = ca.MX.sym("x", n), ca.MX.sym("k1", n)
-    eta, v, W = ca.MX.sym("eta", 3), ca.MX.sym("v", 3), ca.MX.sym("W", n_w)
+    na = loop.n_axes
+    eta, v, W = ca.MX.sym("eta", na), ca.MX.sym("v", na), ca.MX.sym("W", n_w)
 
     def f(tt, xx):
         return monitor(tt, xx, *pm)
@@ -235,7 +273,7 @@ def library_functions(loop: ClosedLoop, method: str = "rk4", kernel="auto") -> d
             "sblf_tau", [t, eta, v, W, *pm], [f(t, x_full)[2]], ["t", "eta", "v", "W", *p_names], ["tau"]
         ),
         "sblf_w_dot": ca.Function(
-            "sblf_w_dot", [t, eta, v, W, *pm], [f(t, x_full)[0][6:]], ["t", "eta", "v", "W", *p_names], ["W_dot"]
+            "sblf_w_dot", [t, eta, v, W, *pm], [f(t, x_full)[0][2 * na:]], ["t", "eta", "v", "W", *p_names], ["W_dot"]
         ),
         "sblf_vessel_rhs": _dense_sx(named["sblf_vessel_rhs"]),
         "sblf_z1_ratio": _dense_sx(named["sblf_z1_ratio"]),

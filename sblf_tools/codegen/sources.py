@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 
 from ..closed_loop import ClosedLoop
-from ..simulate import FLAG_BARRIER, FLAG_DIVERGED, FLAG_NONFINITE, FLAG_OK
+from ..simulate import FLAG_BARRIER, FLAG_DIVERGED, FLAG_NONFINITE, FLAG_OK, is_symmetric, noise_width
 from .c_sources import ROLLOUT_C, ROLLOUT_H, SIM_C, _insert_before_extern_c_end
 from .compiler import LIB_NAME, SIM_NAME
 from .functions import NNKernel, library_functions, nn_kernel_functions
@@ -125,10 +125,17 @@ def generate_sources(loop: ClosedLoop, method: str = "rk4", fast: bool = False) 
         "is_rk4": int(method == "rk4"),
         "nn_kernel_defs": _kernel_defs(kernel),
         "nn_distance": _kernel_distance(kernel),
+        "nn_weights": _kernel_weights(kernel),
+        "nn_accumulate": _kernel_accumulate(kernel),
+        "nn_update": _kernel_update(kernel),
         "nn_pre_p_arg": "ws->arg[3] = p;" if n_p else "(void) p;",
         "nn_post_p_arg": "ws->arg[4] = p;" if n_p else "",
-        "n_axes": len(nodes),
+        "n_axes": loop.n_axes,
+        "n_blocks": len(nodes),
+        "n_noise": noise_width(loop),
+        "symmetric": int(is_symmetric(loop)),
         "lib_name": LIB_NAME,
+        **sim_texts(loop),
     }
     if fast:
         include = "#include <math.h>\n"
@@ -206,15 +213,12 @@ def _kernel_defs(kernel: NNKernel | None) -> str:
     if kernel is None:
         return "#define SBLF_NN_KERNEL 0\n#define SBLF_NN_L 1"
     l, q = kernel.centres.shape
-    n0, n1, n2 = kernel.nodes
     rows = [", ".join(repr(float(c)) for c in kernel.centres[:, j]) for j in range(q)]  # repr: exact round trip
     return "\n".join([
         "#define SBLF_NN_KERNEL 1",
         f"#define SBLF_NN_Q {q} /* network inputs */",
         f"#define SBLF_NN_L {l} /* nodes of the layer; output j uses the first SBLF_NN_Nj */",
-        f"#define SBLF_NN_N0 {n0}",
-        f"#define SBLF_NN_N1 {n1}",
-        f"#define SBLF_NN_N2 {n2}",
+        *[f"#define SBLF_NN_N{j} {nj}" for j, nj in enumerate(kernel.nodes)],
         f"#define SBLF_NN_NMIN {min(kernel.nodes)}",
         "/* the centres mu_kj of the layer (rbf.py), input-major: sblf_nn_centres[j * SBLF_NN_L + k] */",
         "static const casadi_real sblf_nn_centres[SBLF_NN_Q * SBLF_NN_L] = {",
@@ -232,6 +236,69 @@ def _kernel_distance(kernel: NNKernel | None) -> str:
     for j in range(1, q):
         lines += [f"    d = Z[{j}] - c[{j} * SBLF_NN_L];", "    q = q + d * d;"]
     return "\n".join(lines)
+
+
+def _kernel_weights(kernel: NNKernel | None) -> str:
+    """The pointers W0, W1, ... to the weight blocks W_hat_j in the state x = [eta; v; W_hat_1; ...]."""
+    if kernel is None:
+        return ""
+    parts = ["*restrict W0 = x + 2 * SBLF_N_AXES"]
+    parts += [f"*restrict W{j} = W{j - 1} + SBLF_NN_N{j - 1}" for j in range(1, len(kernel.nodes))]
+    return "  const casadi_real " + ", ".join(parts) + ";"
+
+
+def _kernel_accumulate(kernel: NNKernel | None) -> str:
+    """nn_j = W_j^T S_j (eq. (20)) summed from the first product, left to right (ca.dot's order), one scalar
+    accumulator per block; the blocks share the loop over their common first SBLF_NN_NMIN nodes."""
+    if kernel is None:
+        return ""
+    b = range(len(kernel.nodes))
+    lines = ["    casadi_real " + ", ".join(f"r{j} = W{j}[0] * S[0]" for j in b) + ";",
+             "    for (k = 1; k < SBLF_NN_NMIN; ++k) {"]
+    lines += [f"      r{j} = r{j} + W{j}[k] * S[k];" for j in b]
+    lines += ["    }"]
+    lines += [f"    for (k = SBLF_NN_NMIN; k < SBLF_NN_N{j}; ++k) r{j} = r{j} + W{j}[k] * S[k];" for j in b]
+    lines += [f"    nn[{j}] = r{j};" for j in b]
+    return "\n".join(lines)
+
+
+def _kernel_update(kernel: NNKernel | None) -> str:
+    """W_j_dot = (-gamma_j) (S_j z2_j + sigma_j W_j), eq. (21), into x_dot's weight blocks D0, D1, ..."""
+    if kernel is None:
+        return ""
+    b = range(len(kernel.nodes))
+    ptrs = ["*restrict D0 = x_dot + 2 * SBLF_N_AXES"]
+    ptrs += [f"*restrict D{j} = D{j - 1} + SBLF_NN_N{j - 1}" for j in range(1, len(kernel.nodes))]
+    lines = ["    casadi_real " + ", ".join(ptrs) + ";",
+             "    const casadi_real " + ", ".join(f"g{j} = -gamma[{j}]" for j in b) + ";"]
+    lines += [f"    for (k = 0; k < SBLF_NN_N{j}; ++k) D{j}[k] = g{j} * (S[k] * z2[{j}] + sigma[{j}] * W{j}[k]);"
+              for j in b]
+    return "\n".join(lines)
+
+
+PAPER_AXES = ("x", "y", "psi")
+PAPER_SIM_AXES = ("x (north)", "y (east)", "psi (heading)")
+PAPER_SIM_BASE = ("eta_x", "eta_y", "eta_psi", "v_u", "v_v", "v_r")
+
+
+def _c_strings(names) -> str:
+    return ", ".join('"' + str(n).replace("\\", "\\\\").replace('"', '\\"') + '"' for n in names)
+
+
+def sim_texts(loop: ClosedLoop) -> dict[str, str]:
+    """sim.c.in's axis names (messages) and CSV column names of eta, v, the ratios and tau."""
+    names = tuple(loop.axis_names)
+    n = loop.n_axes
+    if names == PAPER_AXES:
+        axes, base = PAPER_SIM_AXES, PAPER_SIM_BASE
+    else:
+        axes = names
+        base = tuple(f"eta_{a}" for a in names) + tuple(f"v_{a}" for a in names)
+    return {
+        "sim_axes": _c_strings(axes),
+        "sim_base": _c_strings(base),
+        "sim_tail": "".join(f",ratio_{i + 1}" for i in range(n)) + "".join(f",tau_{i + 1}" for i in range(n)),
+    }
 
 
 def params_sha256(p_value) -> str:
