@@ -281,12 +281,14 @@ def param_values(scenario: Scenario) -> np.ndarray:
 
 def declaration_param_values(decl, layout) -> np.ndarray:
     """The numbers of ``decl`` in ``layout`` order (NN rates 0 and width 1 for a model-based law)."""
+    from .declaration import gain_matrix
+
     n, law, c = decl.n_axes, decl.law, decl.constraint
     net = law.network
     parts = {
         "Nb": c.k_upper, "k_a": c.k_lower, "k_b": c.k_upper,
-        "K1": np.asarray(law.K1, dtype=float).flatten(order="F"),
-        "K2": np.asarray(law.K2, dtype=float).flatten(order="F"),
+        "K1": gain_matrix(law.K1, n, "K1").flatten(order="F"),
+        "K2": gain_matrix(law.K2, n, "K2").flatten(order="F"),
         "gamma": np.broadcast_to(np.asarray(net.gamma if net else 0.0, dtype=float), (n,)),
         "sigma": np.broadcast_to(np.asarray(net.sigma if net else 0.0, dtype=float), (n,)),
         "width": [net.width if net else 1.0],
@@ -356,6 +358,7 @@ def derive(decl, parametric: bool = False, law_name: str | None = None, variant:
     eq. (20) with the RBF network W_hat^T S(Z) in place of the model and the update law (21).
     """
     from .barrier import BARRIER_ALIASES, barrier_terms
+    from .declaration import gain_matrix
 
     plant, law = decl.plant, decl.law
     n = plant.n_axes
@@ -457,8 +460,8 @@ def derive(decl, parametric: bool = False, law_name: str | None = None, variant:
         rbf=rbf,
         interpretation=interpretation,
         Nb=Nb_value,
-        K1=np.asarray(law.K1, dtype=float),
-        K2=np.asarray(law.K2, dtype=float),
+        K1=gain_matrix(law.K1, n, "K1"),
+        K2=gain_matrix(law.K2, n, "K2"),
         t=t,
         eta=eta,
         v=v,

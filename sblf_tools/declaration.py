@@ -26,7 +26,7 @@ from .rbf import CENTRE_KINDS
 from .reference import Reference
 
 __all__ = ["Declaration", "Law", "Network", "Simulation", "DeclarationError", "make_plant", "make_reference",
-           "load_declaration", "check_declaration", "LAW_KINDS"]
+           "load_declaration", "check_declaration", "LAW_KINDS", "gain_matrix"]
 
 LAW_KINDS = ("model-based", "adaptive-rbf")
 
@@ -140,6 +140,11 @@ def make_reference(t: ca.SX, eta_d, name: str = "reference") -> Reference:
         raise DeclarationError(f"reference.eta_d depends on {', '.join(free)}; valid: an expression of the plant's t only")
     eta_d_dot = ca.jacobian(eta_d, t)
     return Reference(name, t, eta_d, eta_d_dot, ca.jacobian(eta_d_dot, t))
+
+
+def gain_matrix(value, n: int, name: str = "K") -> np.ndarray:
+    """A gain as an n x n matrix: a number means that multiple of I, n numbers the diagonal."""
+    return _matrix(value, name, n)
 
 
 def _matrix(value, name: str, n: int) -> np.ndarray:

@@ -84,9 +84,12 @@ class Plant:
         return self.n_forces - self.d
 
     def v_dot(self, tau: ca.SX) -> ca.SX:
-        """M(eta)^-1 (tau + d - n): the numbers of M^-1 when M is constant, a symbolic solve otherwise."""
+        """M(eta)^-1 (tau + d - n): the numbers of M^-1 when M is constant; otherwise the inverse by minors (rational
+        operations only, so that the exact identity test applies) up to n = 4, a symbolic solve beyond."""
         if self.M_is_constant:
             return ca.DM(np.linalg.inv(self.M)) @ (tau - self.forces())
+        if self.n_axes <= 4:
+            return ca.inv_minor(self.M_expr) @ (tau - self.forces())
         return ca.solve(self.M_expr, tau - self.forces())
 
     def eta_dot(self) -> ca.SX:

@@ -90,7 +90,7 @@ def declared_claims(design_file, options: dict, settings: Settings) -> list:
     variants = [options["variant"]] if options.get("variant") else [v or None for v in design_variants(design_file)]
     claims = []
     for variant in variants:
-        prep = prepare_declared(design_file, law=options.get("law"), variant=variant)
+        prep = prepare_declared(design_file, law=options.get("law"), variant=variant, parametric=True)
         claims += design_claims(prep.loop.design, prep.scenario, horizon=prep.scenario.t_final,
                                 ic_samples=settings.ic_samples)
     return claims

@@ -25,6 +25,7 @@ import itertools
 import math
 from fractions import Fraction
 
+import casadi as ca
 import numpy as np
 
 __all__ = ["ConstantMap", "exact_constants", "design_constants", "constant_map"]
@@ -119,14 +120,13 @@ def exact_constants(ctx) -> ConstantMap:
 
 def design_constants(designs) -> ConstantMap:
     """The map for declared designs (backstepping.Design): their constant bounds, gains, NN rates and constant M."""
-    bases, gains, rates, M = [], [], [], None
+    bases, gains, rates, M, tan_bases = [], [], [], None, []
     for d in designs:
         c = d.constraint
         for k in (c.k_lower, c.k_upper):
-            try:
-                bases += [float(b) for b in np.ravel(np.asarray(k, dtype=float))]
-            except (TypeError, ValueError, RuntimeError):  # a time-varying bound: an expression, no base number
-                pass
+            if isinstance(k, ca.SX) and not k.is_constant():
+                continue  # a time-varying bound or the symbols p: no folded base number
+            bases += [float(b) for b in np.ravel(np.asarray(ca.DM(k) if isinstance(k, ca.SX) else k, dtype=float))]
         gains += list(np.ravel(d.K1)) + list(np.ravel(d.K2))
         decl = d.declaration
         net = getattr(getattr(decl, "law", None), "network", None)
@@ -137,7 +137,14 @@ def design_constants(designs) -> ConstantMap:
             rates += list(zip(gamma, sigma))
         if d.vessel.M_is_constant:
             M = np.asarray(d.vessel.M, dtype=float)
-    return constant_map(sorted(set(bases)), gains, rates, M)
+        if d.barrier_kind == "tan":
+            tan_bases += bases
+    cm = constant_map(sorted(set(bases)), gains, rates, M)
+    for k in sorted(set(tan_bases)):  # the tan barrier folds k^2 / pi and pi / (2 k^2) (barrier.barrier_terms)
+        pi = Fraction(math.pi)
+        cm.add((k * k) / math.pi, Fraction(k) ** 2 / pi, f"{k!r}^2/pi")
+        cm.add(math.pi / (2 * (k * k)), pi / (2 * Fraction(k) ** 2), f"pi/(2 {k!r}^2)")
+    return cm
 
 
 def constant_map(bases, gains, rates, M) -> ConstantMap:

@@ -51,6 +51,8 @@ def design_domain(design, horizon: float, z2_typical: float = 2.0, z2_max: float
     variables = [s, z2, t]
     if design.W.shape[0] > 0:
         variables.append(Var.of(design.W, -w_max, w_max, name="W_hat", typical=(-1.0, 1.0), at_state=design.W))
+    if design.is_parametric:  # gains and bounds as variables pinned to the declared numbers (see design_claims)
+        variables.append(Var.of(design.p, design.p_value, design.p_value, name="p", unit="declared numbers"))
     z1_of_s = c + h * s.symbol
     substitute = [(design.v, z2.symbol + design.alpha1), (design.eta, z1_of_s + design.reference.eta_d)]
     shells = [Shell("z2~0", {"z2": near_zero((1e-12, 1e-3))}), Shell("large z2", {"z2": magnitude_band(z2_typical, z2_max)})]
@@ -62,23 +64,40 @@ def design_domain(design, horizon: float, z2_typical: float = 2.0, z2_max: float
                   description="normalised tracking error s (z1 = c(t) + h(t) s), z2 = v - alpha1, time t")
 
 
+def _gain(design, name: str):
+    """K1 or K2 as it enters the design: the slice of p (parametric) or the numbers."""
+    if not design.is_parametric:
+        return ca.DM(getattr(design, name))
+    k = 0
+    for key, (r, c) in design.param_layout:
+        if key == name:
+            return ca.reshape(design.p[k : k + r * c], r, c)
+        k += r * c
+    raise KeyError(name)  # pragma: no cover - every layout has K1 and K2
+
+
 def _v1_target(design) -> ca.SX:
-    z1, z2, J, K1 = design.z1, design.z2, design.vessel.J, ca.DM(design.K1)
+    z1, z2, J, K1 = design.z1, design.z2, design.vessel.J, _gain(design, "K1")
     cross = z1 if design.Lambda is None else z1 / design.Lambda
     return -ca.dot(z1, K1 @ z1) + ca.dot(cross, J @ z2)
 
 
 def _tau_model(design) -> ca.SX:
     """The model-based law of the same design: f_model - K2 z2 - coupling (eq. (18) generalised)."""
-    return design.f_model - ca.DM(design.K2) @ design.z2 - design.extras["coupling"]
+    return design.f_model - _gain(design, "K2") @ design.z2 - design.extras["coupling"]
 
 
 def design_claims(design, scenario, horizon: float, ic_samples: int = 4) -> list:
-    """The generated claims of ``design`` (a numeric Design from derive) with simulation settings ``scenario``."""
+    """The generated claims of ``design`` (from derive) with simulation settings ``scenario``.
+
+    A parametric ``design`` keeps its gains and constant bounds as the symbols p (pinned to the declared numbers
+    in the domain): no constant is folded in double precision, so the exact test certifies the identities as
+    rational functions of p too, i.e. for every value of the gains and bounds, not only the declared ones.
+    """
     d = design
     name = d.name
     dom = design_domain(d, horizon)
-    K1, K2 = ca.DM(d.K1), ca.DM(d.K2)
+    K1, K2 = _gain(d, "K1"), _gain(d, "K2")
     where = f"{name} ({d.variant})"
     V1_dot = time_derivative(d.V1, d)
     rhs1 = _v1_target(d)
@@ -103,8 +122,9 @@ def design_claims(design, scenario, horizon: float, ic_samples: int = 4) -> list
         source=f"generated from the declaration of {name}",
     ))
     n = d.n_axes
-    t0 = ca.Function("bounds0", [d.t], [d.reference.eta_d, *d.constraint.bounds(d.t)])
-    eta_d0, lo0, up0 = (np.asarray(x, dtype=float).ravel() for x in t0(0.0))
+    t0 = d.numeric()
+    eta_d0, lo0, up0 = (np.asarray(x, dtype=float).ravel() for x in ca.Function(
+        "bounds0", [t0.t], [t0.reference.eta_d, *t0.constraint.bounds(t0.t)])(0.0))
     h0, c0 = (up0 + lo0) / 2, (up0 - lo0) / 2
     s_var = Var.new("s_0", n, -1.0, 1.0, gap=1e-2, unit="z1(0) in units of the bound")
     s_decl = (np.asarray(scenario.eta0, dtype=float) - eta_d0 - c0) / h0
@@ -115,9 +135,10 @@ def design_claims(design, scenario, horizon: float, ic_samples: int = 4) -> list
         return eta_d0 + c0 + h0 * np.asarray(pt["s_0"], dtype=float), np.asarray(scenario.v0, dtype=float)
 
     if d.is_barrier:
+        d_num = d.numeric()
         out.append(TrajectoryClaim(
             "invariance", r"z_1(0) \in (-k_a(0), k_b(0)) \Rightarrow z_1(t) \in (-k_a(t), k_b(t))\ \forall t",
-            d, scenario, ic, initial_state, variant=d.variant, horizon=float(horizon), samples=int(ic_samples),
+            d_num, scenario, ic, initial_state, variant=d.variant, horizon=float(horizon), samples=int(ic_samples),
             refine=(), title=f"barrier invariance of {where} along closed-loop solutions",
             notes="from the declared eta(0) and sampled ones with |s_0| <= 0.99; v(0) as declared",
             source=f"generated from the declaration of {name}",
