@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+import numpy as np
+
 from .cli_args import (  # noqa: F401  (re-exported: the helpers every subcommand shares)
     add_design_args,
     add_force_arg,
@@ -31,17 +33,23 @@ from .errors import UsageError  # noqa: E402  (re-exported: bad input, exit code
 def _cmd_simulate(args) -> int:
     from . import interrupt
     from .outdir import claim
-    from .run import prepare, run
+    from .cli_args import prepare_from_args
+    from .run import run
     from .verdict import summary_line
 
     ref_options = reference_options_from_args(args)
     user = _user_config(args)
-    resolve(user)  # the configuration, the compiler and cache, then the output directory: all before any work
+    # the configuration or declaration, the compiler and cache, then the output directory: all before any work
+    if args.design:
+        prep = prepare_from_args(args)
+    else:
+        resolve(user)
     backend = _select_backend(args.backend, quiet=args.quiet)
     if args.fast and (backend != "c" or args.integrator != "fixed"):
         raise UsageError("--fast needs the compiled backend and the fixed-step integrator (--backend c)")
     out = claim(args.out, "simulate", force=args.force)
-    prep = prepare(user, args.law, args.variant)
+    if not args.design:
+        prep = prepare_from_args(args, user)
     if args.quiet and backend == "c":
         from .codegen import set_build_notes
 
@@ -53,7 +61,8 @@ def _cmd_simulate(args) -> int:
                if args.integrator == "fixed" else
                f"reference integrator {ref_options.method} (rtol {ref_options.rtol:g}, atol {ref_options.atol:g}) "
                f"to t = {sc.t_final:g} s, right-hand side from the {backend} backend")
-        print(f"sblf simulate: law {args.law}, variant {args.variant}, {prep.loop.n_states} states, {how}",
+        what = f"design {prep.config['design']['name']}, " if args.design else ""
+        print(f"sblf simulate: {what}law {prep.law}, variant {prep.variant}, {prep.loop.n_states} states, {how}",
               file=sys.stderr)
     with interrupt.guard():  # SIGINT/SIGTERM: the run stops at the next chunk and its partial trajectory is written
         result, record = run(prep, backend=backend, out_dir=args.out, quiet=args.quiet, integrator=args.integrator,
@@ -72,8 +81,11 @@ def _cmd_simulate(args) -> int:
         print(
             f"{result.message}{recheck_txt}\n"
             f"  {summary_line(verdict)}\n"
-            f"  z1(t_end = {result.arrays['t'][-1]:.6g} s) = {_vec(z1_end)}; max_t |z1_i|/Nb_i = {_vec(m['max_ratio'])}; "
-            f"max_t |eta_i|/Nc1_i = {_vec(m.get('max_eta_ratio', [None] * 3))} (x, y, psi); constraint {kept}\n"
+            f"  z1(t_end = {result.arrays['t'][-1]:.6g} s) = {_vec(np.atleast_1d(z1_end))}; "
+            + (f"max_t |z1_i|/Nb_i = {_vec(m['max_ratio'])}; max_t |eta_i|/Nc1_i = "
+               f"{_vec(m.get('max_eta_ratio', [None] * 3))} (x, y, psi)" if not args.design else
+               f"max_t of z1_i / bound_i = {_vec(m['max_ratio'])} ({', '.join(prep.loop.axis_names)})")
+            + f"; constraint {kept}\n"
             f"  rms z1 over the last 10% = {_vec(m['rms_z1_tail'])}; max |tau| = {_vec(m['max_abs_tau'])}; "
             f"wall {result.wall_s:.2f} s\n"
             f"  wrote {', '.join(f'{args.out}/{f}' for f in record['files'])}",
@@ -86,6 +98,7 @@ def _cmd_simulate(args) -> int:
 
 
 def _vec(values) -> str:
+    values = list(values)
     return "[" + ", ".join("-" if v is None else f"{v:.4g}" for v in values) + "]"
 
 

@@ -13,7 +13,7 @@ from .config import LAWS, SCENARIOS, VARIANTS, default_config, load_toml, scenar
 from .errors import UsageError
 
 __all__ = ["user_config", "select_backend", "reference_options_from_args", "add_integrator_args", "add_design_args",
-           "add_force_arg"]
+           "add_force_arg", "prepare_from_args", "paper_law", "refuse_design_config"]
 
 
 def user_config(args, tables: dict | None = None) -> dict:
@@ -94,18 +94,57 @@ def select_backend(requested: str | None, quiet: bool) -> str:
     return "casadi"
 
 
-def add_design_args(parser: argparse.ArgumentParser, scenario: bool = True) -> None:
-    """--law, --variant, [--scenario,] --config: how every subcommand names the design it works on."""
-    parser.add_argument("--law", choices=LAWS, default="sblf-nn",
-                        help="sblf-ideal: model-based law (18); sblf-nn: adaptive law (20)-(21); quad-*: the same "
-                             "without constraints (V1 = z1^T z1 / 2)")
-    parser.add_argument("--variant", choices=VARIANTS, default="printed",
-                        help="printed: as in the paper; minimal: corrected coupling term; corrected: the laws under "
-                             "which the printed Lyapunov identities hold")
+def add_design_args(parser: argparse.ArgumentParser, scenario: bool = True, design: bool = True) -> None:
+    """--design, --law, --variant, [--scenario,] --config: how every subcommand names the design it works on."""
+    if design:
+        parser.add_argument("--design", metavar="FILE.py",
+                            help="a design declaration (designs/*.py, `sblf new-design`); --law / --variant are then "
+                                 "passed to its declare(); without it, the paper's design (Zhao, He, Ge 2014)")
+    parser.add_argument("--law", choices=LAWS, default=None,
+                        help="the paper's law (default sblf-nn): sblf-ideal: model-based law (18); sblf-nn: adaptive "
+                             "law (20)-(21); quad-*: the same without constraints (V1 = z1^T z1 / 2)")
+    parser.add_argument("--variant", default=None, metavar="NAME",
+                        help=f"the paper's variant (default printed; {', '.join(VARIANTS)}): printed as in the paper, "
+                             f"minimal with the corrected coupling term, corrected the laws under which the printed "
+                             f"Lyapunov identities hold; with --design, one of the declaration's VARIANTS")
     if scenario:
         parser.add_argument("--scenario", choices=tuple(SCENARIOS), default="paper",
                             help="named scenario the config file (if any) is applied on top of")
     parser.add_argument("--config", metavar="FILE.toml", help="scenario file (see `sblf config show`)")
+
+
+def paper_law(args) -> tuple[str, str]:
+    """(law, variant) of the paper's design named by the options (defaults sblf-nn, printed)."""
+    from .config import ConfigError
+
+    law = getattr(args, "law", None) or "sblf-nn"
+    variant = getattr(args, "variant", None) or "printed"
+    if variant not in VARIANTS:
+        raise ConfigError(f"--variant {variant!r} is not valid; valid: {', '.join(VARIANTS)} (or --design FILE.py "
+                          f"with its own variants)")
+    return law, variant
+
+
+def refuse_design_config(args) -> None:
+    """--design carries its own settings: a scenario file or a named scenario would silently not apply."""
+    if getattr(args, "design", None) and (getattr(args, "config", None) or getattr(args, "scenario", "paper") != "paper"):
+        raise UsageError("--config / --scenario configure the paper's design; a --design declaration carries its own "
+                         "settings (edit the file, or use --t-final / --dt)")
+
+
+def prepare_from_args(args, user: dict | None = None, parametric: bool = False):
+    """The Prepared run the options name: the declaration of --design, or the paper's design."""
+    if getattr(args, "design", None):
+        from .declared import prepare_declared
+
+        refuse_design_config(args)
+        return prepare_declared(args.design, law=getattr(args, "law", None), variant=getattr(args, "variant", None),
+                                t_final=getattr(args, "t_final", None), dt=getattr(args, "dt", None),
+                                parametric=parametric)
+    from .run import prepare
+
+    law, variant = paper_law(args)
+    return prepare(user, law, variant, parametric=parametric)
 
 
 def add_force_arg(parser: argparse.ArgumentParser) -> None:

@@ -156,22 +156,28 @@ def _claim_out(path: str, cache: BuildCache, force: bool) -> outdir_mod.OutDir:
 
 def _label(args) -> str:
     """law/variant/scenario (+ the config file's name): how the entry is named in ``sblf cache info``."""
-    label = f"{args.law}/{args.variant}/{args.scenario}"
+    if getattr(args, "design", None):
+        return f"{Path(args.design).stem}/{args.variant or 'default'}" + (f"/{args.law}" if args.law else "")
+    label = f"{args.law or 'sblf-nn'}/{args.variant or 'printed'}/{args.scenario}"
     return label + (f"+{Path(args.config).name}" if args.config else "")
 
 
 def _cmd_codegen(args) -> int:
+    from ..cli_args import prepare_from_args
     from ..cli_args import user_config as _user_config
     from ..config import resolve
-    from ..run import prepare
 
     user = _user_config(args)
-    resolve(user)  # every configuration value checked (ConfigError) before anything is created
+    # every configuration value (ConfigError) or declaration field (DeclarationError) checked before anything is created
+    prep = prepare_from_args(args, user, parametric=args.parametric) if args.design else None
+    if prep is None:
+        resolve(user)
     cache = BuildCache()
     cache.check(write=True)
     _check_compiler()
     od = _claim_out(args.out, cache, args.force)
-    prep = prepare(user, args.law, args.variant, parametric=args.parametric)
+    if prep is None:
+        prep = prepare_from_args(args, user, parametric=args.parametric)
     sc, loop = prep.scenario, prep.loop
     t0 = time.perf_counter()
     try:
@@ -185,7 +191,8 @@ def _cmd_codegen(args) -> int:
         "x0.txt": _numbers_text(prep.x0(), f"initial state of the scenario ({loop.n_states} values: eta, v, W_hat)")
     }
     if loop.is_parametric:
-        data["p.txt"] = _numbers_text(loop.p_value, "runtime parameters p of the scenario (PARAM_LAYOUT order)")
+        layout = ", ".join(f"{k} {r}x{c}" for k, (r, c) in (loop.design.param_layout or ()))
+        data["p.txt"] = _numbers_text(loop.p_value, f"runtime parameters p of the scenario ({layout or 'PARAM_LAYOUT'} order)")
     run_cmd = (  # relative: run inside the directory (no path of this machine in the manifest)
         f"./{SIM_NAME} --x0 x0.txt" + (" --p p.txt" if loop.is_parametric else "")
         + f" --dt {sc.dt!r} --steps {sc.n_steps} --every {sc.store_every} --out run.csv"
