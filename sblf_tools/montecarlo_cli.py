@@ -17,6 +17,7 @@ def _cmd_montecarlo(args) -> int:
     tables: dict = {}
     user = cli.user_config(args, tables)
     resolve(user)
+    law, variant = _study_design(args)
     table = tables.get("uncertainty")
     if table is None and not args.vary:
         from .robustness import UNCERTAINTY_SET
@@ -28,7 +29,7 @@ def _cmd_montecarlo(args) -> int:
                   file=sys.stderr)
     unc = uncertainty_from_table(table, args.vary)
     backend = cli.select_backend(args.backend, quiet=args.quiet)
-    study = Study(user_config=user, law=args.law, variant=args.variant, uncertainty=unc, seed=args.seed, n=args.n,
+    study = Study(user_config=user, law=law, variant=variant, uncertainty=unc, seed=args.seed, n=args.n,
                   backend=backend, integrator=args.integrator, recheck=not args.no_recheck,
                   reference={"method": ref_options.method, "rtol": ref_options.rtol, "atol": ref_options.atol,
                              "near_gap": ref_options.near_gap},
@@ -69,6 +70,27 @@ def _int_at_least(lo: int):
 
 
 _positive_int, _seed = _int_at_least(1), _int_at_least(0)
+
+
+def _study_design(args) -> tuple[str, str]:
+    """(law, variant) of the study. A robustness study perturbs Cybership II through its named coefficients
+    (uncertain_loop.py), so --design is accepted for the paper's declaration (designs/zhao-he-ge-2014.py) and
+    refused, in one line, for a declaration without that perturbation model."""
+    from . import cli_args as cli
+
+    if not args.design:
+        return cli.paper_law(args)
+    from .declaration import load_declaration
+    from .paper import NAME
+
+    cli.refuse_design_config(args)
+    decl = load_declaration(args.design, law=args.law, variant=args.variant)
+    if decl.name != NAME or "law" not in decl.info:
+        raise cli.UsageError(
+            f"montecarlo --design {args.design}: the design {decl.name!r} has no perturbation model (a study draws "
+            f"Cybership II's named coefficients, uncertain_loop.py); valid: the paper's declaration "
+            f"designs/zhao-he-ge-2014.py, or `sblf sweep --design` over the declared design's parameters")
+    return decl.info["law"], decl.variant
 
 
 def register_cli(sub) -> None:

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from .config import ConfigError, default_config, resolve
+from .declared_sweep import declared_p_value, is_declared, prepare_base
 from .jsonio import write_json_atomic
 from .sweep_plots import _maxnone, heatmaps
 
@@ -57,21 +58,7 @@ def _parse_value(text: str) -> Any:
 
 def parse_param(spec: str) -> tuple[str, list]:
     """``"nn.gamma=0.01,0.1"`` -> ("nn.gamma", [0.01, 0.1]); the key is checked against the config."""
-    if "=" not in spec:
-        raise ConfigError(f"--param {spec!r}: expected KEY=V1,V2,... (e.g. nn.gamma=0.01,0.1)")
-    key, values = spec.split("=", 1)
-    key = key.strip()
-    items = values.split(",")
-    empty = [i + 1 for i, v in enumerate(items) if not v.strip()]
-    if empty and values.strip():
-        raise ConfigError(f"--param {spec!r}: empty value at position {empty[0]}; valid: KEY=V1,V2,... with "
-                          f"no empty item")
-    vals = [_parse_value(v) for v in items if v.strip()]
-    if not vals:
-        raise ConfigError(f"--param {spec!r}: no values given; valid: KEY=V1,V2,...")
-    repeated = sorted({repr(v) for v in vals if vals.count(v) > 1})
-    if repeated:
-        raise ConfigError(f"--param {spec!r}: value {repeated[0]} given twice; valid: distinct values")
+    key, vals = parse_param_values(spec)
     if key in SCALE_KEYS:
         for v in vals:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
@@ -87,6 +74,26 @@ def parse_param(spec: str) -> tuple[str, list]:
                        + list(SCALE_KEYS))
         raise ConfigError(f"--param {key!r}: unknown configuration key; valid: {', '.join(valid)} "
                           f"(see `sblf config show`)")
+    return key, vals
+
+
+def parse_param_values(spec: str) -> tuple[str, list]:
+    """``"KEY=V1,V2"`` -> (KEY, [V1, V2]): no empty or repeated items, at least one value."""
+    if "=" not in spec:
+        raise ConfigError(f"--param {spec!r}: expected KEY=V1,V2,... (e.g. nn.gamma=0.01,0.1)")
+    key, values = spec.split("=", 1)
+    key = key.strip()
+    items = values.split(",")
+    empty = [i + 1 for i, v in enumerate(items) if not v.strip()]
+    if empty and values.strip():
+        raise ConfigError(f"--param {spec!r}: empty value at position {empty[0]}; valid: KEY=V1,V2,... with "
+                          f"no empty item")
+    vals = [_parse_value(v) for v in items if v.strip()]
+    if not vals:
+        raise ConfigError(f"--param {spec!r}: no values given; valid: KEY=V1,V2,...")
+    repeated = sorted({repr(v) for v in vals if vals.count(v) > 1})
+    if repeated:
+        raise ConfigError(f"--param {spec!r}: value {repeated[0]} given twice; valid: distinct values")
     return key, vals
 
 
@@ -111,6 +118,8 @@ def grid_points(params: list[tuple[str, list]]) -> list[dict]:
 
 def apply_point(base: dict, point: dict) -> dict:
     """The user configuration with ``point`` applied (scalars broadcast over 3-vectors)."""
+    if is_declared(base):
+        return {**copy.deepcopy(base), "point": dict(point)}
     cfg = copy.deepcopy(base)
     defaults = default_config()
     resolved = resolve(base)[0]
@@ -146,7 +155,8 @@ def _fingerprint(point: dict, base: dict, law: str, variant: str, recheck: bool 
     """What a finished point was computed from: a resumed sweep reuses it only if all of this matches."""
     from .simulate import source_hash
 
-    text = json.dumps({"config": resolve(apply_point(base, point))[0], "law": law, "variant": variant,
+    config = apply_point(base, point) if is_declared(base) else resolve(apply_point(base, point))[0]
+    text = json.dumps({"config": config, "law": law, "variant": variant,
                        "source": source_hash(), "recheck": recheck}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
 
@@ -190,16 +200,25 @@ def _worker_run(point: dict, base: dict, out_dir: str) -> dict:
     t0 = time.perf_counter()
     row = {"id": point_id(point), "params": point}
     try:
-        cfg = apply_point(base, point)
-        config, scenario = resolve(cfg)
-        key = _structure_key(config)
         cache = _WORKER["loops"]
-        if key not in cache:
-            prep = prepare(cfg, _WORKER["law"], _WORKER["variant"], parametric=True)
-            cache[key] = (prep, make_backend(prep, _WORKER["backend"]))
-        prep0, backend = cache[key]
-        prep = type(prep0)(config, scenario, prep0.law, prep0.variant, prep0.loop)
-        backend.p_value = param_values(scenario)
+        if is_declared(base):  # one parametric loop for the whole grid (declared_sweep.py)
+            if "declared" not in cache:
+                prep = prepare_base(base)
+                cache["declared"] = (prep, make_backend(prep, _WORKER["backend"]))
+            prep0, backend = cache["declared"]
+            prep = type(prep0)({**prep0.config, "point": dict(point)}, prep0.scenario, prep0.law, prep0.variant,
+                               prep0.loop)
+            backend.p_value = declared_p_value(prep0.loop.design, point)
+        else:
+            cfg = apply_point(base, point)
+            config, scenario = resolve(cfg)
+            key = _structure_key(config)
+            if key not in cache:
+                prep = prepare(cfg, _WORKER["law"], _WORKER["variant"], parametric=True)
+                cache[key] = (prep, make_backend(prep, _WORKER["backend"]))
+            prep0, backend = cache[key]
+            prep = type(prep0)(config, scenario, prep0.law, prep0.variant, prep0.loop)
+            backend.p_value = param_values(scenario)
         pdir = os.path.join(out_dir, "points", row["id"])
         for own in ("trajectory.npz", "recheck_trajectory.npz"):  # an earlier computation's, never a user's
             if os.path.exists(os.path.join(pdir, own)):
@@ -296,8 +315,15 @@ def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise ConfigError(f"workers = {workers!r} is out of range; valid: an integer >= 1 (or None: all cores)")
     points = grid_points(params)
-    for point in points:  # validate every point before any long work
-        resolve(apply_point(base, point))
+    axes = ("x", "y", "psi")
+    if is_declared(base):  # the declaration, then every point, checked before any long work
+        prep = prepare_base(base)
+        axes = prep.loop.axis_names
+        for point in points:
+            declared_p_value(prep.loop.design, point)
+    else:
+        for point in points:  # validate every point before any long work
+            resolve(apply_point(base, point))
     out = claim(out_dir, "sweep", force=force)
     os.makedirs(os.path.join(out_dir, "points"), exist_ok=True)
     rows: dict[str, dict] = {}
@@ -360,7 +386,7 @@ def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str
     ordered = [rows[point_id(p)] for p in points]
     for r in ordered:
         out.record(*r.get("files", ()))
-    out.record(*_write_results(out_dir, params, ordered, law, variant, base))
+    out.record(*_write_results(out_dir, params, ordered, law, variant, base, axes))
     from .provenance import TIMINGS_FILE, write_timings
 
     write_timings(out_dir, "sweep", {"points": {r["id"]: r.get("_wall_s") for r in ordered},
@@ -375,7 +401,8 @@ def _n(count: int, noun: str) -> str:
     return f"{count} {noun}{'' if count == 1 else 's'}"
 
 
-def _write_results(out_dir: str, params, rows: list[dict], law: str, variant: str, base: dict) -> list[str]:
+def _write_results(out_dir: str, params, rows: list[dict], law: str, variant: str, base: dict,
+                   axes=("x", "y", "psi")) -> list[str]:
     from .provenance import versions
 
     keys = [k for k, _ in params]
@@ -389,10 +416,10 @@ def _write_results(out_dir: str, params, rows: list[dict], law: str, variant: st
         w = csv.writer(fh)
         w.writerow(["id", *keys, "status", "verdict", "fixed_step_artefact", "constraint_kept", "max_ratio",
                     "first_crossing_t",
-                    "rms_z1_x", "rms_z1_y", "rms_z1_psi", "max_tau_x", "max_tau_y", "max_tau_psi", "message"])
+                    *[f"rms_z1_{a}" for a in axes], *[f"max_tau_{a}" for a in axes], "message"])
         for r in clean:
-            rms = r.get("rms_z1_tail") or [None] * 3
-            tau = r.get("max_abs_tau") or [None] * 3
+            rms = r.get("rms_z1_tail") or [None] * len(axes)
+            tau = r.get("max_abs_tau") or [None] * len(axes)
             w.writerow([r["id"], *[r["params"][k] for k in keys], r["status"], r.get("verdict"),
                         r.get("fixed_step_artefact"), r.get("constraint_kept"),
                         r.get("max_ratio"), r.get("first_crossing_t"), *rms, *tau, r["message"]])

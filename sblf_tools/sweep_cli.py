@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from .cli_args import add_design_args, select_backend, user_config
+from .cli_args import add_design_args, paper_law, select_backend, user_config
 from .config import ConfigError
 from .sweep import _n, parse_param, run_sweep, verdict_counts
 
@@ -15,16 +15,27 @@ def _cmd_sweep(args) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"--workers = {args.workers} is out of range; valid: an integer >= 1 (default: all cores)")
-    params = [parse_param(p) for p in args.param]
-    base = user_config(args)
-    if args.t_final is not None:
-        base.setdefault("sim", {})["t_final"] = args.t_final
+    if args.design:
+        from .cli_args import refuse_design_config
+        from .declared_sweep import declared_base, parse_declared_param, prepare_base
+
+        refuse_design_config(args)
+        base = declared_base(args.design, args.law, args.variant, args.t_final)
+        prep = prepare_base(base)
+        params = [parse_declared_param(p, prep.loop.design.param_layout) for p in args.param]
+        law, variant = prep.law, prep.variant
+    else:
+        params = [parse_param(p) for p in args.param]
+        base = user_config(args)
+        if args.t_final is not None:
+            base.setdefault("sim", {})["t_final"] = args.t_final
+        law, variant = paper_law(args)
     backend = select_backend(args.backend, quiet=args.quiet)
     if args.quiet and backend == "c":
         from .codegen import set_build_notes
 
         set_build_notes(None)
-    rows = run_sweep(params, base, args.law, args.variant, args.out, workers=args.workers, backend=backend,
+    rows = run_sweep(params, base, law, variant, args.out, workers=args.workers, backend=backend,
                      quiet=args.quiet, recheck=not args.no_recheck, resume=not args.no_resume, force=args.force,
                      dask=args.dask)
     failed = [r for r in rows if r["status"] == "failed"]
