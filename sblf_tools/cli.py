@@ -174,6 +174,7 @@ def _extensions():
         ("report_cli", "register_cli"),
         ("sweep_cli", "register_cli"),
         ("montecarlo_cli", "register_cli"),
+        ("new_design", "register_cli"),
     ):
         try:
             mod = __import__(f"sblf_tools.{module}", fromlist=[attr])
