@@ -234,7 +234,8 @@ def check_declaration(decl) -> Declaration:
     _per_axis(sim.dt, "sim.dt", 1)
     steps = sim.t_final / sim.dt
     if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
-        raise DeclarationError(f"sim.t_final = {sim.t_final:g} is not a whole number of steps of sim.dt = {sim.dt:g}")
+        raise DeclarationError(f"sim.t_final = {sim.t_final:g} is not a whole number of steps of sim.dt = {sim.dt:g}; "
+                               f"valid: e.g. {max(1, int(steps)) * sim.dt:g} or {(int(steps) + 1) * sim.dt:g} s")
     eta0 = np.atleast_1d(np.asarray(sim.eta0, dtype=float)).ravel()
     v0 = np.atleast_1d(np.asarray(sim.v0, dtype=float)).ravel()
     for key, val in (("eta0", eta0), ("v0", v0)):
