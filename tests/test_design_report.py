@@ -1,0 +1,96 @@
+"""The report of a declared design (design_report.py, design_plots.py): byte-identical reruns, numbers that agree
+with the saved runs, every variant named, a bad declaration refused before any directory exists."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sblf_tools.declared import design_variants
+from sblf_tools.design_report import constraint_ratio, write_design_report
+from sblf_tools.errors import UsageError
+
+DESIGNS = Path(__file__).resolve().parents[1] / "designs"
+SCALAR = DESIGNS / "scalar.py"
+DETERMINISTIC = ("metrics.json", "report.md")
+
+
+@pytest.fixture(scope="module")
+def two_reports(tmp_path_factory):
+    """The scalar design's report written twice (2 s horizon, no verification: the verifier has its own tests)."""
+    outs = [tmp_path_factory.mktemp(f"report{i}") / "out" for i in range(2)]
+    metrics = [write_design_report(SCALAR, out, backend="casadi", verify=False, t_final=2.0) for out in outs]
+    return outs, metrics
+
+
+def test_rerun_is_byte_identical(two_reports):
+    (a, b), _ = two_reports
+    figures = sorted(p.relative_to(a).as_posix() for p in (a / "figures").glob("*.png"))
+    assert figures == ["figures/adaptive_control.png", "figures/adaptive_tracking.png",
+                       "figures/constraint_margin.png", "figures/model-based_control.png",
+                       "figures/model-based_tracking.png"]
+    for rel in (*DETERMINISTIC, *figures):
+        assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
+
+
+def test_metrics_agree_with_the_saved_runs(two_reports):
+    (out, _), (metrics, _) = two_reports
+    assert json.loads((out / "metrics.json").read_text()) == metrics
+    assert list(metrics["variants"]) == list(design_variants(SCALAR))
+    assert metrics["versions"]["source_hash"] and metrics["design"]["file"] == "scalar.py"
+    for name, v in metrics["variants"].items():
+        run = json.loads((out / v["run"]).read_text())
+        assert v["run"] == f"runs/{name}/run.json"
+        assert v["verdict"]["class"] == run["verdict"]["class"] == "kept"
+        assert list(v["max_ratio"].values()) == run["metrics"]["max_ratio"]
+        assert list(v["rms_z1_tail"].values()) == run["metrics"]["rms_z1_tail"]
+        assert list(v["max_abs_tau"].values()) == run["metrics"]["max_abs_tau"]
+        assert v["closest_gap"]["value"] == min(run["verdict"]["min_gap"])
+        assert v["node_counts"] == run["node_counts"] and v["config"] == run["config"]
+        c = v["c_code"]
+        assert c["total_lines"] == sum(f["lines"] for f in c["files"].values()) > 100
+        assert "sblf_codegen.c" in c["files"]
+        # the stored trajectory's ratio (bounds 0.2 both sides) reaches the recorded max ratio of the stored rows
+        with np.load(out / "runs" / name / "trajectory.npz") as data:
+            ratio = constraint_ratio(data["z1"], np.full_like(data["z1"], 0.2), np.full_like(data["z1"], 0.2))
+        assert np.max(ratio) <= run["metrics"]["max_ratio"][0] + 1e-15
+    assert metrics["verification"] is None
+
+
+def test_report_names_every_variant_with_relative_links(two_reports):
+    (out, _), (metrics, _) = two_reports
+    text = (out / "report.md").read_text()
+    assert text.startswith("# x1_dot = x2, x2_dot = f(x) + u")
+    for name in design_variants(SCALAR):
+        assert f"### {name}" in text
+        assert f"](figures/{name}_tracking.png)" in text and f"](runs/{name}/run.json)" in text
+    assert "## C code size" in text and "## Verification" in text
+    assert str(out) not in text and "/tmp" not in text and "/work" not in text
+    assert str(out) not in (out / "metrics.json").read_text()
+    manifest = json.loads((out / ".sblf-outputs.json").read_text())["files"]
+    assert {"metrics.json", "report.md", "runs/adaptive/run.json", "figures/constraint_margin.png"} <= set(manifest)
+
+
+@pytest.mark.parametrize("bad", ["missing.py", "not-python.txt"])
+def test_bad_design_refused_before_any_directory(tmp_path, bad):
+    path = tmp_path / bad
+    if bad.endswith(".txt"):
+        path.write_text("declare = 1\n")
+    out = tmp_path / "never"
+    with pytest.raises(UsageError) as info:
+        write_design_report(path, out, verify=False)
+    assert "\n" not in str(info.value) and bad in str(info.value)
+    assert not out.exists()
+
+
+def test_bad_declaration_refused_before_any_directory(tmp_path):
+    path = tmp_path / "broken.py"
+    path.write_text("VARIANTS = ('a',)\n\ndef declare(variant='a'):\n    return 42\n")
+    out = tmp_path / "never"
+    with pytest.raises(UsageError) as info:
+        write_design_report(path, out, verify=False)
+    assert "\n" not in str(info.value) and "Declaration" in str(info.value)
+    assert not out.exists()
