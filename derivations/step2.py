@@ -65,8 +65,9 @@ def claims(ctx):
         tau = Var.new("tau", 3, -TAU, TAU, unit="N, N, N m")
         v_dot = ves.v_dot(tau.symbol)
         domtau = dom.with_(extra_vars=[tau])
-        model = -ves.C @ d.v - ves.D @ d.v - ves.g + tau.symbol + ves.d - M @ d.alpha1_dot
-        model_mag = ca.fabs(ves.C @ d.v) + ca.fabs(ves.D @ d.v) + ca.fabs(tau.symbol) + ca.fabs(M @ d.alpha1_dot)
+        C, D, g = ves.info["C"], ves.info["D"], ves.info["g"]  # the vessel's terms of eq. (1) (vessel.vessel_plant)
+        model = -C @ d.v - D @ d.v - g + tau.symbol + ves.d - M @ d.alpha1_dot
+        model_mag = ca.fabs(C @ d.v) + ca.fabs(D @ d.v) + ca.fabs(tau.symbol) + ca.fabs(M @ d.alpha1_dot)
         if variant == "printed":
             Mz2dot = M @ time_derivative(z2, d, v_dot=v_dot)
             out.append(Claim(

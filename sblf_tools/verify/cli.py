@@ -68,6 +68,10 @@ def run_verify(out_dir, config_file: str | None = None, patterns: str | None = N
     if log:
         log(f"sblf verify: {plural(len(selected), 'claim')} from {', '.join(shown)} ({plural(n_workers, 'worker')})")
     results = verify_claims(selected, ctx, log, workers=workers)
+    if design_file is not None:
+        from .generated import compose_invariance
+
+        results = compose_invariance(results, selected, log)
     display = {str(Path(f).resolve()): d for f, d in zip(files, shown)}
     payload = write_json(out.file("verification.json"), results, ctx,
                          {"claims_files": shown, "patterns": patterns}, display=display)

@@ -146,3 +146,75 @@ def design_claims(design, scenario, horizon: float, ic_samples: int = 4) -> list
     for c in out:
         c.design_of = d  # the exact test reads the design's folded constants (constants.design_constants)
     return out
+
+
+def _v2_at_start(design, scenario) -> float:
+    """V2 at the declared initial state (t = 0, W irrelevant: model-based law)."""
+    d = design.numeric()
+    f = ca.Function("V2_0", [d.t, d.eta, d.v], [d.V2])
+    return float(f(0.0, np.asarray(scenario.eta0, float), np.asarray(scenario.v0, float)))
+
+
+def _ratio_bound(design, v2_0: float) -> list[float] | None:
+    """Per-axis bound on z1_i / bound_i implied by V1 <= V2(0): log type sqrt(1 - e^(-2 V2(0))) (each axis's
+    V_i = -1/2 log(1 - r_i^2) <= V1); tan type sqrt((2/pi) atan(pi V2(0) / k_i^2)) for constant bounds k_i."""
+    n = design.n_axes
+    if design.barrier_kind == "log":
+        return [float(np.sqrt(-np.expm1(-2.0 * v2_0)))] * n
+    if design.barrier_kind == "tan":
+        d = design.numeric()
+        lo, up = (np.asarray(ca.DM(k), dtype=float).ravel() for k in d.constraint.bounds(d.t))
+        k = np.minimum(lo, up)
+        return [float(np.sqrt(2.0 / np.pi * np.arctan(np.pi * v2_0 / ki**2))) for ki in k]
+    return None
+
+
+def compose_invariance(results: list, claims: list, log=None) -> list:
+    """Upgrade ``invariance`` of a model-based variant whose ``V2dot`` is proved to ``proved``: V2_dot =
+    -z1^T K1 z1 - z2^T K2 z2 <= 0 (K1, K2 SPD, checked at declaration) gives V1(t) <= V2(t) <= V2(0) < inf
+    along every solution that starts inside, and V1 -> inf at the bound, so z1 never reaches it. The
+    trajectory check stays in the record as the second method; if it refutes, nothing is upgraded and the
+    disagreement is written into the notes."""
+    from .engine import DetachedResult
+
+    by_key = {(r.claim.id, r.claim.variant): r for r in results}
+    designs = {(c.id, c.variant): getattr(c, "design_of", None) for c in claims}
+    out = []
+    for r in results:
+        key = (r.claim.id, r.claim.variant)
+        d = designs.get(key)
+        v2 = by_key.get(("V2dot", r.claim.variant))
+        if r.claim.id != "invariance" or d is None or v2 is None or v2.verdict != "proved" or d.is_nn \
+                or d.tau_max is not None:
+            out.append(r)
+            continue
+        rec = dict(r.asdict())
+        sc = next(c.scenario for c in claims if (c.id, c.variant) == key)
+        v2_0 = _v2_at_start(d, sc)
+        bound = _ratio_bound(d, v2_0)
+        eig = [float(np.linalg.eigvalsh(np.asarray(k, float)).min()) for k in (d.K1, d.K2)]
+        trajectory = {"verdict": rec["verdict"], "decided_by": rec["decided_by"], "worst_violation": rec["worst_violation"]}
+        if rec["verdict"] == "refuted":
+            rec["notes"] = list(rec["notes"]) + [
+                "DISAGREEMENT: the Lyapunov argument from the proved V2dot would prove invariance, the trajectories "
+                "refute it; the refutation stands (check the solver's step and the assumptions: known d, no actuator "
+                "limit, solutions that exist)"]
+            out.append(DetachedResult(rec, r.vector(), rec["verdict"], "", key[0], key[1]))
+            continue
+        rec.update(
+            verdict="proved", decided_by="certificate: Lyapunov (V2dot proved)",
+            proof={"proved": True, "certificate": "Lyapunov composition",
+                   "statement": ("V2dot is proved (exact): V2_dot = -z1^T K1 z1 - z2^T K2 z2 <= 0 with min eig K1 = "
+                                 f"{eig[0]:.6g}, min eig K2 = {eig[1]:.6g} > 0; so V1(t) <= V2(0) < inf along every "
+                                 "solution that starts inside the constraint, and V1 -> inf at the bound: z1 never "
+                                 "reaches it"),
+                   "uses": ["V2dot"], "V2_at_declared_start": v2_0,
+                   "ratio_bound_at_declared_start": bound,
+                   "assumptions": "model-based law with the declared d (no actuator limit); the bound holds as long "
+                                  "as the solution exists",
+                   "trajectory_check": trajectory})
+        if log:
+            log(f"  invariance ({key[1]}): proved by the Lyapunov argument from V2dot; trajectory check "
+                f"{trajectory['verdict']} (second method); V2(0) = {v2_0:.6g}")
+        out.append(DetachedResult(rec, r.vector(), "proved", "", key[0], key[1]))
+    return out
