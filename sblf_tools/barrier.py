@@ -75,7 +75,6 @@ def barrier_terms(kind: str, z1, constraint, t):
     Lambda_i = cos^2(pi z1_i^2 / (2 k_i^2)) (constant bounds). "quadratic": V1 = 1/2 z1^T z1, Lambda = None
     (no constraint enforced). psi is None for constant bounds.
     """
-    n = z1.shape[0]
     if kind == "quadratic":
         return quadratic_v1(z1), None, None
     if constraint.kind == "symmetric" and kind == "log":

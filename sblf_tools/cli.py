@@ -32,8 +32,8 @@ from .errors import UsageError  # noqa: E402  (re-exported: bad input, exit code
 
 def _cmd_simulate(args) -> int:
     from . import interrupt
-    from .outdir import claim
     from .cli_args import prepare_from_args
+    from .outdir import claim
     from .run import run
     from .verdict import summary_line
 

@@ -53,7 +53,8 @@ def _legend_below(fig, axes) -> None:
 def plot_tracking(arrays: dict, k_lower: np.ndarray, k_upper: np.ndarray, axis_names, title: str,
                   completed: bool = True):
     """Left: z1_i(t) with the bounds -k_lower_i(t), k_upper_i(t) drawn and the admissible band shaded;
-    right: eta_i (solid) against eta_d,i (dashed). ``k_lower``, ``k_upper``: N x n, on the rows of ``arrays``."""
+    right: eta_i (solid) against eta_d,i (dashed) inside the admissible band of eta (eta_d - k_lower, eta_d + k_upper).
+    ``k_lower``, ``k_upper``: N x n, on the rows of ``arrays``."""
     t = np.asarray(arrays["t"], float)
     n = len(axis_names)
     with plt.rc_context(_RC):
@@ -70,8 +71,11 @@ def plot_tracking(arrays: dict, k_lower: np.ndarray, k_upper: np.ndarray, axis_n
             ax.set_ylabel(f"z1 {name}")
             _mark_stop(ax, float(t[-1]), completed)
             ax = axes[i, 1]
+            eta_d = _column(arrays["eta_d"], i)
+            # the output constraint itself: eta_d - k_lower < eta < eta_d + k_upper (the corridor's walls)
+            ax.fill_between(t, eta_d + lo, eta_d + up, color="0.92", lw=0, label="admissible eta")
             ax.plot(t, _column(arrays["eta"], i), color=_colour(i), lw=1.1, label="eta")
-            ax.plot(t, _column(arrays["eta_d"], i), color="k", ls="--", lw=0.8, label="eta_d")
+            ax.plot(t, eta_d, color="k", ls="--", lw=0.8, label="eta_d")
             ax.set_ylabel(f"eta {name}")
             _mark_stop(ax, float(t[-1]), completed)
         for ax in axes[-1]:

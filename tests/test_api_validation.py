@@ -10,11 +10,11 @@ import pytest
 
 from sblf_tools.api_checks import M_COND_LIMIT
 from sblf_tools.backstepping import Interpretation, build_design, pinv_row
-from sblf_tools.paper import alpha1_expr
 from sblf_tools.barrier import ablf_scalar, quadratic_v1, sblf_scalar, sblf_v1
 from sblf_tools.closed_loop import build_closed_loop, saturate
 from sblf_tools.config import ConfigError, resolve
 from sblf_tools.errors import UsageError
+from sblf_tools.paper import alpha1_expr
 from sblf_tools.rbf import RBFLayer, build_rbf, gaussian_basis, make_centres
 from sblf_tools.reference import Reference, paper_reference, reference_from_expr
 from sblf_tools.vessel import CYBERSHIP_II, build_cybership, custom_vessel, cybership_mass_matrix

@@ -94,3 +94,28 @@ def test_bad_declaration_refused_before_any_directory(tmp_path):
         write_design_report(path, out, verify=False)
     assert "\n" not in str(info.value) and "Declaration" in str(info.value)
     assert not out.exists()
+
+
+@pytest.mark.parametrize("name", ["two-link-manipulator", "vessel-corridor", "scalar"])
+def test_committed_design_report_is_current_and_its_claims_verify(name):
+    """reports/<design>/ (written by `sblf reproduce`) comes from these sources and says what issue 12 asks:
+    every variant keeps its constraint, every V1dot / V2dot is proved, invariance is proved for the model-based
+    variants (Lyapunov, from V2dot) and not refuted for the adaptive ones."""
+    from sblf_tools.provenance import source_hash
+
+    root = Path(__file__).resolve().parents[1] / "reports" / name
+    metrics = json.loads((root / "metrics.json").read_text())
+    assert metrics["versions"]["source_hash"] == source_hash(), (
+        f"reports/{name} was generated from other sources: rerun `sblf reproduce` and commit it")
+    listed = set(json.loads((root / ".sblf-outputs.json").read_text())["files"])
+    for variant, v in metrics["variants"].items():
+        assert v["verdict"]["class"] == "kept", (name, variant)
+        run = json.loads((root / "runs" / variant / "run.json").read_text())
+        assert run["metrics"]["max_abs_tau"] == pytest.approx(list(v["max_abs_tau"].values()))
+        assert f"runs/{variant}/trajectory.npz" in listed and f"figures/{variant}_tracking.png" in listed
+    claims = json.loads((root / "verification" / "verification.json").read_text())["claims"]
+    verdicts = {(c["id"], c["variant"]): c["verdict"] for c in claims}
+    for variant in metrics["variants"]:
+        assert verdicts[("V1dot", variant)] == "proved" and verdicts[("V2dot", variant)] == "proved"
+        expected = "proved" if variant == "model-based" else "not-refuted"
+        assert verdicts[("invariance", variant)] == expected, (name, variant)

@@ -21,7 +21,9 @@ KINDS = ("identity", "inequality")
 DOUBLE_GAP = 1e-12
 
 
-IPOPT_SILENT = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes"}
+# show_eval_warnings: an IPOPT trial point outside the domain (NaN) is part of the search, not news (it printed
+# ~90 CasADi warnings per verification of the paper)
+IPOPT_SILENT = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "show_eval_warnings": False}
 
 
 class ClaimError(ConfigError):

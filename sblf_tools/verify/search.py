@@ -42,7 +42,7 @@ def _build_solver(claim: Claim, settings: Settings, n_iter: int):
     })
     if n > settings.exact_hessian_max_vars:
         opts["ipopt.hessian_approximation"] = "limited-memory"
-    solver = ca.nlpsol(f"sblf_verify_nlp_{_safe(claim.id)}_{claim.variant}", "ipopt", {"x": x, "p": w, "f": f, "g": g}, opts)
+    solver = ca.nlpsol(f"sblf_verify_nlp_{_safe(claim.id)}_{_safe(claim.variant)}", "ipopt", {"x": x, "p": w, "f": f, "g": g}, opts)
     return solver, g.shape[0]
 
 
