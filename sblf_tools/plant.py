@@ -8,6 +8,7 @@ of :mod:`~sblf_tools.backstepping` is built from this interface only.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import casadi as ca
 import numpy as np
@@ -59,6 +60,10 @@ class Plant:
     J_inv: ca.SX
     axis_names: tuple[str, ...]
     info: dict = field(default_factory=dict)
+    # Rebuilds n(eta, v) on every forces() call instead of sharing ``n_forces``: the paper's vessel always did,
+    # so its laws' generated code stays instruction for instruction what it was (tests/test_paper_declaration.py;
+    # sharing would save 15 of the 313 instructions of the model-based loop and change the optimizer's traces).
+    forces_builder: Callable[[], ca.SX] | None = field(default=None, compare=False, repr=False)
 
     @property
     def n_axes(self) -> int:
@@ -81,7 +86,8 @@ class Plant:
 
     def forces(self) -> ca.SX:
         """n(eta, v) - d(eta, v, t): what tau must supply at v_dot = 0."""
-        return self.n_forces - self.d
+        n_forces = self.forces_builder() if self.forces_builder is not None else self.n_forces
+        return n_forces - self.d
 
     def v_dot(self, tau: ca.SX) -> ca.SX:
         """M(eta)^-1 (tau + d - n): the numbers of M^-1 when M is constant; otherwise the inverse by minors (rational

@@ -256,10 +256,12 @@ def vessel_plant(vessel: Vessel):
     """The vessel as the generic plant of eq. (1): n(eta, v) = C(v) v + D(v) v + g(eta), J^-1 = J^T (a rotation)."""
     from .plant import Plant
 
-    n_forces = vessel.C @ vessel.v + vessel.D @ vessel.v + vessel.g
+    def n_forces():
+        return vessel.C @ vessel.v + vessel.D @ vessel.v + vessel.g
+
     return Plant(name=vessel.name, eta=vessel.eta, v=vessel.v, t=vessel.t, J=vessel.J, M_expr=ca.SX(ca.DM(vessel.M)),
-                 n_forces=n_forces, d=vessel.d, J_inv=vessel.J.T, axis_names=("x", "y", "psi"),
-                 info={**vessel.info, "C": vessel.C, "D": vessel.D, "g": vessel.g})
+                 n_forces=n_forces(), d=vessel.d, J_inv=vessel.J.T, axis_names=("x", "y", "psi"),
+                 info={**vessel.info, "C": vessel.C, "D": vessel.D, "g": vessel.g}, forces_builder=n_forces)
 
 
 def build_vessel(scenario) -> Vessel:

@@ -72,3 +72,16 @@ def test_closed_loop_of_the_declared_paper_design_matches_the_legacy_loop(scenar
     f_new = ca.Function("f", [new.design.t, new.x], [new.x_dot, new.design.ratio]).serialize()
     f_old = ca.Function("f", [old_design.t, x_old], [xdot_old, ratio_old]).serialize()
     assert f_new == f_old
+
+
+@pytest.mark.parametrize("law", ["sblf-nn", "sblf-ideal", "quad-nn", "quad-ideal"])
+@pytest.mark.parametrize("variant", ["printed", "minimal", "corrected"])
+def test_closed_loop_rhs_is_instruction_for_instruction_the_legacy_one(scenario, law, variant):
+    """What code generation turns into C: the closed loop x_dot = [J v; M^-1 (tau - forces); W_dot] of the declared
+    paper design serialises to the same string as the legacy one (the same instructions in the same order)."""
+    new = build_closed_loop(build_design(scenario, law, variant))
+    old = legacy.build_design(scenario, law, variant)
+    x_old = ca.vertcat(old.eta, old.v, old.W)
+    xdot_old = ca.vertcat(old.vessel.eta_dot(), old.vessel.v_dot(old.tau), old.W_dot)
+    f_old = ca.Function("sblf_closed_loop_rhs", [old.t, x_old], [xdot_old], ["t", "x"], ["x_dot"])
+    assert new.rhs.serialize() == f_old.serialize()
