@@ -28,5 +28,6 @@ def declare(variant: str = "model-based"):
                           centre_box=(0.8, 1.0, 1.5, 3.0), seed=1)
     law = Law(kind="adaptive-rbf" if network else "model-based", K1=2.0, K2=4.0, network=network)
     return Declaration(name="scalar", plant=plant, reference=reference, constraint=symmetric(0.2), barrier="sblf",
-                       law=law, sim=Simulation(t_final=10.0, dt=0.001, eta0=(0.1,), v0=(0.0,)), variant=variant,
+                       law=law, sim=Simulation(t_final=10.0, dt=0.001, eta0=(0.1,), v0=(0.0,), store_every=10),
+                       variant=variant,
                        description="x1_dot = x2, x2_dot = f(x) + u with |x1 - 0.5 sin t| < 0.2")
