@@ -6,8 +6,10 @@ the parameter values and how far they were confirmed). In the toolkit's form: et
 n = C qd + g + f. M depends on q, so the derivation adds -1/2 M_dot z2 to the law (V2 = V1 + z2^T M(q) z2 / 2).
 
 Barrier: tan-type, V_i = k_b,i^2/pi tan(pi z1_i^2 / (2 k_b,i^2)), k_b = 0.1 rad on both joints.
-Variants: "model-based" (the law (18) generalised: tau = n + M alpha1_dot - M_dot z2 / 2 - K2 z2 - Lambda^-1 z1)
-and "adaptive" (an RBF network per joint learns n + M alpha1_dot - M_dot z2 / 2 online, update law (21)).
+Variants: "model-based" (the law (18) generalised: tau = n + M alpha1_dot - M_dot z2 / 2 - K2 z2 - Lambda^-1 z1),
+"adaptive" (an RBF network per joint learns n + M alpha1_dot - M_dot z2 / 2 online, update law (21)), and
+"frozen-network" (the same law with W_hat = 0: what the learning contributes). Here it matters: without it the
+40 N m of gravity are left to K2 z2, q1 reaches 0.9955 of its bound and the tail rms error is ~10x larger.
 """
 
 import casadi as ca
@@ -17,7 +19,10 @@ from sblf_tools.constraint import symmetric
 from sblf_tools.declaration import Declaration, Law, Network, Simulation, make_plant, make_reference
 from sblf_tools.manipulator import KELLY_2005, two_link_terms
 
-VARIANTS = ("model-based", "adaptive")
+# "frozen-network": the adaptive law with the update law (21) switched off (W_hat = 0 throughout), the baseline
+# that tells what the learning itself contributes (a variant that does as well without learning is not evidence
+# for the network)
+VARIANTS = ("model-based", "adaptive", "frozen-network")
 
 
 def declare(variant: str = "model-based"):
@@ -31,10 +36,10 @@ def declare(variant: str = "model-based"):
     reference = make_reference(t, ca.vertcat(np.pi / 4 + 0.5 * ca.sin(0.75 * t), 0.625 * ca.sin(1.25 * t + 0.5)),
                                name="joint sinusoids")
     network = None
-    if variant == "adaptive":
+    if variant in ("adaptive", "frozen-network"):
         # inputs Z = [q; qd; alpha1; alpha1_dot] (8); centres spread over the range the loop visits
         network = Network(nodes=(64, 64), width=4.0, gamma=(40.0, 40.0), sigma=(0.01, 0.01), centres="random-box",
-                          centre_box=(1.5, 1.0, 1.5, 1.5, 1.5, 1.5, 3.0, 3.0), seed=3)
+                          centre_box=(1.5, 1.0, 1.5, 1.5, 1.5, 1.5, 3.0, 3.0), seed=3, adapt=variant == "adaptive")
     law = Law(kind="adaptive-rbf" if network else "model-based", K1=(4.0, 4.0), K2=(60.0, 60.0), network=network)
     q0 = (np.pi / 4 + 0.05, 0.625 * np.sin(0.5) - 0.05)
     return Declaration(

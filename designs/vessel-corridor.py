@@ -9,7 +9,9 @@ k_b,y(t) = y_high - y_d shrink from 1 m to 0.1 m while k_a,y(t) = y_d - y_low gr
 with |x - x_d| < 0.3 m; heading psi_d = 0 with |psi - psi_d| < 0.3 rad.
 
 Barrier: the time-varying log-type BLF (switching, asymmetric); alpha1 includes the k_dot/k term.
-Variants: "model-based" (law (18) generalised) and "adaptive" (RBF network, update law (21)).
+Variants: "model-based" (law (18) generalised), "adaptive" (RBF network, update law (21)) and "frozen-network" (the
+same law with W_hat = 0). Here learning does not pay: at these speeds the unknown forces are small against K2 z2,
+and the frozen network tracks y and psi better than the learning one (only x improves); the report shows both.
 """
 
 import casadi as ca
@@ -18,7 +20,10 @@ from sblf_tools.constraint import time_varying
 from sblf_tools.declaration import Declaration, Law, Network, Simulation, make_reference
 from sblf_tools.vessel import build_cybership, vessel_plant
 
-VARIANTS = ("model-based", "adaptive")
+# "frozen-network": the adaptive law with the update law (21) switched off (W_hat = 0 throughout), the baseline
+# that tells what the learning itself contributes (a variant that does as well without learning is not evidence
+# for the network)
+VARIANTS = ("model-based", "adaptive", "frozen-network")
 
 
 def corridor(t):
@@ -34,10 +39,10 @@ def declare(variant: str = "model-based"):
     reference = make_reference(t, ca.vertcat(0.2 * t, y_d, 0), name="corridor approach")
     constraint = time_varying(t, k_b=ca.vertcat(0.3, y_high - y_d, 0.3), k_a=ca.vertcat(0.3, y_d - y_low, 0.3))
     network = None
-    if variant == "adaptive":
+    if variant in ("adaptive", "frozen-network"):
         network = Network(nodes=(64, 64, 64), width=2.0, gamma=(5.0, 5.0, 5.0), sigma=(0.01, 0.01, 0.01),
                           centres="random-box", centre_box=(3.0, 1.0, 0.3, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 1, 1, 1),
-                          seed=5)
+                          seed=5, adapt=variant == "adaptive")
     law = Law(kind="adaptive-rbf" if network else "model-based", K1=(1.0, 1.0, 1.0), K2=(20.0, 20.0, 5.0),
               network=network)
     return Declaration(
