@@ -142,6 +142,11 @@ def plot_margin(series: dict[str, dict], title: str):
 
 
 def save_png(fig, path) -> None:
-    """Write ``fig`` as PNG without the "Software" chunk (byte-stable across reruns), then close it."""
-    fig.savefig(path, format="png", metadata={"Software": None})
+    """Write ``fig`` as PNG without the "Software" chunk (byte-stable across reruns), then close it.
+
+    Saved under _RC too: savefig reads savefig.dpi at save time, and the process-wide value differs between
+    `sblf report` and `sblf reproduce` (plots.py sets 110 when imported), which made the same report's PNGs differ.
+    """
+    with plt.rc_context(_RC):
+        fig.savefig(path, format="png", metadata={"Software": None})
     plt.close(fig)

@@ -119,3 +119,26 @@ def test_committed_design_report_is_current_and_its_claims_verify(name):
         assert verdicts[("V1dot", variant)] == "proved" and verdicts[("V2dot", variant)] == "proved"
         expected = "proved" if variant == "model-based" else "not-refuted"
         assert verdicts[("invariance", variant)] == expected, (name, variant)
+
+
+def test_figures_do_not_depend_on_what_the_process_imported_before(tmp_path):
+    """`sblf reproduce` draws the design reports after the paper's figures (plots.py sets process-wide rcParams);
+    `sblf report` does not: the PNG bytes must be the same either way."""
+    code = (
+        "import sys, numpy as np\n"
+        "if sys.argv[2] == 'paper-first':\n"
+        "    import sblf_tools.plots\n"
+        "from sblf_tools import design_plots as dp\n"
+        "t = np.linspace(0, 1, 50)\n"
+        "arr = {'t': t, 'z1': np.sin(t)[:, None], 'eta': np.sin(t)[:, None], 'eta_d': np.cos(t)[:, None]}\n"
+        "dp.save_png(dp.plot_tracking(arr, np.ones((50, 1)), np.ones((50, 1)), ('x1',), 'T'), sys.argv[1])\n"
+    )
+    import subprocess
+    import sys
+
+    outs = []
+    for mode in ("alone", "paper-first"):
+        path = tmp_path / f"{mode}.png"
+        subprocess.run([sys.executable, "-c", code, str(path), mode], check=True)
+        outs.append(path.read_bytes())
+    assert outs[0] == outs[1]
