@@ -34,7 +34,7 @@ from sblf_tools.declaration import (
     make_plant,
     make_reference,
 )
-from sblf_tools.declared import prepare_declared
+from sblf_tools.declared import declared_scenario, prepare_declared
 from sblf_tools.verify.constants import design_constants
 from sblf_tools.verify.generated import design_claims
 
@@ -62,17 +62,11 @@ def _ctx():
 
 def _verify(decl, ids=("V1dot", "V2dot")):
     d = derive(decl, parametric=True)
-    sc = prepare_declared_scenario(decl)
+    sc = declared_scenario(decl)
     claims = [c for c in design_claims(d, sc, horizon=2.0, ic_samples=2) if c.id in ids]
     ctx = _ctx()
     ctx._constants = design_constants([d])
     return {c.id: V.verify_claim(c, ctx) for c in claims}
-
-
-def prepare_declared_scenario(decl):
-    from sblf_tools.declared import declared_scenario
-
-    return declared_scenario(decl)
 
 
 # --- barrier types -------------------------------------------------------------------------------
@@ -223,7 +217,7 @@ def _bad_cases():
         ("plant.n", lambda: make_plant(eta=x1, v=x2, t=t, J=1, M=1, n=x1 + y)),
         ("plant.J", lambda: make_plant(eta=x1, v=x2, t=t, J=ca.SX.eye(2), M=1, n=x1)),
         ("sim.eta0", lambda: _with(base, sim=dataclasses.replace(base.sim, eta0=(0.3,)))),
-        ("constraint.k_b", lambda: symmetric(-0.1) if False else asymmetric(0.1, -0.2)),
+        ("constraint.k_b", lambda: asymmetric(0.1, -0.2)),
         ("law.network", lambda: _with(base, law=dataclasses.replace(base.law, kind="adaptive-rbf"))),
         ("barrier", lambda: _with(base, barrier="cubic")),
         ("sim.t_final", lambda: _with(base, sim=dataclasses.replace(base.sim, t_final=1.0005))),
@@ -266,7 +260,7 @@ def test_shipped_designs_keep_their_constraint_and_their_step_claims_are_proved(
         prep = prepare_declared(DESIGNS / f"{name}.py", variant=variant, t_final=2.0)
         result, _ = run(prep, backend="casadi")
         assert result.extra["verdict"]["class"] == "kept", (name, variant, result.message)
-        d = derive(dataclasses.replace(prep.loop.design.declaration), parametric=True)
+        d = derive(prep.loop.design.declaration, parametric=True)
         ctx = _ctx()
         ctx._constants = design_constants([d])
         for claim in design_claims(d, prep.scenario, horizon=2.0)[:2]:
@@ -311,7 +305,6 @@ def test_sweep_point_of_a_declared_design_equals_a_direct_run_with_that_gain(tmp
                      workers=1, backend="casadi", quiet=True)
     decl = prepare_declared(f, t_final=1.0).loop.design.declaration
     direct = dataclasses.replace(decl, law=dataclasses.replace(decl.law, K2=2.0 * 4.0))
-    from sblf_tools.declared import declared_scenario
     from sblf_tools.run import Prepared
 
     d = derive(direct)
