@@ -6,14 +6,19 @@ Surface Vessel With Multiple Output Constraints", IEEE TCST 22(4), 2014.
 
 __version__ = "0.1.0"
 
-from .backstepping import Design, Interpretation, build_design
-from .barrier import ablf_scalar, quadratic_v1, sblf_scalar, sblf_v1
-from .closed_loop import ClosedLoop, build_closed_loop
-from .config import ConfigError, Scenario, default_config, dump_toml, load_toml, resolve
-from .reference import Reference, paper_reference, reference_from_expr
-from .run import Prepared, prepare, run
-from .simulate import CasadiBackend, SimulationResult, simulate, step_function
-from .vessel import Vessel, build_cybership, build_vessel, custom_vessel
+from . import interrupt
+
+# A Ctrl-C during the import of CasADi (its overload dispatch clears a pending KeyboardInterrupt) would be lost.
+with interrupt.watched():
+    from .backstepping import Design, Interpretation, build_design
+    from .barrier import ablf_scalar, quadratic_v1, sblf_scalar, sblf_v1
+    from .closed_loop import ClosedLoop, build_closed_loop
+    from .config import ConfigError, Scenario, default_config, dump_toml, load_toml, resolve
+    from .reference import Reference, paper_reference, reference_from_expr
+    from .run import Prepared, prepare, run
+    from .simulate import CasadiBackend, SimulationResult, simulate, step_function
+    from .vessel import Vessel, build_cybership, build_vessel, custom_vessel
+    interrupt.check()
 
 __all__ = [
     "__version__",

@@ -11,6 +11,7 @@ import sys
 
 import numpy as np
 
+from . import interrupt
 from .cli_args import (  # noqa: F401  (re-exported: the helpers every subcommand shares)
     add_design_args,
     add_force_arg,
@@ -31,7 +32,6 @@ from .errors import UsageError  # noqa: E402  (re-exported: bad input, exit code
 
 
 def _cmd_simulate(args) -> int:
-    from . import interrupt
     from .cli_args import prepare_from_args
     from .outdir import claim
     from .run import run
@@ -205,7 +205,8 @@ def main(argv: list[str] | None = None) -> int:
     notes = set_build_notes(None)  # a --quiet command silences the compiling line; restored below
     set_build_notes(notes)
     try:
-        return int(args.func(args) or 0)
+        with interrupt.watched():  # a Ctrl-C whose KeyboardInterrupt CasADi swallowed ends the command at a check()
+            return int(args.func(args) or 0)
     except (ConfigError, UsageError) as exc:
         print(f"sblf: error: {exc}", file=sys.stderr)
         return 2

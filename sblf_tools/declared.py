@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import interrupt
 from .backstepping import Design, derive
 from .closed_loop import build_closed_loop
 from .declaration import Declaration, DeclarationError, load_declaration
@@ -93,8 +94,10 @@ def prepare_declared(path, law: str | None = None, variant: str | None = None, t
     options = {"law": law, "variant": variant}
     decl = load_declaration(path, **options)
     scenario = declared_scenario(decl, t_final, dt)
-    design = declared_design(decl, parametric)
-    loop = build_closed_loop(design)
+    with interrupt.watched():  # CasADi's overload dispatch swallows a KeyboardInterrupt now and then
+        design = declared_design(decl, parametric)
+        loop = build_closed_loop(design)
+        interrupt.check()
     return Prepared(declared_record(path, decl, options, scenario), scenario, design.law, design.variant, loop)
 
 

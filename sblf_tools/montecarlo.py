@@ -28,6 +28,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
 import numpy as np
 
+from . import interrupt
 from .config import ConfigError, resolve
 from .jsonio import write_json_atomic
 from .uncertainty import PLANT_GROUPS, Uncertainty, draw_run, noise_samples
@@ -218,6 +219,7 @@ def _worker_init(study: Study) -> None:
 
     if threading.current_thread() is threading.main_thread():  # a process-pool worker (dask runs tasks in threads)
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the group: the parent stops the pool
+        interrupt.restore_in_child()  # forked inside interrupt.deferred(): pool.terminate()'s SIGTERM must reach us
     from .codegen import set_build_notes
 
     set_build_notes(None)
@@ -300,8 +302,6 @@ def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet
     if todo:
         if (dask is None and workers == 1) or (study.backend == "c" and dask in (None, "local")):
             _worker_init_local(study)  # this process's context; it compiles once, so that workers only load the library
-        from . import interrupt
-
         try:
             # a signal only sets a flag (a KeyboardInterrupt inside a CasADi call surfaces as a SystemError); the
             # loops below stop at the next run or block, and a run cut short is not saved
@@ -338,8 +338,6 @@ def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet
 
 
 def _stop_if_requested() -> None:
-    from . import interrupt
-
     if interrupt.requested():
         raise KeyboardInterrupt
 
@@ -368,7 +366,8 @@ def _execute(study, out_dir, blocks, workers, threads, rows, out, quiet, start, 
         return
     pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, initargs=(study,))
     try:
-        pending = {pool.submit(_worker_run, b, threads) for b in blocks}
+        with interrupt.deferred():  # the first submit forks the workers
+            pending = {pool.submit(_worker_run, b, threads) for b in blocks}
         while pending:
             finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
             for fut in finished:

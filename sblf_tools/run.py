@@ -53,7 +53,9 @@ def prepare(user_config: dict | None = None, law: str = "sblf-nn", variant: str 
     if variant not in VARIANTS:
         raise ConfigError(f"variant = {variant!r} is not valid; valid: {', '.join(VARIANTS)}")
     config, scenario = resolve(user_config, overrides)
-    loop = build_closed_loop(build_design(scenario, law, variant, parametric=parametric))
+    with interrupt.watched():  # CasADi's overload dispatch swallows a KeyboardInterrupt now and then
+        loop = build_closed_loop(build_design(scenario, law, variant, parametric=parametric))
+        interrupt.check()
     return Prepared(config, scenario, law, variant, loop)
 
 

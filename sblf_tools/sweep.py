@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from . import interrupt
 from .config import ConfigError, default_config, resolve
 from .declared_sweep import declared_p_value, is_declared, prepare_base
 from .jsonio import write_json_atomic
@@ -182,6 +183,7 @@ def _worker_init(law: str, variant: str, backend: str, keep_trajectories: bool =
 
     if threading.current_thread() is threading.main_thread():  # a pool worker (dask runs tasks in threads)
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent stops the pool
+        interrupt.restore_in_child()  # forked inside interrupt.deferred(): pool.terminate()'s SIGTERM must reach us
     _WORKER.update({"law": law, "variant": variant, "backend": backend, "loops": {}, "keep": keep_trajectories,
                     "recheck": recheck, "init": (law, variant, backend, keep_trajectories, recheck)})
 
@@ -359,7 +361,8 @@ def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str
         pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
                                    initargs=(law, variant, backend, keep_trajectories, recheck))
         try:
-            futures = [pool.submit(_worker_run, point, base, out_dir) for point in todo]
+            with interrupt.deferred():  # the first submit forks the workers; a Ctrl-C then would be lost
+                futures = [pool.submit(_worker_run, point, base, out_dir) for point in todo]
             for fut in as_completed(futures):
                 take(fut.result())
         except KeyboardInterrupt:

@@ -146,6 +146,87 @@ def test_compiler_process_group_dies_with_the_python_process(tmp_path, sig, tmp_
     assert len(list(root.glob("tmp-*"))) == tmp_left and list(root.glob("lib-*")) == []
 
 
+_BUILD_SIGINT_IN_FORK = textwrap.dedent(
+    """
+    import os, signal, sys
+    from sblf_tools import codegen
+    from sblf_tools.cache import BuildCache
+    from sblf_tools.run import prepare
+    loop = prepare(None, "sblf-ideal", "printed").loop
+    fired = []
+    def ctrl_c_during_fork():  # as if the user's Ctrl-C arrived while the compiler is forked
+        if not fired:
+            fired.append(1)
+            os.kill(os.getpid(), signal.SIGINT)
+    os.register_at_fork(after_in_parent=ctrl_c_during_fork)
+    try:
+        codegen.build_library(loop, "rk4", codegen.BuildOptions(cc=sys.argv[2]), cache=BuildCache(sys.argv[1]),
+                              note=None)
+    except KeyboardInterrupt:
+        sys.exit(130)
+    sys.exit(0)
+    """
+)
+
+
+@pytest.mark.needs_cc
+@pytest.mark.skipif(not LINUX, reason="reads /proc")
+def test_ctrl_c_while_the_compiler_is_forked_ends_the_build_at_once(tmp_path):
+    """The race of issue 22: a SIGINT that arrives during the fork is handled inside an at-fork hook of the
+    parent, where its KeyboardInterrupt is printed as "Exception ignored" and lost; the build then waited for
+    the compiler (here 30 s). Held during the fork, it must end the build within seconds (exit 130 from the
+    KeyboardInterrupt), with no compiler left and no half-built directory."""
+    _need_cc()
+    root = tmp_path / "c"
+    proc = subprocess.Popen([sys.executable, "-c", _BUILD_SIGINT_IN_FORK, str(root), str(_sleepy_cc(tmp_path, 30))],
+                            cwd=REPO, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    t0 = time.time()
+    try:
+        rc = proc.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        pytest.fail("the build ignored a Ctrl-C that arrived during the fork of the compiler: "
+                    + proc.stderr.read().decode()[-2000:])
+    finally:
+        for pid, (_, pgid, _, comm) in _proc_table().items():  # never leave a sleeping compiler behind
+            with contextlib.suppress(OSError):
+                if str(tmp_path) in Path(f"/proc/{pid}/cmdline").read_text():
+                    os.killpg(pgid, signal.SIGKILL)
+    err = proc.stderr.read().decode()
+    assert rc == 130, err[-2000:]
+    assert time.time() - t0 < 15  # the compiler sleeps 30 s: it was not waited for
+    assert "Exception ignored" not in err
+    time.sleep(0.5)  # the supervisors' SIGKILL of their groups has been sent; let them go
+    assert [c for c in _proc_table().values() if c[3] == "sleep" and c[1] in _live_groups_of(tmp_path)] == []
+    assert list(root.glob("tmp-*")) == [] and list(root.glob("lib-*")) == []
+
+
+def _live_groups_of(tmp_path: Path) -> set[int]:
+    groups = set()
+    for pid, (_, pgid, state, _) in _proc_table().items():
+        with contextlib.suppress(OSError):
+            if state != "Z" and str(tmp_path) in Path(f"/proc/{pid}/cmdline").read_text():
+                groups.add(pgid)
+    return groups
+
+
+def test_a_signal_whose_exception_was_swallowed_is_raised_at_the_next_check():
+    """interrupt.watched/check: a KeyboardInterrupt lost inside a library call (CasADi returns it as a
+    SystemError that an `except Exception` may take) still ends the watched block; outside it nothing is kept."""
+    from sblf_tools import interrupt
+
+    with pytest.raises(KeyboardInterrupt), interrupt.watched():
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1)  # the handler raises here
+        except KeyboardInterrupt:
+            pass  # swallowed, as an at-fork hook or a SystemError-catching caller would
+        interrupt.check()
+    interrupt.check()  # the block ended: the signal is not raised a second time
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
 # -------------------------------------------------------------------------------------------------
 # temporary directories of dead builders
 # -------------------------------------------------------------------------------------------------

@@ -14,6 +14,7 @@ from typing import Callable
 
 import casadi as ca
 
+from .. import interrupt
 from ..cache import BuildCache, content_key, file_sha256
 from ..closed_loop import ClosedLoop
 from .c_sources import MAKEFILE
@@ -203,6 +204,13 @@ def build_library(
     CacheError
         The cache directory is a file or not writable (a UsageError: one line, exit code 2).
     """
+    with interrupt.watched():  # a signal anywhere in the build ends it, even if its exception was lost
+        lib = _build_library(loop, method, options, cache, label, note)
+        interrupt.check()
+        return lib
+
+
+def _build_library(loop, method, options, cache, label, note) -> "CompiledLibrary":
     options = options or BuildOptions()
     cc = find_compiler(options.cc)
     if cc is None:
@@ -212,6 +220,7 @@ def build_library(
             f"cannot compile a C99 program; set CC or install gcc"
         )
     sources = generate_sources(loop, method, fast=options.fast)
+    interrupt.check()  # a signal inside CasADi's code generation may have come back as an ordinary error
     cflags = options.cflags(cc)
     key = _key(sources, cc, cflags)
     cache = cache or BuildCache()

@@ -31,38 +31,53 @@ import threading
 from pathlib import Path
 from typing import Callable, Iterator
 
+from .. import interrupt
+
 __all__ = ["run_parallel", "SUPERVISOR"]
 
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+_POLL_S = 0.1  # how often the wait for the compiler looks for a lost signal
 
 # The supervisor: "$@" is the compiler command. `wait` returns as soon as the trapped SIGTERM arrives
 # (POSIX), the trap then kills the group (the compiler, its children, the shell itself).
 SUPERVISOR = 'trap "kill -s KILL 0" TERM; "$@" & wait $!'
 
 
-def _load_prctl() -> Callable | None:
-    """libc's prctl, resolved in the parent (loading a library in a forked child is not safe)."""
+def _load_libc() -> tuple[Callable, Callable] | None:
+    """libc's prctl and signal, resolved in the parent (loading a library in a forked child is not safe)."""
     if not sys.platform.startswith("linux"):
         return None
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        prctl = libc.prctl
+        prctl, c_signal = libc.prctl, libc.signal
     except (OSError, AttributeError):
         return None
     prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
     prctl.restype = ctypes.c_int
-    return prctl
+    c_signal.argtypes = [ctypes.c_int, ctypes.c_void_p]
+    c_signal.restype = ctypes.c_void_p
+    return prctl, c_signal
 
 
-_PRCTL = _load_prctl()
+_LIBC = _load_libc()
 
 
 def _die_with(parent: int) -> Callable[[], None]:
     """preexec_fn: ask for SIGTERM when ``parent`` dies; if it already died (before prctl took
-    effect, a race prctl cannot see), exit at once."""
+    effect, a race prctl cannot see), exit at once.
+
+    The child was forked with SIGINT/SIGTERM held (:func:`~sblf_tools.interrupt.deferred`) and still has the
+    parent's Python handler for SIGTERM, which only records a signal: a parent death between prctl and exec
+    would be swallowed and the compiler orphaned. So SIGTERM gets its default action first (libc's signal,
+    which asks nothing of the interpreter), then prctl, then the mask is restored: a SIGTERM held meanwhile
+    kills the child there.
+    """
+    prctl, c_signal = _LIBC
 
     def preexec() -> None:
-        _PRCTL(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        c_signal(signal.SIGTERM, None)  # SIG_DFL
+        prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        interrupt.restore_in_child()
         if os.getppid() != parent:
             os._exit(1)
 
@@ -71,7 +86,7 @@ def _die_with(parent: int) -> Callable[[], None]:
 
 def _spawn(cmd: list[str], cwd: Path) -> subprocess.Popen:
     argv, preexec = list(cmd), None
-    if _PRCTL is not None and os.path.exists("/bin/sh"):
+    if _LIBC is not None and os.path.exists("/bin/sh"):
         argv = ["/bin/sh", "-c", SUPERVISOR, "sblf-cc", *cmd]
         preexec = _die_with(os.getpid())
     return subprocess.Popen(argv, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -109,6 +124,16 @@ def _sigterm_raises() -> Iterator[None]:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
+def _communicate(proc: subprocess.Popen) -> tuple[str, str]:
+    """``proc.communicate()``, looking every ``_POLL_S`` for a signal whose exception was lost."""
+    while True:
+        interrupt.check()
+        try:
+            return proc.communicate(timeout=_POLL_S)
+        except subprocess.TimeoutExpired:
+            continue
+
+
 def run_parallel(cmds: list[list[str]], cwd: Path, tail_lines: int) -> list[str]:
     """Run the commands concurrently (2 cores: the library and the program compile side by side).
 
@@ -118,12 +143,14 @@ def run_parallel(cmds: list[list[str]], cwd: Path, tail_lines: int) -> list[str]
     """
     procs: list[tuple[list[str], subprocess.Popen]] = []
     failures = []
-    with _sigterm_raises():
+    with _sigterm_raises(), interrupt.watched():
         try:
             for cmd in cmds:
-                procs.append((cmd, _spawn(cmd, cwd)))
+                interrupt.check()
+                with interrupt.deferred():  # a Ctrl-C during the fork is acted on once the child is in procs
+                    procs.append((cmd, _spawn(cmd, cwd)))
             for cmd, proc in procs:
-                out, err = proc.communicate()
+                out, err = _communicate(proc)
                 if proc.returncode != 0:
                     tail = "\n".join((out + err).strip().splitlines()[-tail_lines:])
                     failures.append(f"$ {shlex.join(cmd)}\n(exit {proc.returncode})\n{tail}")

@@ -9,6 +9,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from .. import interrupt
 from .claims import Claim, TrajectoryClaim
 from .context import Context, Settings
 from .deep import _deep_record, _deep_sampling, _full_vector, _scale_guard
@@ -360,7 +361,9 @@ def verify_claims(claims: Sequence, ctx: Context, log=None, workers: int = 1) ->
                                             -(claims[k].horizon if isinstance(claims[k], TrajectoryClaim) else 0),
                                             -(claims[k].function().n_instructions() if isinstance(claims[k], Claim) else 0)))
     results: dict = {}
-    with mp.get_context("fork").Pool(min(workers, n), initializer=_worker_signals) as pool:
+    with interrupt.deferred():  # a Ctrl-C while the workers are forked would be lost in an at-fork hook
+        pool = mp.get_context("fork").Pool(min(workers, n), initializer=_worker_signals)
+    with pool:
         for k, payload in pool.imap_unordered(_verify_index, order, chunksize=1):
             results[k] = DetachedResult(*payload)
             if log:
@@ -381,6 +384,7 @@ def _worker_signals() -> None:
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    interrupt.restore_in_child()  # forked inside interrupt.deferred()
 
 
 def _verify_index(k: int):
