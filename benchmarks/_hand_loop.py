@@ -10,7 +10,7 @@ import numpy as np
 
 from sblf_tools.codegen import find_compiler
 from sblf_tools.codegen.compiler import FAST_CFLAGS
-from sblf_tools.vessel import CYBERSHIP_II, PARAMETER_SETS
+from sblf_tools.model.vessel import CYBERSHIP_II, PARAMETER_SETS
 
 __all__ = ["HAND_C", "PLAIN_FLAGS", "FAST_FLAGS", "write_hand_data", "HandLoop"]
 

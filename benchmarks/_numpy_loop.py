@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from sblf_tools.vessel import CYBERSHIP_II, PARAMETER_SETS
+from sblf_tools.model.vessel import CYBERSHIP_II, PARAMETER_SETS
 
 
 class NumpyClosedLoop:

@@ -28,14 +28,14 @@ import numpy as np
 from _machine import machine_info  # noqa: E402 (benchmarks/ is the script directory)
 
 from sblf_tools.codegen import CBackend, rollout_batch
-from sblf_tools.run import prepare
+from sblf_tools.paper.preparation import prepare
 
 DT = 1e-3
 EFFICIENCY_TARGET = 1.8  # 2 threads on 2 cores (issue "Robustness studies at scale")
 
 
 def measure(rounds: int, runs: int, steps: int, max_threads: int, scenario: str = "paper") -> dict:
-    from sblf_tools.config import scenario_overlay
+    from sblf_tools.paper.config import scenario_overlay
 
     prep = prepare(scenario_overlay(scenario), "sblf-nn", "printed")
     loop = prep.loop

@@ -45,9 +45,9 @@ from typing import Callable
 from _machine import machine_info  # noqa: E402 (benchmarks/ is the script directory)
 
 from sblf_tools import codegen
-from sblf_tools.reference_integrator import ReferenceOptions, compiled_evaluator, integrate_reference
-from sblf_tools.run import prepare
-from sblf_tools.simulate import simulate
+from sblf_tools.paper.preparation import prepare
+from sblf_tools.sim.reference_integrator import ReferenceOptions, compiled_evaluator, integrate_reference
+from sblf_tools.sim.simulate import simulate
 
 HERE = Path(__file__).resolve().parent
 RESULTS_JSON = HERE / "reference.json"

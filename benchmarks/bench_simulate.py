@@ -58,10 +58,10 @@ from _numpy_loop import NumpyClosedLoop, check_numpy_rhs  # noqa: E402
 from scipy.integrate import solve_ivp
 
 from sblf_tools import codegen
-from sblf_tools.cache import BuildCache
-from sblf_tools.config import scenario_overlay
-from sblf_tools.run import prepare
-from sblf_tools.simulate import CasadiBackend
+from sblf_tools.codegen.cache import BuildCache
+from sblf_tools.paper.config import scenario_overlay
+from sblf_tools.paper.preparation import prepare
+from sblf_tools.sim.simulate import CasadiBackend
 
 HERE = Path(__file__).resolve().parent
 RESULTS_MD = HERE / "RESULTS.md"

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from sblf_tools.backstepping import pinv_row
+from sblf_tools.design.derive import pinv_row
 from sblf_tools.verify import (
     Along,
     Claim,

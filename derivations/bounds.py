@@ -41,8 +41,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from sblf_tools.backstepping import pinv_row
-from sblf_tools.barrier import sblf_scalar
+from sblf_tools.design.derive import pinv_row
+from sblf_tools.model.barrier import sblf_scalar
 from sblf_tools.verify import (
     Along,
     Claim,

@@ -38,8 +38,8 @@ import dataclasses
 import casadi as ca
 import numpy as np
 
-from sblf_tools.backstepping import alpha1_dot_expr, pinv_row
-from sblf_tools.paper import alpha1_expr, coupling_expr
+from sblf_tools.design.derive import alpha1_dot_expr, pinv_row
+from sblf_tools.paper.declaration import alpha1_expr, coupling_expr
 from sblf_tools.verify import (
     Claim,
     Domain,

@@ -20,7 +20,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from sblf_tools.paper import coupling_expr
+from sblf_tools.paper.declaration import coupling_expr
 from sblf_tools.verify import Along, Claim, Var, derivative_magnitude, time_derivative, tracking_domain
 
 ACC = 100.0  # |v_dot| box, m/s^2 (rad/s^2)

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sblf_tools.reference import paper_reference_closed_form
+from sblf_tools.model.reference import paper_reference_closed_form
 from sblf_tools.verify import Domain, Pin, Shell, TrajectoryClaim, Var, barrier_measure, near_bound
 
 TRACKING_HORIZON = 60.0  # s: six windows of 10 s, long against the slowest reference period (4 pi s)

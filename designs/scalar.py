@@ -11,8 +11,8 @@ the example, no physical source). The barrier is the SBLF of eq. (8) with k_b = 
 
 import casadi as ca
 
-from sblf_tools.constraint import symmetric
-from sblf_tools.declaration import Declaration, Law, Network, Simulation, make_plant, make_reference
+from sblf_tools.design.declaration import Declaration, Law, Network, Simulation, make_plant, make_reference
+from sblf_tools.model.constraint import symmetric
 
 VARIANTS = ("model-based", "adaptive")
 

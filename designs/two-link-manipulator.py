@@ -15,9 +15,9 @@ Variants: "model-based" (the law (18) generalised: tau = n + M alpha1_dot - M_do
 import casadi as ca
 import numpy as np
 
-from sblf_tools.constraint import symmetric
-from sblf_tools.declaration import Declaration, Law, Network, Simulation, make_plant, make_reference
-from sblf_tools.manipulator import KELLY_2005, two_link_terms
+from sblf_tools.design.declaration import Declaration, Law, Network, Simulation, make_plant, make_reference
+from sblf_tools.model.constraint import symmetric
+from sblf_tools.model.manipulator import KELLY_2005, two_link_terms
 
 # "frozen-network": the adaptive law with the update law (21) switched off (W_hat = 0 throughout), the baseline
 # that tells what the learning itself contributes (a variant that does as well without learning is not evidence

@@ -16,9 +16,9 @@ and the frozen network tracks y and psi better than the learning one (only x imp
 
 import casadi as ca
 
-from sblf_tools.constraint import time_varying
-from sblf_tools.declaration import Declaration, Law, Network, Simulation, make_reference
-from sblf_tools.vessel import build_cybership, vessel_plant
+from sblf_tools.design.declaration import Declaration, Law, Network, Simulation, make_reference
+from sblf_tools.model.constraint import time_varying
+from sblf_tools.model.vessel import build_cybership, vessel_plant
 
 # "frozen-network": the adaptive law with the update law (21) switched off (W_hat = 0 throughout), the baseline
 # that tells what the learning itself contributes (a variant that does as well without learning is not evidence

@@ -13,8 +13,9 @@ The declaration itself is :func:`sblf_tools.paper.paper_declaration` (the packag
 ``config``: a scenario file (TOML, as ``sblf config show``) applied on the paper's Section IV defaults.
 """
 
-from sblf_tools.config import load_toml, resolve
-from sblf_tools.paper import paper_declaration
+from sblf_tools.paper.config import resolve
+from sblf_tools.paper.declaration import paper_declaration
+from sblf_tools.util.toml import load_toml
 
 VARIANTS = ("printed", "minimal", "corrected")
 LAWS = ("sblf-nn", "sblf-ideal", "quad-nn", "quad-ideal")

@@ -4,20 +4,25 @@ Reference design: Zhao, He, Ge, "Adaptive Neural Network Control of a Fully Actu
 Surface Vessel With Multiple Output Constraints", IEEE TCST 22(4), 2014.
 """
 
-__version__ = "0.1.0"
-
-from . import interrupt
+from .util import interrupt
+from .version import __version__
 
 # A Ctrl-C during the import of CasADi (its overload dispatch clears a pending KeyboardInterrupt) would be lost.
 with interrupt.watched():
-    from .backstepping import Design, Interpretation, build_design
-    from .barrier import ablf_scalar, quadratic_v1, sblf_scalar, sblf_v1
-    from .closed_loop import ClosedLoop, build_closed_loop
-    from .config import ConfigError, Scenario, default_config, dump_toml, load_toml, resolve
-    from .reference import Reference, paper_reference, reference_from_expr
-    from .run import Prepared, prepare, run
-    from .simulate import CasadiBackend, SimulationResult, simulate, step_function
-    from .vessel import Vessel, build_cybership, build_vessel, custom_vessel
+    from .design.closed_loop import ClosedLoop, build_closed_loop
+    from .design.derive import Design
+    from .design.prepared import Prepared
+    from .model.barrier import ablf_scalar, quadratic_v1, sblf_scalar, sblf_v1
+    from .model.reference import Reference, paper_reference, reference_from_expr
+    from .model.vessel import Vessel, build_cybership, custom_vessel
+    from .paper.config import Scenario, default_config, resolve
+    from .paper.declaration import build_vessel
+    from .paper.design import Interpretation, build_design
+    from .paper.preparation import prepare
+    from .run import run
+    from .sim.simulate import CasadiBackend, SimulationResult, simulate, step_function
+    from .util.errors import ConfigError
+    from .util.toml import dump_toml, load_toml
     interrupt.check()
 
 __all__ = [

@@ -1,62 +1,26 @@
-"""From a configuration to a finished, recorded run: what ``sblf simulate`` does, as a function."""
+"""From a prepared design to a finished, recorded run: what ``sblf simulate`` does, as a function."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-from . import interrupt
-from .backstepping import build_design
-from .closed_loop import ClosedLoop, build_closed_loop
-from .config import Scenario, resolve
-from .errors import UsageError
-from .provenance import TIMINGS_FILE, write_timings
-from .reference_integrator import (
+from .codegen import BuildOptions, CBackend, build_library
+from .design.prepared import Prepared
+from .sim.reference_integrator import (
     ReferenceOptions,
     RhsEvaluator,
     casadi_evaluator,
     compiled_evaluator,
     integrate_reference,
 )
-from .simulate import CasadiBackend, SimulationResult, progress_printer, simulate, versions, write_run
-from .verdict import apply_verdict, classify, combine_with_recheck
+from .sim.simulate import CasadiBackend, SimulationResult, progress_printer, simulate, versions, write_run
+from .sim.verdict import apply_verdict, classify, combine_with_recheck
+from .util import interrupt
+from .util.errors import UsageError
+from .util.provenance import TIMINGS_FILE, write_timings
 
-__all__ = ["Prepared", "prepare", "make_backend", "make_evaluator", "run", "run_reference", "BACKENDS", "INTEGRATORS"]
+__all__ = ["make_backend", "make_evaluator", "run", "run_reference", "BACKENDS", "INTEGRATORS"]
 
 BACKENDS = ("casadi", "c")
 INTEGRATORS = ("fixed", "reference")
-
-
-@dataclass
-class Prepared:
-    config: dict
-    scenario: Scenario
-    law: str
-    variant: str
-    loop: ClosedLoop
-
-    def x0(self):
-        sc = self.scenario
-        return self.loop.initial_state(sc.eta0, sc.v0, sc.W0)
-
-
-def prepare(user_config: dict | None = None, law: str = "sblf-nn", variant: str = "printed",
-            overrides: dict | None = None, parametric: bool = False) -> Prepared:
-    """Validate the configuration (before any heavy work) and build the closed loop.
-
-    ``parametric=True`` keeps gains, barrier, NN rates and widths as runtime inputs p (one compiled
-    library then serves a whole parameter sweep).
-    """
-    from .config import LAWS, VARIANTS, ConfigError
-
-    if law not in LAWS:
-        raise ConfigError(f"law = {law!r} is not valid; valid: {', '.join(LAWS)}")
-    if variant not in VARIANTS:
-        raise ConfigError(f"variant = {variant!r} is not valid; valid: {', '.join(VARIANTS)}")
-    config, scenario = resolve(user_config, overrides)
-    with interrupt.watched():  # CasADi's overload dispatch swallows a KeyboardInterrupt now and then
-        loop = build_closed_loop(build_design(scenario, law, variant, parametric=parametric))
-        interrupt.check()
-    return Prepared(config, scenario, law, variant, loop)
 
 
 def make_backend(prep: Prepared, backend: str = "casadi", fast: bool = False):
@@ -66,8 +30,6 @@ def make_backend(prep: Prepared, backend: str = "casadi", fast: bool = False):
     if backend == "casadi":
         return CasadiBackend(prep.loop, prep.scenario.method)
     if backend == "c":
-        from .codegen import BuildOptions, CBackend  # compiled backend, see codegen/backend.py
-
         return CBackend(prep.loop, prep.scenario.method, label=f"{prep.law}/{prep.variant}" + ("/fast" if fast else ""),
                         options=BuildOptions(fast=True) if fast else None)
     raise UsageError(f"backend = {backend!r} is not valid; valid: {', '.join(BACKENDS)}")
@@ -78,8 +40,6 @@ def make_evaluator(prep: Prepared, backend) -> RhsEvaluator:
     (a CBackend or the name "c"), else the CasADi VM."""
     library = getattr(backend, "library", None)
     if library is None and backend == "c":
-        from .codegen import build_library
-
         library = build_library(prep.loop, prep.scenario.method)
     p_value = getattr(backend, "p_value", None)
     if library is not None:

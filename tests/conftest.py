@@ -37,6 +37,6 @@ def rng():
 
 @pytest.fixture(scope="session")
 def paper_scenario():
-    from sblf_tools.config import resolve
+    from sblf_tools.paper.config import resolve
 
     return resolve()[1]

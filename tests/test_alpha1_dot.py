@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from sblf_tools.reference import paper_reference_closed_form
-from sblf_tools.run import prepare, run
+from sblf_tools.model.reference import paper_reference_closed_form
+from sblf_tools.paper.preparation import prepare
+from sblf_tools.run import run
 
 K1_FULL = [[1.3, 0.2, -0.1], [0.2, 0.9, 0.05], [-0.1, 0.05, 1.1]]  # SPD, not diagonal: catches index slips
 

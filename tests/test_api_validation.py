@@ -8,16 +8,17 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from sblf_tools.api_checks import M_COND_LIMIT
-from sblf_tools.backstepping import Interpretation, build_design, pinv_row
-from sblf_tools.barrier import ablf_scalar, quadratic_v1, sblf_scalar, sblf_v1
-from sblf_tools.closed_loop import build_closed_loop, saturate
-from sblf_tools.config import ConfigError, resolve
-from sblf_tools.errors import UsageError
-from sblf_tools.paper import alpha1_expr
-from sblf_tools.rbf import RBFLayer, build_rbf, gaussian_basis, make_centres
-from sblf_tools.reference import Reference, paper_reference, reference_from_expr
-from sblf_tools.vessel import CYBERSHIP_II, build_cybership, custom_vessel, cybership_mass_matrix
+from sblf_tools.design.closed_loop import build_closed_loop, saturate
+from sblf_tools.design.derive import pinv_row
+from sblf_tools.model.barrier import ablf_scalar, quadratic_v1, sblf_scalar, sblf_v1
+from sblf_tools.model.plant import M_COND_LIMIT
+from sblf_tools.model.rbf import RBFLayer, build_rbf, gaussian_basis, make_centres
+from sblf_tools.model.reference import Reference, paper_reference, reference_from_expr
+from sblf_tools.model.vessel import CYBERSHIP_II, build_cybership, custom_vessel, cybership_mass_matrix
+from sblf_tools.paper.config import resolve
+from sblf_tools.paper.declaration import alpha1_expr
+from sblf_tools.paper.design import Interpretation, build_design
+from sblf_tools.util.errors import ConfigError, UsageError
 
 SC = resolve()[1]  # the paper's scenario
 M0 = np.diag([25.0, 35.0, 3.0])

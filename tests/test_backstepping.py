@@ -3,9 +3,9 @@
 import casadi as ca
 import numpy as np
 
-from sblf_tools.backstepping import pinv_exact, pinv_row
-from sblf_tools.paper import coupling_expr
-from sblf_tools.vessel import rotation
+from sblf_tools.design.derive import pinv_exact, pinv_row
+from sblf_tools.model.vessel import rotation
+from sblf_tools.paper.declaration import coupling_expr
 
 
 def _fn(expr_builder):

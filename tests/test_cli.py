@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from sblf_tools.cli import main
-from sblf_tools.config import default_config, load_toml
+from sblf_tools.paper.config import default_config
+from sblf_tools.util.toml import load_toml
 
 REQUIRED_ARRAYS = {"t": 1, "eta": 3, "eta_d": 3, "v": 3, "z1": 3, "z2": 3, "alpha1": 3, "alpha1_dot": 3, "tau": 3, "V1": 1}
 

@@ -21,11 +21,12 @@ import numpy as np
 import pytest
 
 from sblf_tools import codegen
-from sblf_tools.backstepping import PARAM_LAYOUT
-from sblf_tools.cache import BuildCache
-from sblf_tools.reference import paper_reference_closed_form
-from sblf_tools.run import prepare, run
-from sblf_tools.simulate import FLAG_BARRIER, FLAG_DIVERGED, FLAG_NONFINITE, FLAG_OK, CasadiBackend
+from sblf_tools.codegen.cache import BuildCache
+from sblf_tools.model.reference import paper_reference_closed_form
+from sblf_tools.paper.design import PARAM_LAYOUT
+from sblf_tools.paper.preparation import prepare
+from sblf_tools.run import run
+from sblf_tools.sim.simulate import FLAG_BARRIER, FLAG_DIVERGED, FLAG_NONFINITE, FLAG_OK, CasadiBackend
 
 REPO = Path(__file__).resolve().parents[1]
 N_POINTS = 1000
@@ -209,7 +210,7 @@ def _assert_chunks_equal(a, b, atol=0.0):
 def test_c_backend_equals_casadi_backend_on_sblf_nn_over_2s(cache_dir):
     """2 s of sblf-nn under the paper-high-gain scenario (within its barriers throughout), one parametric library."""
     _need_cc()
-    from sblf_tools.config import scenario_overlay
+    from sblf_tools.paper.config import scenario_overlay
 
     prep = prepare(scenario_overlay("paper-high-gain"), "sblf-nn", "printed", parametric=True)
     loop, x0 = prep.loop, prep.x0()

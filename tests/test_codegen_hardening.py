@@ -24,13 +24,13 @@ from pathlib import Path
 import pytest
 
 from sblf_tools import codegen
-from sblf_tools.cache import BuildCache, CacheError, _host, parse_tmp_name
 from sblf_tools.cli import main
 from sblf_tools.codegen.build import set_build_notes
+from sblf_tools.codegen.cache import BuildCache, _host, parse_tmp_name
 from sblf_tools.codegen.sources import generate_sources
-from sblf_tools.errors import UsageError
-from sblf_tools.outdir import MANIFEST as OUTPUTS
-from sblf_tools.run import prepare
+from sblf_tools.paper.preparation import prepare
+from sblf_tools.util.errors import CacheError, UsageError
+from sblf_tools.util.outdir import MANIFEST as OUTPUTS
 
 REPO = Path(__file__).resolve().parents[1]
 KEY = "ab" * 32  # a content key for the fake entries (the cache never looks inside a key)
@@ -97,10 +97,17 @@ def _sleepy_cc(tmp_path: Path, seconds: int) -> Path:
     return wrapper
 
 
+def _terminal_signals() -> None:
+    """The child starts as from a terminal: SIGINT at its default action, so that Python installs its Ctrl-C
+    handler. A test runner started in the background of a shell (``cmd &``, nohup) ignores SIGINT, and an
+    ignored disposition is inherited: the build would then rightly ignore the test's SIGINT."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_build_until_compiling(root: Path, cc: Path) -> tuple[subprocess.Popen, set[int]]:
     """A Python process building into ``root``; returns it once its compiler groups run a compile."""
     proc = subprocess.Popen([sys.executable, "-c", _BUILD, str(root), str(cc)], cwd=REPO, start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, preexec_fn=_terminal_signals)
     deadline = time.time() + 60
     while True:
         table = _proc_table()
@@ -108,7 +115,9 @@ def _start_build_until_compiling(root: Path, cc: Path) -> tuple[subprocess.Popen
         children = {pid for pid, (ppid, _, _, _) in table.items() if ppid == proc.pid}
         # A child caught between fork and setsid still has the parent's group: look again a moment later.
         settled = groups == children
-        if settled and any(comm == "sleep" and pgid in groups for _, pgid, _, comm in table.values()):
+        # both compiles running: two groups (library and program), a sleeping "compiler" in each
+        sleeping = {pgid for _, pgid, _, comm in table.values() if comm == "sleep" and pgid in groups}
+        if settled and len(groups) == 2 and sleeping == groups:
             break
         if proc.poll() is not None or time.time() > deadline:
             proc.kill()
@@ -179,7 +188,8 @@ def test_ctrl_c_while_the_compiler_is_forked_ends_the_build_at_once(tmp_path):
     _need_cc()
     root = tmp_path / "c"
     proc = subprocess.Popen([sys.executable, "-c", _BUILD_SIGINT_IN_FORK, str(root), str(_sleepy_cc(tmp_path, 30))],
-                            cwd=REPO, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                            cwd=REPO, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            preexec_fn=_terminal_signals)
     t0 = time.time()
     try:
         rc = proc.wait(timeout=20)
@@ -214,7 +224,7 @@ def _live_groups_of(tmp_path: Path) -> set[int]:
 def test_a_signal_whose_exception_was_swallowed_is_raised_at_the_next_check():
     """interrupt.watched/check: a KeyboardInterrupt lost inside a library call (CasADi returns it as a
     SystemError that an `except Exception` may take) still ends the watched block; outside it nothing is kept."""
-    from sblf_tools import interrupt
+    from sblf_tools.util import interrupt
 
     with pytest.raises(KeyboardInterrupt), interrupt.watched():
         try:
@@ -535,7 +545,7 @@ def test_an_export_killed_half_way_leaves_nothing_the_next_one_refuses(tmp_path,
     """Files are listed as sblf's before they are written: after an interrupted export the directory is
     still ours (no --force needed) and the next export removes what it does not write."""
     _need_cc()
-    import sblf_tools.codegen.cli as cg_cli
+    import sblf_tools.cli.codegen as cg_cli
 
     out = tmp_path / "gen"
     assert _run(capsys, ["codegen", "--law", "sblf-ideal", "--quiet", "--out", str(out)])[0] == 0

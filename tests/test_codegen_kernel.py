@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from sblf_tools import codegen
-from sblf_tools.cache import BuildCache
+from sblf_tools.codegen.cache import BuildCache
 from sblf_tools.codegen.functions import nn_kernel_functions
-from sblf_tools.config import scenario_overlay
-from sblf_tools.run import prepare
-from sblf_tools.simulate import CasadiBackend
+from sblf_tools.paper.config import scenario_overlay
+from sblf_tools.paper.preparation import prepare
+from sblf_tools.sim.simulate import CasadiBackend
 
 DT = 1e-3
 

@@ -20,13 +20,9 @@ import numpy as np
 import pytest
 
 import sblf_tools.verify as V
-from sblf_tools.backstepping import derive
-from sblf_tools.barrier import barrier_terms
-from sblf_tools.closed_loop import build_closed_loop
-from sblf_tools.constraint import asymmetric, symmetric, time_varying
-from sblf_tools.declaration import (
+from sblf_tools.design.closed_loop import build_closed_loop
+from sblf_tools.design.declaration import (
     Declaration,
-    DeclarationError,
     Law,
     Network,
     Simulation,
@@ -34,7 +30,11 @@ from sblf_tools.declaration import (
     make_plant,
     make_reference,
 )
-from sblf_tools.declared import declared_scenario, prepare_declared
+from sblf_tools.design.declared import declared_scenario, prepare_declared
+from sblf_tools.design.derive import derive
+from sblf_tools.model.barrier import barrier_terms
+from sblf_tools.model.constraint import asymmetric, symmetric, time_varying
+from sblf_tools.util.errors import DeclarationError
 from sblf_tools.verify.constants import design_constants
 from sblf_tools.verify.generated import design_claims
 
@@ -83,7 +83,7 @@ BARRIERS = [
 @pytest.mark.parametrize("label, barrier, constraint", BARRIERS, ids=[b[0] for b in BARRIERS])
 def test_barrier_derivative_factor_and_time_term_match_finite_differences(label, barrier, constraint):
     """dV/dz = z / Lambda and dV/dt|_z = z psi / Lambda (the per-axis form of eq. (10)) at random points."""
-    from sblf_tools.barrier import BARRIER_ALIASES
+    from sblf_tools.model.barrier import BARRIER_ALIASES
 
     t = ca.SX.sym("t")
     z = ca.SX.sym("z")
@@ -108,7 +108,7 @@ def test_barrier_derivative_factor_and_time_term_match_finite_differences(label,
 @pytest.mark.parametrize("label, barrier, constraint", BARRIERS[:4], ids=[b[0] for b in BARRIERS[:4]])
 def test_barrier_grows_without_bound_at_the_constraint(label, barrier, constraint):
     """The invariance argument needs V1 -> inf as z1 -> either bound (V1 finite inside)."""
-    from sblf_tools.barrier import BARRIER_ALIASES
+    from sblf_tools.model.barrier import BARRIER_ALIASES
 
     t, z = ca.SX.sym("t"), ca.SX.sym("z")
     c = constraint(t)
@@ -177,7 +177,7 @@ def test_time_varying_constraint_enters_the_monitor_ratio_at_its_time():
 # --- the manipulator against its hand-written equation of motion ---------------------------------
 
 def test_declared_manipulator_plant_is_the_hand_written_equation_of_motion():
-    from sblf_tools.manipulator import KELLY_2005 as p
+    from sblf_tools.model.manipulator import KELLY_2005 as p
 
     d = prepare_declared(DESIGNS / "two-link-manipulator.py").loop.design
     tau = ca.SX.sym("tau", 2)
@@ -253,7 +253,7 @@ def test_bad_declaration_files_fail_in_one_line_with_exit_2(tmp_path):
 
 @pytest.mark.parametrize("name", ["scalar", "two-link-manipulator", "vessel-corridor"])
 def test_shipped_designs_keep_their_constraint_and_their_step_claims_are_proved(name):
-    from sblf_tools.declared import design_variants
+    from sblf_tools.design.declared import design_variants
     from sblf_tools.run import run
 
     for variant in design_variants(DESIGNS / f"{name}.py"):
@@ -269,7 +269,8 @@ def test_shipped_designs_keep_their_constraint_and_their_step_claims_are_proved(
 
 
 def test_paper_declaration_file_is_the_default_paper_design_bit_for_bit(tmp_path):
-    from sblf_tools.run import prepare, run
+    from sblf_tools.paper.preparation import prepare
+    from sblf_tools.run import run
 
     for law, variant in (("sblf-nn", "printed"), ("sblf-ideal", "corrected")):
         declared = prepare_declared(DESIGNS / "zhao-he-ge-2014.py", law=law, variant=variant, t_final=0.5)
@@ -282,7 +283,7 @@ def test_paper_declaration_file_is_the_default_paper_design_bit_for_bit(tmp_path
 
 
 def test_new_design_template_runs_and_its_claims_are_proved(tmp_path):
-    from sblf_tools.new_design import write_new_design
+    from sblf_tools.design.new_design import write_new_design
     from sblf_tools.run import run
 
     path = write_new_design("my-design", tmp_path)
@@ -295,9 +296,9 @@ def test_new_design_template_runs_and_its_claims_are_proved(tmp_path):
 
 
 def test_sweep_point_of_a_declared_design_equals_a_direct_run_with_that_gain(tmp_path):
-    from sblf_tools.declared_sweep import declared_base
     from sblf_tools.run import run
-    from sblf_tools.sweep import run_sweep
+    from sblf_tools.studies.declared_sweep import declared_base
+    from sblf_tools.studies.sweep import run_sweep
 
     f = DESIGNS / "scalar.py"
     base = declared_base(str(f), None, None, 1.0)
@@ -305,7 +306,7 @@ def test_sweep_point_of_a_declared_design_equals_a_direct_run_with_that_gain(tmp
                      workers=1, backend="casadi", quiet=True)
     decl = prepare_declared(f, t_final=1.0).loop.design.declaration
     direct = dataclasses.replace(decl, law=dataclasses.replace(decl.law, K2=2.0 * 4.0))
-    from sblf_tools.run import Prepared
+    from sblf_tools.design.prepared import Prepared
 
     d = derive(direct)
     res, _ = run(Prepared({}, declared_scenario(direct, t_final=1.0), d.law, d.variant, build_closed_loop(d)),

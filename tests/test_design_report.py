@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sblf_tools.declared import design_variants
-from sblf_tools.design_report import constraint_ratio, write_design_report
-from sblf_tools.errors import UsageError
+from sblf_tools.design.declared import design_variants
+from sblf_tools.report.design import constraint_ratio, write_design_report
+from sblf_tools.util.errors import UsageError
 
 DESIGNS = Path(__file__).resolve().parents[1] / "designs"
 SCALAR = DESIGNS / "scalar.py"
@@ -101,7 +101,7 @@ def test_committed_design_report_is_current_and_its_claims_verify(name):
     """reports/<design>/ (written by `sblf reproduce`) comes from these sources and says what issue 12 asks:
     every variant keeps its constraint, every V1dot / V2dot is proved, invariance is proved for the model-based
     variants (Lyapunov, from V2dot) and not refuted for the adaptive ones."""
-    from sblf_tools.provenance import source_hash
+    from sblf_tools.util.provenance import source_hash
 
     root = Path(__file__).resolve().parents[1] / "reports" / name
     metrics = json.loads((root / "metrics.json").read_text())

@@ -20,9 +20,10 @@ import numpy as np
 import pytest
 
 from sblf_tools import codegen
-from sblf_tools.cache import BuildCache
-from sblf_tools.config import scenario_overlay
-from sblf_tools.run import prepare, run
+from sblf_tools.codegen.cache import BuildCache
+from sblf_tools.paper.config import scenario_overlay
+from sblf_tools.paper.preparation import prepare
+from sblf_tools.run import run
 
 STEP_TOL = 1e-13  # per step, relative to the state (norm-wise); ~500x the measured 2e-16, for other CPUs/compilers
 HORIZON_TOL = 1e-9  # over 100 s of paper-high-gain, relative to the largest state entry; measured ~1e-15

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import sblf_tools as sb
-from sblf_tools.learning import (
+from sblf_tools.studies.learning import (
     TARGET_SHARE,
     diagnose_run,
     learning_verdict,
@@ -164,7 +164,7 @@ def test_diagnose_run_entry_is_strict_json(small_run):
 
 
 def test_random_box_centres_span_the_box_and_follow_the_seed():
-    from sblf_tools.rbf import make_centres
+    from sblf_tools.model.rbf import make_centres
 
     box = np.array([0.5, 10.0, 1.6, 11.0, 11.0, 2.2, 11.0, 11.0, 1.6, 17.0, 14.0, 2.2])
     c = make_centres("random-box", 4000, 12, 0, box)

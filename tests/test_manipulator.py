@@ -11,8 +11,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from sblf_tools.errors import UsageError
-from sblf_tools.manipulator import KELLY_2005, TwoLinkParameters, two_link_terms
+from sblf_tools.model.manipulator import KELLY_2005, TwoLinkParameters, two_link_terms
+from sblf_tools.util.errors import UsageError
 
 NO_FRICTION = replace(KELLY_2005, fv1=0.0, fv2=0.0, fc1=0.0, fc2=0.0)
 # A second, made-up parameter set (not physical data) so that no check passes by a coincidence of the

@@ -14,12 +14,8 @@ import numpy as np
 import pytest
 
 from sblf_tools.cli import main
-from sblf_tools.config import ConfigError, scenario_overlay
-from sblf_tools.montecarlo import Study, run_montecarlo, wilson_interval
-from sblf_tools.run import prepare
-from sblf_tools.simulate import CasadiBackend, Sampling, simulate
-from sblf_tools.uncertain_loop import Q_SLICES, build_uncertain_loop, nominal_q, q_for_draws
-from sblf_tools.uncertainty import (
+from sblf_tools.design.uncertain_loop import Q_SLICES, build_uncertain_loop, nominal_q, q_for_draws
+from sblf_tools.model.uncertainty import (
     PLANT_COEFFS,
     Uncertainty,
     draw_run,
@@ -27,7 +23,12 @@ from sblf_tools.uncertainty import (
     parse_dist,
     uncertainty_from_table,
 )
-from sblf_tools.vessel import build_cybership
+from sblf_tools.model.vessel import build_cybership
+from sblf_tools.paper.config import scenario_overlay
+from sblf_tools.paper.preparation import prepare
+from sblf_tools.sim.simulate import CasadiBackend, Sampling, simulate
+from sblf_tools.studies.montecarlo import Study, run_montecarlo, wilson_interval
+from sblf_tools.util.errors import ConfigError
 
 HAVE_CC = shutil.which("cc") is not None or shutil.which("gcc") is not None
 
@@ -156,7 +157,7 @@ def test_perturbed_plant_matches_a_hand_built_vessel(ideal):
     d = ideal.loop.design
     M0 = np.asarray(d.vessel.M)
     M = M0 * np.array([[1.1, 1, 1], [1, 0.8, 1.3], [1, 1.3, 0.9]])
-    from sblf_tools.vessel import CYBERSHIP_II
+    from sblf_tools.model.vessel import CYBERSHIP_II
 
     coeffs = dataclasses.replace(CYBERSHIP_II, **{c: getattr(CYBERSHIP_II, c) * (1 + delta) for c, delta in
                                                   zip(PLANT_COEFFS[7:], draws["plant.D"])})
@@ -302,7 +303,7 @@ def test_crossings_are_rechecked_and_counted(tmp_path):
 def test_initial_fraction_sets_eta0(tmp_path, ideal):
     s = _study(uncertainty=uncertainty_from_table({"initial": {"z1_frac": [0.5, -0.25, 0.0]}}), n=1)
     run_montecarlo(s, str(tmp_path / "d"), workers=1, quiet=True)
-    from sblf_tools.montecarlo import _Context
+    from sblf_tools.studies.montecarlo import _Context
 
     ctx = _Context(s)
     eta0, _ = ctx.initial({"initial.z1_frac": [0.5, -0.25, 0.0]})
@@ -472,8 +473,8 @@ def test_generated_c_builds_without_threads_for_targets_without_pthreads(tmp_pat
 def test_reference_integrator_sees_the_design_barrier_on_an_uncertain_loop():
     """Two methods on one perturbed run agree on the closest approach (the reference integrator once read the
     barrier from p, which in an uncertain loop holds plant coefficients)."""
-    from sblf_tools.montecarlo import _Context
     from sblf_tools.run import run
+    from sblf_tools.studies.montecarlo import _Context
 
     gaps = {}
     for integ in ("fixed", "reference"):

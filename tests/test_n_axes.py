@@ -16,13 +16,13 @@ import pytest
 from scipy import optimize
 
 from sblf_tools import codegen
-from sblf_tools.cache import BuildCache
-from sblf_tools.closed_loop import ClosedLoop
+from sblf_tools.codegen.cache import BuildCache
 from sblf_tools.codegen.functions import nn_kernel_functions
-from sblf_tools.rbf import build_rbf, gaussian_basis
-from sblf_tools.reference_integrator import ReferenceOptions, casadi_evaluator, integrate_reference
-from sblf_tools.simulate import CasadiBackend, simulate
-from sblf_tools.verdict import classify
+from sblf_tools.design.closed_loop import ClosedLoop
+from sblf_tools.model.rbf import build_rbf, gaussian_basis
+from sblf_tools.sim.reference_integrator import ReferenceOptions, casadi_evaluator, integrate_reference
+from sblf_tools.sim.simulate import CasadiBackend, simulate
+from sblf_tools.sim.verdict import classify
 
 DAMPING = 0.7  # c of v_dot = tau - c v [1/s]
 
@@ -226,7 +226,7 @@ def test_batch_and_eval_monitor_for_two_axes(cache):
     chunks = rollout_batch(be_c, x0s, None, 200, 1e-2, store_every=10, threads=2)
     for x0, chunk in zip(x0s, chunks):
         _assert_bitwise(chunk, CasadiBackend(loop, "rk4").advance(0, x0, 200, 1e-2, 10, True, 1e8))
-    from sblf_tools.reference_integrator import compiled_evaluator
+    from sblf_tools.sim.reference_integrator import compiled_evaluator
 
     ev, vm = compiled_evaluator(loop, be_c.library), casadi_evaluator(loop)
     for got, want in zip(ev.monitor(0.3, x0s[0]), vm.monitor(0.3, x0s[0])):

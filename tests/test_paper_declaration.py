@@ -14,9 +14,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from sblf_tools.backstepping import build_design
-from sblf_tools.closed_loop import build_closed_loop
-from sblf_tools.config import resolve
+from sblf_tools.design.closed_loop import build_closed_loop
+from sblf_tools.paper.config import resolve
+from sblf_tools.paper.design import build_design
 from tests.legacy import paper_backstepping as legacy
 
 FIELDS = ("z1", "alpha1", "alpha1_dot", "z2", "V1", "V2", "f_model", "Z", "S", "nn_out", "pinv", "tau", "W_dot",
@@ -49,8 +49,8 @@ def test_declared_paper_design_is_bitwise_the_legacy_one(scenario, law, variant,
 
 
 def test_literal_eq20_and_custom_vessel_are_bitwise_the_legacy_ones(scenario):
-    from sblf_tools.backstepping import Interpretation
-    from sblf_tools.vessel import build_cybership
+    from sblf_tools.model.vessel import build_cybership
+    from sblf_tools.paper.design import Interpretation
 
     ves = build_cybership("m23-1.0115", disturbance=((0.1, 0.2, 0.0), (0.5, 1.0, 2.0), (0.0, 0.3, 1.0)))
     new = build_design(scenario, "sblf-nn", "printed", vessel=ves, interpretation=Interpretation("psi"))
@@ -64,7 +64,7 @@ def test_closed_loop_of_the_declared_paper_design_matches_the_legacy_loop(scenar
     new = build_closed_loop(build_design(sc, "sblf-nn", "corrected"))
     old_design = legacy.build_design(sc, "sblf-nn", "corrected")
     x_old = ca.vertcat(old_design.eta, old_design.v, old_design.W)
-    from sblf_tools.closed_loop import saturate
+    from sblf_tools.design.closed_loop import saturate
 
     tau_app = saturate(old_design.tau, old_design.tau_max)
     xdot_old = ca.vertcat(old_design.vessel.eta_dot(), old_design.vessel.v_dot(tau_app), old_design.W_dot)

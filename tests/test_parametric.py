@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from sblf_tools.backstepping import PARAM_LAYOUT, param_values
-from sblf_tools.config import resolve
-from sblf_tools.run import prepare
+from sblf_tools.paper.config import resolve
+from sblf_tools.paper.design import PARAM_LAYOUT, param_values
+from sblf_tools.paper.preparation import prepare
 
 
 def _point(prep, rng):

@@ -9,8 +9,8 @@ import matplotlib
 import numpy as np
 import pytest
 
-from sblf_tools.plots import SavedRun, plot_lyapunov, plot_z1, plt, save_figure
-from sblf_tools.sweep_plots import HATCH, cell_label, format_ratio, heatmap_figures, heatmaps, text_colour
+from sblf_tools.plots.runs import SavedRun, plot_lyapunov, plot_z1, plt, save_figure
+from sblf_tools.plots.sweep import HATCH, cell_label, format_ratio, heatmap_figures, heatmaps, text_colour
 
 PARAMS = [("nn.gamma", [0.01, 1.0, 10.0]), ("gains.K2_scale", [1.0, 3.0])]
 
@@ -149,7 +149,7 @@ def test_saved_figures_are_byte_identical(tmp_path, rows):
 
 
 def test_study_progress_lines(capsys):
-    from sblf_tools.studies import _fmt_num, _say
+    from sblf_tools.studies.cross_checks import _fmt_num, _say
 
     assert [_fmt_num(x) for x in (1e-3, 2.5e-4, 1.25e-4, 0.875, 20.0)] == ["1e-3", "2.5e-4", "1.25e-4", "0.875", "20"]
     _say(True, "dt study", 1, 10, "RK4 dt = 1e-3 s", "stopped", 0.0)

@@ -4,8 +4,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from sblf_tools.barrier import ablf_scalar, quadratic_v1, sblf_scalar, sblf_v1
-from sblf_tools.reference import paper_reference, paper_reference_closed_form, reference_from_expr
+from sblf_tools.model.barrier import ablf_scalar, quadratic_v1, sblf_scalar, sblf_v1
+from sblf_tools.model.reference import paper_reference, paper_reference_closed_form, reference_from_expr
 
 
 def test_eq35_ad_derivatives_match_hand_derivation(rng):

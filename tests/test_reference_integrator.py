@@ -22,9 +22,10 @@ from scipy.optimize import brentq, minimize_scalar
 
 import sblf_tools as sb
 from sblf_tools import codegen
-from sblf_tools.reference import paper_reference_closed_form
-from sblf_tools.reference_integrator import ReferenceOptions, casadi_evaluator, integrate_reference
-from sblf_tools.run import make_backend, prepare, run, run_reference
+from sblf_tools.model.reference import paper_reference_closed_form
+from sblf_tools.paper.preparation import prepare
+from sblf_tools.run import make_backend, run, run_reference
+from sblf_tools.sim.reference_integrator import ReferenceOptions, casadi_evaluator, integrate_reference
 
 
 def _need_cc():

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from sblf_tools.config import SCENARIOS
-from sblf_tools.report import tuned_pick
-from sblf_tools.simulate import source_hash
+from sblf_tools.paper.config import SCENARIOS
+from sblf_tools.report.paper import tuned_pick
+from sblf_tools.sim.simulate import source_hash
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "reports" / "paper"
@@ -122,7 +122,7 @@ def test_redraw_regenerates_the_committed_report_byte_for_byte(tmp_path, committ
     """Figures, report.md and metrics.json drawn again from the committed runs, studies, sweep and verification are
     the committed bytes: nothing machine- or moment-dependent is in them (that goes to the untracked timings.json),
     and `sblf reproduce` on a fresh clone leaves git clean."""
-    from sblf_tools.report import reproduce
+    from sblf_tools.report.paper import reproduce
 
     files = _tracked(ROOT)
     copy = tmp_path / "paper"
@@ -146,8 +146,8 @@ def test_redraw_regenerates_the_committed_report_byte_for_byte(tmp_path, committ
 def test_committed_robustness_section_matches_its_studies(committed):
     """Each robustness study under reports/paper/robustness/ is complete, its counts add up, its Wilson interval
     is recomputable from them, and report.md / metrics.json quote exactly those numbers."""
-    from sblf_tools.montecarlo import wilson_interval
-    from sblf_tools.robustness import STUDIES
+    from sblf_tools.studies.montecarlo import wilson_interval
+    from sblf_tools.studies.robustness import STUDIES
 
     metrics = json.loads((PAPER / "metrics.json").read_text())
     text = (PAPER / "report.md").read_text()

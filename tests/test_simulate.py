@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from sblf_tools.run import prepare, run
+from sblf_tools.paper.preparation import prepare
+from sblf_tools.run import run
 
 
 def _final_state(law, dt, method, t_final=1.0):

@@ -6,9 +6,19 @@ import os
 import numpy as np
 import pytest
 
-from sblf_tools.config import ConfigError, resolve
-from sblf_tools.run import prepare, run
-from sblf_tools.sweep import _worker_init, _worker_run, apply_point, grid_points, parse_param, point_id, run_sweep
+from sblf_tools.paper.config import resolve
+from sblf_tools.paper.preparation import prepare
+from sblf_tools.run import run
+from sblf_tools.studies.sweep import (
+    _worker_init,
+    _worker_run,
+    apply_point,
+    grid_points,
+    parse_param,
+    point_id,
+    run_sweep,
+)
+from sblf_tools.util.errors import ConfigError
 
 
 def test_parse_param_and_grid():

@@ -18,11 +18,13 @@ import pytest
 import sblf_tools as sb
 from sblf_tools import codegen
 from sblf_tools.cli import main
-from sblf_tools.config import ConfigError
-from sblf_tools.jsonio import dumps_strict
-from sblf_tools.reference import PAPER_AMPLITUDE, paper_reference_closed_form
-from sblf_tools.reference_integrator import ReferenceOptions, compiled_evaluator
-from sblf_tools.run import Prepared, make_backend, prepare, run
+from sblf_tools.design.prepared import Prepared
+from sblf_tools.model.reference import PAPER_AMPLITUDE, paper_reference_closed_form
+from sblf_tools.paper.preparation import prepare
+from sblf_tools.run import make_backend, run
+from sblf_tools.sim.reference_integrator import ReferenceOptions, compiled_evaluator
+from sblf_tools.util.errors import ConfigError
+from sblf_tools.util.jsonio import dumps_strict
 
 SMALL_NN = [4, 4, 4]  # the printed adaptive law behaves as with 512 nodes (tests/test_reference_integrator.py)
 

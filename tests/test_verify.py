@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from sblf_tools import verify as V
-from sblf_tools.backstepping import pinv_exact
 from sblf_tools.cli import main
-from sblf_tools.config import ConfigError
+from sblf_tools.design.derive import pinv_exact
+from sblf_tools.util.errors import ConfigError
 
 
 @pytest.fixture(scope="module")

@@ -20,9 +20,9 @@ import textwrap
 import casadi as ca
 import pytest
 
-from sblf_tools import provenance
 from sblf_tools import verify as V
 from sblf_tools.cli import main
+from sblf_tools.util import provenance
 from sblf_tools.verify.markdown import plural, write_markdown
 
 CHEAP = ["--quiet", "--samples-log2", "6", "--starts", "1", "--workers", "1"]

@@ -188,7 +188,7 @@ def test_recheck_reruns_saved_counterexamples(tmp_path, capsys):
 def test_results_do_not_depend_on_the_number_of_workers(tmp_path, monkeypatch):
     """Each claim is seeded by its id: one process or two give the same verdicts, numbers and certificates (the
     records hold no wall time: that is in timings.json)."""
-    from sblf_tools import provenance
+    from sblf_tools.util import provenance
 
     monkeypatch.setattr(provenance, "source_hash", lambda root=None: "0" * 64)  # the checkout may change meanwhile
     settings = dict(samples_log2=8, starts=1, trajectory=False, prove_work=3_000_000)

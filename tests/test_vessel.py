@@ -4,7 +4,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from sblf_tools.vessel import build_cybership, custom_vessel, cybership_mass_matrix
+from sblf_tools.model.vessel import build_cybership, custom_vessel, cybership_mass_matrix
 
 
 def _fun(vessel, expr):

@@ -56,19 +56,11 @@ the public API is re-exported here. The hand-written C lives in ``*.in`` files b
 
 from __future__ import annotations
 
+from ..util.errors import CompileError, CompilerNotFound
 from .backend import CBackend, ReplayBackend, rollout_batch
 from .build import build_library, set_build_notes
-from .cli import export, register_cli
-from .compiler import (
-    LIB_NAME,
-    SIM_NAME,
-    BuildOptions,
-    CompileError,
-    Compiler,
-    CompilerNotFound,
-    compiler_available,
-    find_compiler,
-)
+from .compiler import LIB_NAME, SIM_NAME, BuildOptions, Compiler, compiler_available, find_compiler
+from .export import export
 from .functions import NNKernel, library_functions, nn_kernel_functions, reference_functions
 from .library import CheckedFunction, CompiledLibrary
 from .sources import Sources, generate_sources
@@ -96,5 +88,4 @@ __all__ = [
     "CheckedFunction",
     "CBackend",
     "export",
-    "register_cli",
 ]

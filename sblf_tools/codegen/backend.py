@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..cache import BuildCache
-from ..closed_loop import ClosedLoop
-from ..simulate import Chunk, check_sampling, noise_width
+from ..design.closed_loop import ClosedLoop
+from ..sim.simulate import Chunk, check_sampling, noise_width
 from .build import DEFAULT_NOTE, build_library
+from .cache import BuildCache
 from .compiler import BuildOptions
-from .library import _ROLLOUT_ERRORS, _ptr
+from .library import ROLLOUT_ERRORS, as_pointer
 
 __all__ = ["CBackend"]
 
@@ -105,19 +105,19 @@ class CBackend:
         flag = np.zeros(1, dtype=np.int32)
         index = np.zeros(1, dtype=np.int32)
         args = (
-            _ptr(x0), _ptr(p), k0, n, dt, store_every, int(bool(stop_on_barrier)), limit,
-            capacity, _ptr(k_store), _ptr(x_store), None, None, _ptr(n_stored),
-            _ptr(x_last), _ptr(k_last), _ptr(max_ratio), _ptr(max_ratio_k), _ptr(max_tau), _ptr(first), _ptr(flag),
-            _ptr(index),
+            as_pointer(x0), as_pointer(p), k0, n, dt, store_every, int(bool(stop_on_barrier)), limit,
+            capacity, as_pointer(k_store), as_pointer(x_store), None, None, as_pointer(n_stored),
+            as_pointer(x_last), as_pointer(k_last), as_pointer(max_ratio), as_pointer(max_ratio_k), as_pointer(max_tau), as_pointer(first), as_pointer(flag),
+            as_pointer(index),
         )  # fmt: skip
         if loop.kind == "sampled":
             sampling = check_sampling(self.sampling, k0 + n, noise_width(loop))
             noise = np.ascontiguousarray(sampling.noise, dtype=np.float64)
-            rc = self.library.rollout_sampled(*args, _ptr(noise), len(noise), sampling.every, sampling.period)
+            rc = self.library.rollout_sampled(*args, as_pointer(noise), len(noise), sampling.every, sampling.period)
         else:
             rc = self.library.rollout(*args)
         if rc != 0:
-            raise RuntimeError(f"sblf_rollout failed (code {rc}: {_ROLLOUT_ERRORS.get(rc, 'unknown')})")
+            raise RuntimeError(f"sblf_rollout failed (code {rc}: {ROLLOUT_ERRORS.get(rc, 'unknown')})")
         ns = int(n_stored[0])
         return Chunk(
             k_store=k_store[:ns].copy(),
@@ -190,17 +190,17 @@ def rollout_batch(backend: CBackend, x0s, ps, n_steps: int, dt: float, *, store_
     index = np.zeros(B, dtype=np.int32)
     rc = np.zeros(B, dtype=np.int32)
     code = backend.library.rollout_batch(
-        B, threads, _ptr(x0s), _ptr(ps), None if noises is None else _ptr(noises), n_noise, every, period,
-        n_steps, float(dt), store_every, int(bool(stop_on_barrier)), float(limit), capacity, _ptr(k_store),
-        _ptr(x_store), None, None, _ptr(n_stored), _ptr(x_last), _ptr(k_last), _ptr(max_ratio), _ptr(max_ratio_k),
-        _ptr(max_tau), _ptr(first), _ptr(flag), _ptr(index), _ptr(rc),
+        B, threads, as_pointer(x0s), as_pointer(ps), None if noises is None else as_pointer(noises), n_noise, every, period,
+        n_steps, float(dt), store_every, int(bool(stop_on_barrier)), float(limit), capacity, as_pointer(k_store),
+        as_pointer(x_store), None, None, as_pointer(n_stored), as_pointer(x_last), as_pointer(k_last), as_pointer(max_ratio), as_pointer(max_ratio_k),
+        as_pointer(max_tau), as_pointer(first), as_pointer(flag), as_pointer(index), as_pointer(rc),
     )  # fmt: skip
     if code != 0:
-        raise RuntimeError(f"sblf_rollout_batch failed (code {code}: {_ROLLOUT_ERRORS.get(code, 'unknown')})")
+        raise RuntimeError(f"sblf_rollout_batch failed (code {code}: {ROLLOUT_ERRORS.get(code, 'unknown')})")
     chunks = []
     for b in range(B):
         if rc[b] != 0:
-            raise RuntimeError(f"run {b} of the batch failed (code {rc[b]}: {_ROLLOUT_ERRORS.get(int(rc[b]), 'unknown')})")
+            raise RuntimeError(f"run {b} of the batch failed (code {rc[b]}: {ROLLOUT_ERRORS.get(int(rc[b]), 'unknown')})")
         ns = int(n_stored[b])
         chunks.append(Chunk(k_store=k_store[b, :ns].copy(), x_store=x_store[b, :ns].copy(), k_last=int(k_last[b]),
                             x_last=x_last[b].copy(), max_ratio=max_ratio[b].copy(), max_abs_tau=max_tau[b].copy(),

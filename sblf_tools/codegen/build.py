@@ -14,10 +14,11 @@ from typing import Callable
 
 import casadi as ca
 
-from .. import interrupt
-from ..cache import BuildCache, content_key, file_sha256
-from ..closed_loop import ClosedLoop
+from ..design.closed_loop import ClosedLoop
+from ..util import interrupt
+from ..util.errors import CompileError, CompilerNotFound
 from .c_sources import MAKEFILE
+from .cache import BuildCache, content_key, file_sha256
 from .compiler import (
     ERR_TAIL_LINES,
     KEY_SCHEMA,
@@ -28,10 +29,8 @@ from .compiler import (
     SO_NAME,
     TUNING_CFLAGS,
     BuildOptions,
-    CompileError,
     Compiler,
-    CompilerNotFound,
-    _cc_command,
+    cc_command,
     find_compiler,
 )
 from .library import CompiledLibrary
@@ -215,7 +214,7 @@ def _build_library(loop, method, options, cache, label, note) -> "CompiledLibrar
     cc = find_compiler(options.cc)
     if cc is None:
         raise CompilerNotFound(
-            f"no working C compiler: {' '.join(_cc_command(options.cc))!r} (from "
+            f"no working C compiler: {' '.join(cc_command(options.cc))!r} (from "
             f"{'the options' if options.cc else '$CC' if os.environ.get('CC') else 'the default cc'}) "
             f"cannot compile a C99 program; set CC or install gcc"
         )

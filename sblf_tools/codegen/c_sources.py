@@ -22,7 +22,7 @@ SIM_C = Template(_read("sim.c.in"))  # the standalone closed-loop program sblf_s
 MAKEFILE = _read("Makefile.in")  # str.format placeholders {cc}, {cflags}, ...
 
 
-def _insert_before_extern_c_end(text: str, block: str) -> str:
+def insert_before_extern_c_end(text: str, block: str) -> str:
     """Insert ``block`` before the file's closing ``#ifdef __cplusplus } #endif`` (or append)."""
     marker = "#ifdef __cplusplus\n} /* extern \"C\" */\n#endif"
     pos = text.rfind(marker)

@@ -11,6 +11,8 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..util.errors import CompileError, CompilerNotFound
+
 __all__ = ["LIB_NAME", "SIM_NAME", "FAST_CFLAGS", "CompileError", "CompilerNotFound", "Compiler", "BuildOptions", "find_compiler", "compiler_available"]
 
 
@@ -87,14 +89,6 @@ LDLIBS = ("-lm", "-pthread")  # -pthread: sblf_rollout_batch runs its runs on PO
 ERR_TAIL_LINES = 40
 
 
-class CompileError(RuntimeError):
-    """The C compiler rejected a generated file (the message carries the command and its output)."""
-
-
-class CompilerNotFound(RuntimeError):
-    """No working C compiler (``$CC``, else ``cc``)."""
-
-
 @dataclass(frozen=True)
 class Compiler:
     """A resolved C compiler: the command, its path, version line and full identity (for the key)."""
@@ -106,7 +100,7 @@ class Compiler:
     family: str = "other"  # "gcc", "clang" or "other", from the predefined macros
 
 
-def _cc_command(cc: str | None) -> tuple[str, ...]:
+def cc_command(cc: str | None) -> tuple[str, ...]:
     text = cc if cc is not None else os.environ.get("CC") or "cc"
     argv = tuple(shlex.split(text))
     if not argv:
@@ -148,7 +142,7 @@ def _probe_compiler(argv: tuple[str, ...]) -> Compiler | None:
 def find_compiler(cc: str | None = None) -> Compiler | None:
     """The C compiler ``cc`` (default ``$CC``, else ``cc``) if it compiles a C99 program, else None."""
     try:
-        return _probe_compiler(_cc_command(cc))
+        return _probe_compiler(cc_command(cc))
     except CompilerNotFound:
         return None
 

@@ -8,10 +8,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..backstepping import PARAM_LAYOUT
-from ..closed_loop import ClosedLoop, saturate
-from ..errors import UsageError
-from ..simulate import is_symmetric, step_function
+from ..design.closed_loop import ClosedLoop, saturate
+from ..paper.design import PARAM_LAYOUT
+from ..sim.simulate import is_symmetric, step_function
+from ..util.errors import UsageError
 
 __all__ = ["library_functions", "reference_functions", "NNKernel", "nn_kernel_functions"]
 

@@ -36,7 +36,7 @@ _ROLLOUT_BATCH_ARGTYPES = [
 ]  # fmt: skip
 
 
-_ROLLOUT_ERRORS = {
+ROLLOUT_ERRORS = {
     1: "an argument is out of range",
     2: "x0 or p is not finite",
     3: "out of memory",
@@ -45,7 +45,7 @@ _ROLLOUT_ERRORS = {
 }
 
 
-def _ptr(a: np.ndarray) -> int:
+def as_pointer(a: np.ndarray) -> int:
     return a.ctypes.data
 
 

@@ -31,7 +31,7 @@ import threading
 from pathlib import Path
 from typing import Callable, Iterator
 
-from .. import interrupt
+from ..util import interrupt
 
 __all__ = ["run_parallel", "SUPERVISOR"]
 

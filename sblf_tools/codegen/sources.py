@@ -13,9 +13,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..closed_loop import ClosedLoop
-from ..simulate import FLAG_BARRIER, FLAG_DIVERGED, FLAG_NONFINITE, FLAG_OK, is_symmetric, noise_width
-from .c_sources import ROLLOUT_C, ROLLOUT_H, SIM_C, _insert_before_extern_c_end
+from ..design.closed_loop import ClosedLoop
+from ..sim.simulate import FLAG_BARRIER, FLAG_DIVERGED, FLAG_NONFINITE, FLAG_OK, is_symmetric, noise_width
+from .c_sources import ROLLOUT_C, ROLLOUT_H, SIM_C, insert_before_extern_c_end
 from .compiler import LIB_NAME, SIM_NAME
 from .functions import NNKernel, library_functions, nn_kernel_functions
 
@@ -142,8 +142,8 @@ def generate_sources(loop: ClosedLoop, method: str = "rk4", fast: bool = False) 
         if include not in c_text:  # pragma: no cover - CasADi's generated file always includes it
             raise RuntimeError("generated C has no #include <math.h>; cannot declare the vector exp")
         c_text = c_text.replace(include, include + SIMD_EXP_DECL, 1)
-    c_text = _insert_before_extern_c_end(c_text, ROLLOUT_C.substitute(subst))
-    h_text = _insert_before_extern_c_end(h_text, ROLLOUT_H.substitute(subst))
+    c_text = insert_before_extern_c_end(c_text, ROLLOUT_C.substitute(subst))
+    h_text = insert_before_extern_c_end(h_text, ROLLOUT_H.substitute(subst))
     sim_text = SIM_C.substitute(subst)
     functions = {}
     for name, fn in fns.items():

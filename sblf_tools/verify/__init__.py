@@ -40,8 +40,8 @@ The engine is split by responsibility into the modules of this package; the publ
 
 from __future__ import annotations
 
+from ..util.errors import ClaimError, ClaimsFileError
 from .claims import Along, Claim, TrajectoryClaim, barrier_measure
-from .cli import register_cli, run_verify
 from .context import (
     Context,
     Settings,
@@ -52,12 +52,13 @@ from .context import (
     tracking_domain,
     weight_blocks,
 )
-from .domains import Band, ClaimError, ClaimsFileError, Domain, Pin, Shell, Var, magnitude_band, near_bound, near_zero
+from .domains import Band, Domain, Pin, Shell, Var, magnitude_band, near_bound, near_zero
 from .engine import preflight, verify_claim, verify_claims
 from .loading import default_claim_files, default_claims_dir, load_claims_file, select_claims
 from .markdown import write_markdown
 from .output import write_json
 from .results import ClaimResult
+from .run import run_verify
 
 __all__ = [
     "ClaimError",
@@ -93,5 +94,4 @@ __all__ = [
     "write_json",
     "write_markdown",
     "run_verify",
-    "register_cli",
 ]

@@ -8,8 +8,9 @@ from typing import Any, Callable, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from ..config import VARIANTS, Scenario
-from .domains import KINDS, ClaimError, Domain
+from ..paper.config import VARIANTS, Scenario
+from ..util.errors import ClaimError
+from .domains import KINDS, Domain
 
 __all__ = ["Along", "Claim", "TrajectoryClaim", "barrier_measure"]
 
@@ -195,7 +196,7 @@ class Claim:
                 scale = sc if sc.numel() == lhs.numel() else ca.repmat(sc, lhs.numel(), 1)
             assume = ca.vertcat(*[ca.vec(a) for a in self._assume]) if self._assume else ca.SX.zeros(0, 1)
             self._fn = ca.Function(
-                f"sblf_verify_{_safe(self.id)}_{_safe(self.variant)}", [x], [lhs, rhs, scale, assume],
+                f"sblf_verify_{safe_identifier(self.id)}_{safe_identifier(self.variant)}", [x], [lhs, rhs, scale, assume],
                 ["x"], ["lhs", "rhs", "scale", "assume"],
             )
         return self._fn
@@ -261,7 +262,7 @@ def _valid_variant(variant) -> bool:
                                    and all(ch.isalnum() or ch in "-_." for ch in variant))
 
 
-def _safe(s: str) -> str:
+def safe_identifier(s: str) -> str:
     return "".join(ch if ch.isalnum() else "_" for ch in s)
 
 

@@ -28,6 +28,8 @@ from fractions import Fraction
 import casadi as ca
 import numpy as np
 
+from ..paper.declaration import build_vessel
+
 __all__ = ["ConstantMap", "exact_constants", "design_constants", "constant_map"]
 
 
@@ -106,7 +108,6 @@ def _inverse(M: np.ndarray) -> list[list[Fraction]]:
 def exact_constants(ctx) -> ConstantMap:
     """The map for the designs of a verification context (its scenario and vessel)."""
     sc = ctx.scenario
-    from ..vessel import build_vessel
 
     try:
         vessel = build_vessel(sc)

@@ -10,8 +10,11 @@ from typing import Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from ..config import Scenario, resolve
+from ..paper.config import Scenario, resolve
+from ..paper.design import build_design
+from .constants import exact_constants
 from .domains import Domain, Pin, Shell, Var, magnitude_band, near_bound, near_zero
+from .proof import ProofSettings
 
 __all__ = ["Settings", "Context", "tracking_domain", "time_derivative", "derivative_magnitude", "weight_blocks", "augmented_v2", "nn_error"]
 
@@ -44,8 +47,6 @@ class Settings:
     prove_budget: float = 300.0  # s per claim, a wall-clock safety cap on the branch and bound (--prove-budget)
 
     def proof_settings(self):
-        from .proof import ProofSettings
-
         return ProofSettings(seconds=self.prove_budget, max_work=self.prove_work)
 
     def asdict(self) -> dict:
@@ -65,8 +66,6 @@ class Context:
         """Double constants of the designs read as the exact rationals they were rounded from (see
         :mod:`constants`); None when not available."""
         if not hasattr(self, "_constants"):
-            from .constants import exact_constants
-
             self._constants = exact_constants(self)
         return self._constants
 
@@ -76,8 +75,6 @@ class Context:
 
     def design(self, law: str, variant: str, **scenario_changes):
         """``build_design(scenario, law, variant)``, cached (same object, same symbols, one simulation)."""
-        from ..backstepping import build_design
-
         key = (law, variant, tuple(sorted(scenario_changes.items())))
         if key not in self._designs:
             sc = self.scenario_with(**scenario_changes)

@@ -10,17 +10,17 @@ import zlib
 
 import numpy as np
 
+from ..util.errors import UnsupportedOp
 from .balls import lower, upper
 from .domains import DOUBLE_GAP
 from .precise import BallClaim, PrecisePoint, recheck
-from .results import _f
-from .sampling import _unpack, deep_points
-from .tape import UnsupportedOp
+from .results import finite_or_none
+from .sampling import deep_points, unpack_point
 
 __all__ = []
 
 
-def _deep_sampling(claim, groups: dict, settings, big: bool, constants=None):
+def deep_sampling(claim, groups: dict, settings, big: bool, constants=None):
     """(BallClaim or None, method record, worst deep point or None)."""
     info = {"method": "sampling:barrier-near", "arithmetic": "arb balls at a precision that follows the gap"}
     try:
@@ -58,34 +58,34 @@ def _deep_sampling(claim, groups: dict, settings, big: bool, constants=None):
                     n_exact_false += 1
                     if exact_false is None or lower(v) > exact_false["violation"][0]:
                         exact_false = {"group": gname, "component": k, "violation": [lower(v), upper(v)],
-                                       "tolerance": [lower(t), upper(t)], "point": _unpack(dom, p.x),
+                                       "tolerance": [lower(t), upper(t)], "point": unpack_point(dom, p.x),
                                        "gap_coordinates": p.record(dom)}
                 wrel = max(wrel, rel)
                 if worst is None or (violates, rel) > (worst["violates"], worst["rel"]):
                     worst = {"violates": violates, "rel": rel, "point": p, "comp": k, "group": gname,
                              "viol": float(v.mid()) if fin else math.inf, "tol": float(t.mid()) if fin else math.nan}
-        per_group[gname] = {"points": len(plist), "violations": int(nv), "worst_relative": _f(wrel),
-                            "smallest_gap": _f(gmin)}
+        per_group[gname] = {"points": len(plist), "violations": int(nv), "worst_relative": finite_or_none(wrel),
+                            "smallest_gap": finite_or_none(gmin)}
     info["rule"] = ("a barrier-near point violates the claim when its violation ball lies above 0 (exact arithmetic: "
                     "the double-precision tolerance does not apply beyond double precision)")
     if exact_false is not None:
         info["violations_below_double_tolerance"] = {"points": n_exact_false, "largest": exact_false}
     info.update(ran=True, variables=deep_vars, points=sum(len(v) for v in pts.values()), groups=per_group,
-                worst_relative=_f(worst["rel"]) if worst else None,
+                worst_relative=finite_or_none(worst["rel"]) if worst else None,
                 found_violation=bool(worst and worst["violates"]), seconds=round(time.perf_counter() - t0, 3))
     return bc, info, worst
 
 
-def _deep_record(claim, w: dict) -> dict:
+def deep_record(claim, w: dict) -> dict:
     p: PrecisePoint = w["point"]
-    return {"point": _unpack(claim.domain, p.x), "gap_coordinates": p.record(claim.domain), "component": w["comp"],
-            "violation": _f(w["viol"]), "tolerance": _f(w["tol"]), "relative": _f(w["rel"]),
+    return {"point": unpack_point(claim.domain, p.x), "gap_coordinates": p.record(claim.domain), "component": w["comp"],
+            "violation": finite_or_none(w["viol"]), "tolerance": finite_or_none(w["tol"]), "relative": finite_or_none(w["rel"]),
             "method": "sampling:barrier-near", "group": w["group"],
             "threshold": "0: beyond double precision the violation is judged in exact (ball) arithmetic",
             "violation_set": "barrier-near: beyond double precision (the point is given in gap coordinates)"}
 
 
-def _full_vector(deep_worst, w) -> dict:
+def full_vector(deep_worst, w) -> dict:
     """The complete counterexample (every variable, gap coordinates) for counterexamples.npz."""
     if deep_worst is not None:
         p = deep_worst["point"]
@@ -93,7 +93,7 @@ def _full_vector(deep_worst, w) -> dict:
     return {"x": np.asarray(w.x, dtype=float).copy(), "gaps": {}, "component": int(w.comp)}
 
 
-def _scale_guard(claim, bc, groups: dict, settings) -> str | None:
+def scale_guard(claim, bc, groups: dict, settings) -> str | None:
     """A user ``scale`` checked against the claim's own magnitude |lhs| + |rhs|: when the residual exceeds the
     unscaled tolerance and that survives a 128-bit re-evaluation, the verdict rests on the scale alone."""
     if getattr(claim, "raw_scale", None) is None or bc is None:

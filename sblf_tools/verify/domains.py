@@ -9,7 +9,7 @@ from typing import Any, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from ..config import ConfigError
+from ..util.errors import ClaimError, ClaimsFileError
 
 __all__ = ["ClaimError", "ClaimsFileError", "Var", "Band", "near_bound", "near_zero", "magnitude_band", "Shell", "Pin", "Domain"]
 
@@ -26,15 +26,7 @@ DOUBLE_GAP = 1e-12
 IPOPT_SILENT = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "show_eval_warnings": False}
 
 
-class ClaimError(ConfigError):
-    """A claim that cannot be verified as stated (message names the claim)."""
-
-
-class ClaimsFileError(ClaimError):
-    """A claims file that cannot be loaded (message names the file and, where known, the claim)."""
-
-
-def _as_col(value, n: int, what: str) -> np.ndarray:
+def as_column(value, n: int, what: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float).ravel()
     if arr.size == 1:
         arr = np.full(n, float(arr[0]))
@@ -95,11 +87,11 @@ class Var:
             raise ClaimError(f"variable {name or symbol}: must be a column of pure symbols")
         n = symbol.shape[0]
         name = name or str(symbol)
-        lo = _as_col(lo, n, f"variable '{name}' lo")
-        hi = _as_col(hi, n, f"variable '{name}' hi")
+        lo = as_column(lo, n, f"variable '{name}' lo")
+        hi = as_column(hi, n, f"variable '{name}' hi")
         typ = kw.pop("typical", None)
         if typ is not None:
-            typ = (_as_col(typ[0], n, f"variable '{name}' typical lo"), _as_col(typ[1], n, f"variable '{name}' typical hi"))
+            typ = (as_column(typ[0], n, f"variable '{name}' typical lo"), as_column(typ[1], n, f"variable '{name}' typical hi"))
         return Var(name=name, symbol=symbol, lo=lo, hi=hi, typical=typ, **kw)
 
     @property

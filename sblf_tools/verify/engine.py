@@ -3,22 +3,24 @@
 from __future__ import annotations
 
 import dataclasses
+import multiprocessing as mp
+import signal
 import time
 import zlib
 from typing import Callable, Sequence
 
 import numpy as np
 
-from .. import interrupt
+from ..util import interrupt
+from ..util.errors import ClaimError
 from .claims import Claim, TrajectoryClaim
 from .context import Context, Settings
-from .deep import _deep_record, _deep_sampling, _full_vector, _scale_guard
-from .domains import ClaimError
-from .results import ClaimResult, Worst, _f, _one_line, _point_record, plural
-from .sampling import _unpack, sample_domain
-from .search import _build_solver, _pick_starts
+from .deep import deep_record, deep_sampling, full_vector, scale_guard
+from .results import ClaimResult, Worst, finite_or_none, plural, point_record, result_line
+from .sampling import sample_domain, unpack_point
+from .search import build_solver, pick_starts
 from .tiers import point_of, prove, refute
-from .trajectory import _trajectory_check, _verify_trajectory_claim
+from .trajectory import trajectory_check, verify_trajectory_claim
 
 __all__ = ["verify_claim", "verify_claims", "preflight"]
 
@@ -56,7 +58,7 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
     """Run the three methods on ``claim`` and return its verdict."""
     settings = settings or ctx.settings
     if isinstance(claim, TrajectoryClaim):
-        return _verify_trajectory_claim(claim, ctx, settings, log)
+        return verify_trajectory_claim(claim, ctx, settings, log)
     t_start = time.perf_counter()
     dom = claim.domain
     big = claim.function().n_instructions() > 20000 and dom.size > settings.big_claim_vars
@@ -103,7 +105,7 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
                 extra_cands.append((float(colmax[j]), "sampling:" + ("sobol" if cat == "main" else cat), Xf[:, j].copy(),
                                     int(np.argmax(score[:, j]))))
         worst_all.update(rel, viol, tol, lhs, rhs, Xf, gname)
-        per_group[gname] = {"points": int(Xf.shape[1]), "worst_relative": _f(np.nanmax(np.where(np.isnan(rel), np.inf, rel))),
+        per_group[gname] = {"points": int(Xf.shape[1]), "worst_relative": finite_or_none(np.nanmax(np.where(np.isnan(rel), np.inf, rel))),
                             "violations": int(((rel > 1.0) | ~np.isfinite(rel)).any(axis=0).sum())}
         if claim.kind == "inequality":
             mar = -np.where(np.isfinite(viol), viol, -np.inf)
@@ -112,7 +114,7 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
                 margin_pt = (float(mar[k]), Xf[:, k[1]].copy(), int(k[0]), gname, float(tol[k]))
     t_sampling = time.perf_counter() - t0
     constants = ctx.exact_constants()
-    bc, deep_info, deep_worst = _deep_sampling(claim, groups, settings, big, constants)
+    bc, deep_info, deep_worst = deep_sampling(claim, groups, settings, big, constants)
     for cat in ("main", "shells", "pinned"):
         w = worst_sampling[cat]
         groups_cat = {g: v for g, v in per_group.items()
@@ -122,8 +124,8 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
             "method": f"sampling:{cat}" if cat != "main" else "sampling:sobol",
             "points": int(sum(v["points"] for v in groups_cat.values())),
             "groups": groups_cat,
-            "worst_relative": _f(w.rel) if w.x is not None else None,
-            "worst_violation": _f(w.viol) if w.x is not None else None,
+            "worst_relative": finite_or_none(w.rel) if w.x is not None else None,
+            "worst_violation": finite_or_none(w.viol) if w.x is not None else None,
             "found_violation": bool(w.x is not None and w.rel > 1.0),
         })
     methods[0]["seconds"] = round(t_sampling, 3)
@@ -139,14 +141,14 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
     opt_info = {"method": "optimizer", "solver": "ipopt (casadi nlpsol)", "starts": 0, "improved": 0, "statuses": {}}
     if n_starts > 0:
         try:
-            solver, n_g = _build_solver(claim, settings, settings.max_iter if not big else 60)
+            solver, n_g = build_solver(claim, settings, settings.max_iter if not big else 60)
         except Exception as exc:  # noqa: BLE001 - report, do not abort the run
             solver, n_g = None, 0
             opt_info["error"] = f"could not build the NLP: {exc}"
         if solver is not None:
             lo = np.concatenate([v.closed_bounds()[0] for v in dom.variables])
             hi = np.concatenate([v.closed_bounds()[1] for v in dom.variables])
-            starts = _pick_starts(rel_by_group, X_by_group, n_starts)
+            starts = pick_starts(rel_by_group, X_by_group, n_starts)
             opt_info["hessian"] = "exact" if dom.size <= settings.exact_hessian_max_vars else "limited-memory"
             for x0, comp, rel0, gname in starts:
                 wv = np.zeros(claim.n_out)
@@ -183,8 +185,8 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
                     k = np.unravel_index(int(np.argmin(mar)), mar.shape)
                     if margin_pt is None or mar[k] < margin_pt[0]:
                         margin_pt = (float(mar[k]), xs.copy(), int(k[0]), f"optimizer from {gname}", float(tol[k]))
-    opt_info["worst_relative"] = _f(worst_opt.rel) if worst_opt.x is not None else None
-    opt_info["worst_violation"] = _f(worst_opt.viol) if worst_opt.x is not None else None
+    opt_info["worst_relative"] = finite_or_none(worst_opt.rel) if worst_opt.x is not None else None
+    opt_info["worst_violation"] = finite_or_none(worst_opt.viol) if worst_opt.x is not None else None
     opt_info["found_violation"] = bool(worst_opt.x is not None and worst_opt.rel > 1.0)
     opt_info["seconds"] = round(time.perf_counter() - t0, 3)
     methods.append(opt_info)
@@ -193,7 +195,7 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
     worst_traj = None
     if claim.along is not None and settings.trajectory:
         try:
-            tr = _trajectory_check(claim, ctx, settings)
+            tr = trajectory_check(claim, ctx, settings)
             methods.append(tr["info"])
             worst_traj = tr["worst"]
         except Exception as exc:  # noqa: BLE001
@@ -250,15 +252,15 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
         decided = survived["method"]
         verdict = "refuted"
         if decided == "sampling:barrier-near":
-            cex = _deep_record(claim, deep_worst)
+            cex = deep_record(claim, deep_worst)
             worst_violation = deep_worst["viol"]
         else:
             w = _worst_at(claim, cands[survived["index"]][1].x, survived.get("component", cands[survived["index"]][2]),
                           dict(fails)[decided].group if decided in dict(fails) else decided)
-            cex = _point_record(claim, w, decided)
+            cex = point_record(claim, w, decided)
             name_all, w_all = max(fails, key=lambda nw: nw[1].rel)
             if w_all is not w:
-                cex["largest"] = _point_record(claim, w_all, name_all)
+                cex["largest"] = point_record(claim, w_all, name_all)
             worst_violation = max(w.viol for _, w in fails)
             violation_set = _isolation(claim, w, settings, np.random.default_rng(settings.seed + 5))
             only_pins = all(n in ("sampling:pinned", "optimizer") for n, _ in fails) and all(
@@ -268,7 +270,7 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
             cex["violation_set"] = violation_set
         cex["found_by"] = [n for n, _ in fails] + (["sampling:barrier-near"] if deep_worst and deep_worst["violates"] else [])
         cex["precision_check"] = survived
-        cex["vector"] = _full_vector(deep_worst if decided == "sampling:barrier-near" else None,
+        cex["vector"] = full_vector(deep_worst if decided == "sampling:barrier-near" else None,
                                      None if decided == "sampling:barrier-near" else w)
     else:
         cex = None
@@ -279,12 +281,12 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
         worst_violation = best.viol if best.x is not None else None
         if claim.kind == "inequality" and margin_pt is not None:
             mval, mx, mc, mg, mt = margin_pt
-            margin = {"value": _f(mval), "tolerance_there": _f(mt), "component": mc, "where": _unpack(dom, mx), "group": mg}
+            margin = {"value": finite_or_none(mval), "tolerance_there": finite_or_none(mt), "component": mc, "where": unpack_point(dom, mx), "group": mg}
         elif best.x is not None:
-            margin = {"largest_abs_residual": _f(best.viol), "tolerance_there": _f(best.tol),
-                      "relative_to_tolerance": _f(best.rel), "component": best.comp,
-                      "where": _unpack(dom, best.x), "group": best.group}
-        guard = _scale_guard(claim, bc, groups, settings)
+            margin = {"largest_abs_residual": finite_or_none(best.viol), "tolerance_there": finite_or_none(best.tol),
+                      "relative_to_tolerance": finite_or_none(best.rel), "component": best.comp,
+                      "where": unpack_point(dom, best.x), "group": best.group}
+        guard = scale_guard(claim, bc, groups, settings)
         if guard:
             weaknesses.append(guard)
         proof = None
@@ -316,7 +318,7 @@ def verify_claim(claim, ctx: Context, settings: Settings | None = None, log: Cal
         precision_checks=checks,
     )
     if log:
-        log(_one_line(res))
+        log(result_line(res))
     return res
 
 
@@ -352,7 +354,6 @@ def verify_claims(claims: Sequence, ctx: Context, log=None, workers: int = 1) ->
             tag = f"[{k + 1}/{n}]"
             out.append(verify_claim(c, ctx, ctx.settings, (lambda s, tag=tag: log(tag + s)) if log else None))
         return out
-    import multiprocessing as mp
 
     global _POOL_STATE
     _POOL_STATE = (list(claims), ctx)
@@ -380,8 +381,6 @@ _POOL_STATE = None
 def _worker_signals() -> None:
     """Workers leave Ctrl-C to the parent (which ends the pool) and die quietly on SIGTERM, whatever handlers
     they inherited from the command line."""
-    import signal
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     interrupt.restore_in_child()  # forked inside interrupt.deferred()
@@ -390,7 +389,7 @@ def _worker_signals() -> None:
 def _verify_index(k: int):
     claims, ctx = _POOL_STATE
     res = verify_claim(claims[k], ctx, ctx.settings, None)
-    return k, (res.asdict(), res.vector(), res.verdict, _one_line(res), claims[k].id, claims[k].variant)
+    return k, (res.asdict(), res.vector(), res.verdict, result_line(res), claims[k].id, claims[k].variant)
 
 
 class DetachedResult:

@@ -37,7 +37,8 @@ from functools import lru_cache
 
 import casadi as ca
 
-from .tape import UnsupportedOp, run, tape_of
+from ..util.errors import NotExact, UnsupportedOp
+from .tape import run, tape_of
 
 __all__ = ["certify_zero", "NotExact"]
 
@@ -49,10 +50,6 @@ _SMALL_PRIMES = [q for q in range(3, 1000, 2) if all(q % r for r in range(3, int
 _OPS = {"const", "add", "sub", "mul", "div", "neg", "twice", "sq", "inv", "assign", "pow", "constpow",
         "sin", "cos", "tan", "exp", "expm1", "sinh", "cosh", "tanh", "log", "log1p", "atan",
         "lt", "le", "eq", "ne", "fabs", "sign", "fmin", "fmax", "not_", "and_", "or_", "if_else_zero"}
-
-
-class NotExact(Exception):
-    """The tape has no exact replay (an operation or constant outside the rational/atom model)."""
 
 
 class _DivZero(Exception):

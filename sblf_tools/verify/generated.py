@@ -26,6 +26,7 @@ import numpy as np
 from .claims import Claim, TrajectoryClaim
 from .context import derivative_magnitude, time_derivative
 from .domains import Domain, Pin, Shell, Var, magnitude_band, near_bound, near_zero
+from .engine import DetachedResult
 
 __all__ = ["design_claims", "design_domain", "CLAIM_IDS"]
 
@@ -175,8 +176,6 @@ def compose_invariance(results: list, claims: list, log=None) -> list:
     along every solution that starts inside, and V1 -> inf at the bound, so z1 never reaches it. The
     trajectory check stays in the record as the second method; if it refutes, nothing is upgraded and the
     disagreement is written into the notes."""
-    from .engine import DetachedResult
-
     by_key = {(r.claim.id, r.claim.variant): r for r in results}
     designs = {(c.id, c.variant): getattr(c, "design_of", None) for c in claims}
     out = []

@@ -17,9 +17,9 @@ import zlib
 from pathlib import Path
 from typing import Sequence
 
-from .claims import Claim, TrajectoryClaim, _safe
+from ..util.errors import ClaimError, ClaimsFileError
+from .claims import Claim, TrajectoryClaim, safe_identifier
 from .context import Context
-from .domains import ClaimError, ClaimsFileError
 
 __all__ = ["load_claims_file", "default_claims_dir", "default_claim_files", "select_claims", "display_path",
            "one_line"]
@@ -30,9 +30,7 @@ VALID_ITEMS = "a list (or tuple) of verify.Claim / verify.TrajectoryClaim object
 
 def default_claims_dir() -> Path:
     """``derivations/`` next to the package (editable installs)."""
-    import sblf_tools
-
-    return Path(sblf_tools.__file__).resolve().parent.parent / "derivations"
+    return Path(__file__).resolve().parents[2] / "derivations"  # sblf_tools/verify/loading.py -> project root
 
 
 def default_claim_files() -> list[Path]:
@@ -105,7 +103,7 @@ def load_claims_file(path, ctx: Context) -> list:
     shown = str(path)
     path = Path(path)
     _read_source(path, shown)
-    name = f"sblf_claims_{_safe(path.stem)}_{zlib.crc32(str(path.resolve()).encode())}"
+    name = f"sblf_claims_{safe_identifier(path.stem)}_{zlib.crc32(str(path.resolve()).encode())}"
     spec = importlib.util.spec_from_file_location(name, str(path))
     if spec is None or spec.loader is None:
         raise ClaimsFileError(f"claims file {shown} cannot be imported as a Python module; valid: {VALID_FILE}")
@@ -181,7 +179,7 @@ def select_claims(claims: Sequence, patterns: str | None) -> list:
     return out
 
 
-def _project_root() -> Path:
+def project_root() -> Path:
     return Path(__file__).resolve().parents[2]  # sblf_tools/verify/loading.py -> project root
 
 
@@ -202,7 +200,7 @@ def display_path(path) -> str:
 
 def find_claims_file(recorded: str) -> Path:
     """The file a display path names: below the working directory, else below the project root (recheck)."""
-    for base in (Path(os.getcwd()), _project_root()):
+    for base in (Path(os.getcwd()), project_root()):
         candidate = base / recorded
         if candidate.is_file():
             return candidate

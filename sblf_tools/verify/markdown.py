@@ -7,9 +7,8 @@ printed ``n/a``, never a crash after the verdicts are known.
 from __future__ import annotations
 
 import math
-import os
-from pathlib import Path
 
+from ..util.atomic import write_text_atomic
 from .output import write_json
 from .results import plural
 
@@ -263,7 +262,4 @@ def write_markdown(path, payload: dict, title: str | None = None) -> None:
     """
     claims = [c for c in payload.get("claims") or [] if isinstance(c, dict)]
     lines = _header(payload, title or DEFAULT_TITLE) + _table(claims) + _errata(claims) + _details(claims)
-    path = Path(path)
-    tmp = path.with_name("." + path.name + ".tmp")
-    tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    write_text_atomic(path, "\n".join(lines) + "\n")

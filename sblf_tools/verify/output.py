@@ -18,8 +18,12 @@ from typing import Sequence
 
 import numpy as np
 
+from ..util.atomic import atomic_open
+from ..util.provenance import versions
 from .context import Context
-from .results import _f
+from .loading import project_root
+from .results import finite_or_none
+from .tiers import VERDICTS
 
 __all__ = ["write_json", "write_counterexamples", "split_timings", "claim_timings", "TIME_KEYS", "ZIP_DATE"]
 
@@ -38,7 +42,7 @@ def _json_safe(obj, scrub):
     if isinstance(obj, (bool, np.bool_)):
         return bool(obj)
     if isinstance(obj, (np.floating, float)):
-        return _f(obj)
+        return finite_or_none(obj)
     if isinstance(obj, np.integer):
         return int(obj)
     if isinstance(obj, str):
@@ -49,10 +53,8 @@ def _json_safe(obj, scrub):
 def _path_scrubber(extra_paths: dict[str, str] | None = None):
     """A function that replaces absolute paths of this run (claims files, the working directory, the project
     root) inside strings (e.g. error messages) by their display form."""
-    from .loading import _project_root
-
     subs = dict(extra_paths or {})
-    for base in (Path(os.getcwd()).resolve(), _project_root()):
+    for base in (Path(os.getcwd()).resolve(), project_root()):
         subs.setdefault(str(base) + os.sep, "")
     order = sorted(subs, key=len, reverse=True)
 
@@ -121,16 +123,13 @@ def write_counterexamples(path, results: Sequence) -> int:
         arrays[key + "|gaps"] = np.array([[j, s, g] for j, (s, g) in sorted(vec["gaps"].items())],
                                          dtype=float).reshape(-1, 3)
         arrays[key + "|component"] = np.array([vec["component"]])
-    path = Path(path)
-    tmp = path.with_name("." + path.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as zf:
+    with atomic_open(path, "wb") as fh, zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_STORED) as zf:
         for name, arr in arrays.items():
             buf = io.BytesIO()
             np.lib.format.write_array(buf, np.ascontiguousarray(arr), allow_pickle=False)
             info = zipfile.ZipInfo(name + ".npy", date_time=ZIP_DATE)
             info.external_attr = 0o644 << 16
             zf.writestr(info, buf.getvalue())
-    os.replace(tmp, path)
     return len(arrays) // 3
 
 
@@ -141,9 +140,6 @@ def write_json(path, results: Sequence, ctx: Context, extra: dict | None = None,
     ``display``: absolute path -> display path replacements for strings in the records (claims files).
     Wall-time keys (:data:`TIME_KEYS`) are left out; :func:`claim_timings` gives them.
     """
-    from ..provenance import versions
-    from .tiers import VERDICTS
-
     n_vec = write_counterexamples(Path(path).with_name("counterexamples.npz"), results)
     cm = ctx.exact_constants()
     records = [split_timings(r.asdict())[0] for r in results]
@@ -163,10 +159,7 @@ def write_json(path, results: Sequence, ctx: Context, extra: dict | None = None,
         "config": split_timings(config)[0],
     }
     payload = _json_safe(payload, _path_scrubber(display))
-    path = Path(path)
-    tmp = path.with_name("." + path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
+    with atomic_open(path, "w", encoding="utf-8") as fh:
         json.dump(payload, fh, indent=2)
         fh.write("\n")
-    os.replace(tmp, path)
     return payload

@@ -22,8 +22,9 @@ import casadi as ca
 import numpy as np
 from flint import arb
 
+from ..util.errors import UnsupportedOp
 from .balls import ArbArithmetic, gap_to_value, lower, prec_for_gap, precision, upper
-from .tape import Tape, UnsupportedOp, run, tape_of
+from .tape import Tape, run, tape_of
 
 __all__ = ["PrecisePoint", "BallClaim", "recheck", "RECHECK_BITS"]
 
@@ -42,11 +43,11 @@ class PrecisePoint:
 
     def record(self, domain) -> dict:
         """JSON form: the gap coordinates by variable name and component."""
-        names = _flat_names(domain)
+        names = flat_names(domain)
         return {names[j]: {"side": int(s), "g": float(g)} for j, (s, g) in sorted(self.gaps.items())}
 
 
-def _flat_names(domain) -> list[str]:
+def flat_names(domain) -> list[str]:
     out = []
     for v in domain.variables:
         out += [f"{v.name}[{i}]" for i in range(v.size)] if v.size > 1 else [v.name]

@@ -33,10 +33,12 @@ import casadi as ca
 import numpy as np
 from flint import arb
 
+from ..util.errors import UnsupportedOp
 from .balls import gap_to_value, hull, lower, prec_for_gap, precision, upper
 from .domains import DOUBLE_GAP
-from .precise import BallClaim
-from .tape import UnsupportedOp, run, tape_of
+from .exact import certify_zero
+from .precise import BallClaim, flat_names
+from .tape import run, tape_of
 
 __all__ = ["ProofSettings", "prove_inequality"]
 
@@ -165,8 +167,6 @@ class _Prover:
 
     @staticmethod
     def _frozen(x, Jac, k: int, deps, constants) -> set:
-        from .exact import certify_zero
-
         out = set()
         for j in sorted(deps):
             f = ca.Function("d", [x], [ca.densify(ca.SX(Jac[k, j]))])
@@ -314,9 +314,7 @@ class _Prover:
 
     @property
     def names(self) -> list[str]:
-        from .precise import _flat_names
-
-        return _flat_names(self.claim.domain)
+        return flat_names(self.claim.domain)
 
 
 def prove_inequality(claim, settings: ProofSettings | None = None, constants=None) -> dict:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import ConfigError
+from ..util.errors import ConfigError
 from .claims import Claim
 from .context import Context
 from .loading import default_claim_files, find_claims_file, load_claims_file

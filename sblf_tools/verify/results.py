@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from .claims import Claim
-from .sampling import _unpack
+from .sampling import unpack_point
 
 __all__ = ["ClaimResult", "plural"]
 
@@ -26,7 +26,7 @@ def plural(n, word: str, many: str | None = None) -> str:
     return f"{shown} {word if one else (many or word + 's')}"
 
 
-def _f(x) -> float | None:
+def finite_or_none(x) -> float | None:
     x = float(x)
     return x if math.isfinite(x) else None
 
@@ -108,7 +108,7 @@ class ClaimResult:
             "statement": c.statement,
             "verdict": self.verdict,
             "verdict_detail": self.detail or None,
-            "worst_violation": _f(self.worst_violation) if self.worst_violation is not None else None,
+            "worst_violation": finite_or_none(self.worst_violation) if self.worst_violation is not None else None,
             "counterexample": ({k: v for k, v in self.counterexample.items() if k != "vector"}
                                if self.counterexample else None),
             "proof": self.proof,
@@ -134,21 +134,21 @@ class ClaimResult:
         }
 
 
-def _point_record(claim: Claim, w: Worst, method: str) -> dict:
+def point_record(claim: Claim, w: Worst, method: str) -> dict:
     return {
-        "point": _unpack(claim.domain, w.x),
+        "point": unpack_point(claim.domain, w.x),
         "component": w.comp,
-        "lhs": _f(w.lhs),
-        "rhs": _f(w.rhs),
-        "violation": _f(w.viol),
-        "tolerance": _f(w.tol),
-        "relative": _f(w.rel),
+        "lhs": finite_or_none(w.lhs),
+        "rhs": finite_or_none(w.rhs),
+        "violation": finite_or_none(w.viol),
+        "tolerance": finite_or_none(w.tol),
+        "relative": finite_or_none(w.rel),
         "method": method,
         "group": w.group,
     }
 
 
-def _one_line(res: ClaimResult) -> str:
+def result_line(res: ClaimResult) -> str:
     c = res.claim
     w = res.worst_violation
     ws = "n/a" if w is None else f"{w:.3g}"

@@ -8,8 +8,10 @@ from typing import Mapping
 import numpy as np
 from scipy.stats import qmc
 
+from ..util.errors import ClaimError
 from .context import Settings
-from .domains import DOUBLE_GAP, Band, ClaimError, Domain, Var, _as_col
+from .domains import DOUBLE_GAP, Band, Domain, Var, as_column
+from .precise import PrecisePoint
 
 __all__ = []
 
@@ -99,12 +101,12 @@ def sample_domain(domain: Domain, settings: Settings, log2: int | None = None, s
         X = np.hstack(cols) if cols else np.zeros((n_x, 0))
         for name, value in p.values.items():
             j, sz = offsets[name]
-            X[j : j + sz, :] = _as_col(value, sz, f"pin '{p.name}' value of '{name}'")[:, None]
+            X[j : j + sz, :] = as_column(value, sz, f"pin '{p.name}' value of '{name}'")[:, None]
         groups[f"pin:{p.name}"] = X
     return groups
 
 
-def _unpack(domain: Domain, x: np.ndarray) -> dict:
+def unpack_point(domain: Domain, x: np.ndarray) -> dict:
     out, i = {}, 0
     for var in domain.variables:
         vals = x[i : i + var.size]
@@ -127,8 +129,6 @@ def deep_points(domain: Domain, groups: dict, n: int, seed: int) -> dict:
     z2 = 0 exactly, the barrier-near sampler the region 1e-300 <= g < 1e-12: both together reach failures
     that live at z2 = 0 next to the barrier).
     """
-    from .precise import PrecisePoint
-
     offsets, i = {}, 0
     for var in domain.variables:
         offsets[var.name] = (i, var.size)
@@ -141,7 +141,7 @@ def deep_points(domain: Domain, groups: dict, n: int, seed: int) -> dict:
         x = groups["main"][:, 0].copy()
         for name, value in p.values.items():
             j, sz = offsets[name]
-            x[j : j + sz] = _as_col(value, sz, f"pin '{p.name}' value of '{name}'")
+            x[j : j + sz] = as_column(value, sz, f"pin '{p.name}' value of '{name}'")
         gaps = {}
         for name, comps in p.gaps.items():
             var = domain[name]
@@ -187,7 +187,7 @@ def deep_points(domain: Domain, groups: dict, n: int, seed: int) -> dict:
                 x = q.x.copy()
                 for name, value in p.values.items():
                     j, sz = offsets[name]
-                    x[j : j + sz] = _as_col(value, sz, f"pin '{p.name}' value of '{name}'")
+                    x[j : j + sz] = as_column(value, sz, f"pin '{p.name}' value of '{name}'")
                 cp.append(PrecisePoint(x, dict(q.gaps)))
             out[f"deep:{sh.name}+pin:{p.name}"] = cp
     return out

@@ -5,14 +5,14 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .claims import Claim, _safe
+from .claims import Claim, safe_identifier
 from .context import Settings
 from .domains import IPOPT_SILENT
 
 __all__ = []
 
 
-def _build_solver(claim: Claim, settings: Settings, n_iter: int):
+def build_solver(claim: Claim, settings: Settings, n_iter: int):
     dom = claim.domain
     x = dom.x
     n = x.shape[0]
@@ -42,11 +42,11 @@ def _build_solver(claim: Claim, settings: Settings, n_iter: int):
     })
     if n > settings.exact_hessian_max_vars:
         opts["ipopt.hessian_approximation"] = "limited-memory"
-    solver = ca.nlpsol(f"sblf_verify_nlp_{_safe(claim.id)}_{_safe(claim.variant)}", "ipopt", {"x": x, "p": w, "f": f, "g": g}, opts)
+    solver = ca.nlpsol(f"sblf_verify_nlp_{safe_identifier(claim.id)}_{safe_identifier(claim.variant)}", "ipopt", {"x": x, "p": w, "f": f, "g": g}, opts)
     return solver, g.shape[0]
 
 
-def _pick_starts(rel_by_group: dict, X_by_group: dict, n_starts: int) -> list[tuple[np.ndarray, int, float, str]]:
+def pick_starts(rel_by_group: dict, X_by_group: dict, n_starts: int) -> list[tuple[np.ndarray, int, float, str]]:
     """The worst points over all groups (distinct), at least one from each group when possible."""
     cands = []
     for gname, rel in rel_by_group.items():

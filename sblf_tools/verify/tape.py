@@ -14,6 +14,8 @@ from typing import Any, Sequence
 
 import casadi as ca
 
+from ..util.errors import UnsupportedOp
+
 __all__ = ["Tape", "UnsupportedOp", "tape_of", "run", "op_names"]
 
 UNARY = {
@@ -29,10 +31,6 @@ BINARY = {
     ca.OP_ATAN2: "atan2", ca.OP_HYPOT: "hypot",
 }
 _NAMES = {getattr(ca, k): k[3:].lower() for k in dir(ca) if k.startswith("OP_")}
-
-
-class UnsupportedOp(Exception):
-    """The graph uses an operation the arithmetic (or the tape) does not provide."""
 
 
 def op_names(f: ca.Function) -> list[str]:

@@ -19,6 +19,7 @@ import time
 import casadi as ca
 import numpy as np
 
+from .exact import certify_zero
 from .precise import BallClaim, PrecisePoint, recheck
 from .proof import ProofSettings, prove_inequality
 
@@ -62,8 +63,6 @@ def _residual_function(claim) -> ca.Function:
 def prove(claim, settings: ProofSettings, constants=None) -> dict:
     """The certificate attempt for ``claim`` (identity: exact; inequality: exact if the margin is identically
     zero, else branch and bound)."""
-    from .exact import certify_zero
-
     t0 = time.perf_counter()
     f = _residual_function(claim)
     try:

@@ -9,11 +9,16 @@ import time
 import casadi as ca
 import numpy as np
 
-from ..config import Scenario
+from ..codegen import compiler_available
+from ..design.closed_loop import build_closed_loop
+from ..design.prepared import Prepared
+from ..paper.config import Scenario
+from ..run import run
+from ..sim.simulate import CasadiBackend
 from .claims import Claim, TrajectoryClaim
 from .context import Context, Settings
-from .domains import _as_col
-from .results import ClaimResult, Worst, _f, _one_line
+from .domains import as_column
+from .results import ClaimResult, Worst, finite_or_none, result_line
 from .sampling import sample_domain
 
 __all__ = []
@@ -37,8 +42,6 @@ class _RecordingBackend:
 
 def _fast_backend() -> str:
     """The right-hand side for the reference integrator: compiled C where a compiler exists (~40x the VM)."""
-    from ..codegen import compiler_available
-
     return "c" if compiler_available() else "casadi"
 
 
@@ -49,10 +52,6 @@ def simulate_design(design, scenario: Scenario, horizon: float, eta0=None, v0=No
 
     Returns (result, prep, t, X) with every stored full state ``X`` (rows) at times ``t``.
     """
-    from ..closed_loop import build_closed_loop
-    from ..run import Prepared, run
-    from ..simulate import CasadiBackend
-
     dt = scenario.dt if dt is None else dt
     key = (id(design), float(horizon), float(dt), None if eta0 is None else tuple(np.round(eta0, 15)),
            None if v0 is None else tuple(np.round(v0, 15)), integrator)
@@ -82,7 +81,7 @@ def simulate_design(design, scenario: Scenario, horizon: float, eta0=None, v0=No
     return out
 
 
-def _trajectory_check(claim: Claim, ctx: Context, settings: Settings) -> dict:
+def trajectory_check(claim: Claim, ctx: Context, settings: Settings) -> dict:
     al = claim.along
     t0 = time.perf_counter()
     horizon = al.horizon or settings.horizon
@@ -94,7 +93,7 @@ def _trajectory_check(claim: Claim, ctx: Context, settings: Settings) -> dict:
         if var.at_state is not None:
             coords.append(ca.SX(var.at_state))
         else:
-            coords.append(ca.SX(_as_col(al.fixed[var.name], var.size, f"{claim.label()} fixed '{var.name}'")))
+            coords.append(ca.SX(as_column(al.fixed[var.name], var.size, f"{claim.label()} fixed '{var.name}'")))
     G = ca.Function("sblf_verify_coords", state_syms, [ca.vertcat(*coords)], ["t", "x"], ["coords"])
     n = X.shape[0]
     C = np.asarray(G.map(n, "thread", settings.threads)(ts[None, :], X.T), dtype=float)
@@ -131,8 +130,8 @@ def _trajectory_check(claim: Claim, ctx: Context, settings: Settings) -> dict:
         "simulation_message": result.message,
         "fixed": {k: (np.asarray(v).tolist() if np.asarray(v).size <= 6 else f"{np.asarray(v).size} values")
                   for k, v in al.fixed.items()},
-        "worst_relative": _f(worst.rel),
-        "worst_violation": _f(worst.viol),
+        "worst_relative": finite_or_none(worst.rel),
+        "worst_violation": finite_or_none(worst.viol),
         "found_violation": bool(worst.rel > 1.0),
     }
     if al.note:
@@ -156,12 +155,12 @@ def _trajectory_check(claim: Claim, ctx: Context, settings: Settings) -> dict:
             info["fd_check"] = {
                 "what": "symbolic V_dot (the claim's lhs) vs central difference of V(t) along the stored states",
                 "points": int(idx.size),
-                "max_abs_error": _f(err.max()) if err.size else None,
-                "max_error_over_allowance": _f(q.max()) if q.size else None,
+                "max_abs_error": finite_or_none(err.max()) if err.size else None,
+                "max_error_over_allowance": finite_or_none(q.max()) if q.size else None,
                 "allowance": "|D_h - D_2h| + 1e-6 (1 + |V_dot|) (Richardson estimate of the FD error)",
-                "at_t": _f(ts[idx[j]]) if q.size else None,
+                "at_t": finite_or_none(ts[idx[j]]) if q.size else None,
                 "consistent": bool(q.size == 0 or q.max() <= 1.0),
-                "max_rel_error": _f(np.max(err / (1e-12 + np.abs(Dh) + np.abs(lhs[idx])))) if err.size else None,
+                "max_rel_error": finite_or_none(np.max(err / (1e-12 + np.abs(Dh) + np.abs(lhs[idx])))) if err.size else None,
             }
             # the claim with the finite difference in place of the symbolic lhs (independent of AD)
             rhs = ev["rhs"][0][idx]
@@ -171,13 +170,13 @@ def _trajectory_check(claim: Claim, ctx: Context, settings: Settings) -> dict:
             relfd = vfd / tfd
             if relfd.size:
                 k = int(np.argmax(relfd))
-                info["fd_claim"] = {"worst_relative": _f(relfd[k]), "worst_violation": _f(vfd[k]), "at_t": _f(ts[idx[k]]),
+                info["fd_claim"] = {"worst_relative": finite_or_none(relfd[k]), "worst_violation": finite_or_none(vfd[k]), "at_t": finite_or_none(ts[idx[k]]),
                                     "found_violation": bool(relfd[k] > 1.0)}
     info["seconds"] = round(time.perf_counter() - t0, 3)
     return {"info": info, "worst": worst}
 
 
-def _verify_trajectory_claim(claim: TrajectoryClaim, ctx: Context, settings: Settings, log) -> ClaimResult:
+def verify_trajectory_claim(claim: TrajectoryClaim, ctx: Context, settings: Settings, log) -> ClaimResult:
     t_start = time.perf_counter()
     dom = claim.initial
     m = max(0, int(math.ceil(math.log2(max(1, settings.ic_samples if claim.samples is None else claim.samples)))))
@@ -210,8 +209,8 @@ def _verify_trajectory_claim(claim: TrajectoryClaim, ctx: Context, settings: Set
         else:
             failed = viol >= 0 if claim.strict else viol > 0
         rec = {"group": gname, "class": cls, "initial": {k: [float(a) for a in np.ravel(v)] for k, v in pt.items()},
-               "eta0": [float(a) for a in eta0], "v0": [float(a) for a in v0], "lhs": _f(meas["lhs"]),
-               "rhs": _f(meas["rhs"]), "violation": _f(viol), "fails": bool(failed), "info": meas.get("info", {}),
+               "eta0": [float(a) for a in eta0], "v0": [float(a) for a in v0], "lhs": finite_or_none(meas["lhs"]),
+               "rhs": finite_or_none(meas["rhs"]), "violation": finite_or_none(viol), "fails": bool(failed), "info": meas.get("info", {}),
                "seconds": round(time.perf_counter() - t0, 3)}
         runs.append(rec)
         # decisive run: the first failing one (pins first, e.g. the paper's initial condition); else the closest
@@ -228,7 +227,7 @@ def _verify_trajectory_claim(claim: TrajectoryClaim, ctx: Context, settings: Set
                                                  eta0=worst["eta0_arr"], v0=worst["v0_arr"], dt=dt, config=ctx.config,
                                                  cache=ctx.trajectories)
             meas = claim.measure(result, prep)
-            refine.append({"dt_s": dt, "lhs": _f(meas["lhs"]), "first_violation_t": meas["info"].get("first_violation_t"),
+            refine.append({"dt_s": dt, "lhs": finite_or_none(meas["lhs"]), "first_violation_t": meas["info"].get("first_violation_t"),
                            "info": meas.get("info", {}), "seconds": round(time.perf_counter() - t0, 3)})
     n_fail = sum(r["fails"] for r in runs)
     n_unresolved = sum(r.get("class") == "unresolved" for r in runs)
@@ -262,13 +261,13 @@ def _verify_trajectory_claim(claim: TrajectoryClaim, ctx: Context, settings: Set
         detail = "no sampled run violates it"
     margin = None
     if worst is not None and verdict == "not-refuted" and not n_unresolved:
-        margin = {"value": _f(-worst["violation_raw"]), "where": worst["initial"], "group": worst["group"]}
+        margin = {"value": finite_or_none(-worst["violation_raw"]), "where": worst["initial"], "group": worst["group"]}
     res = ClaimResult(claim=claim, verdict=verdict, worst_violation=max_viol,
                       counterexample=cex, samples=len(runs), optimizer_starts=0, methods=methods,
                       seconds=time.perf_counter() - t_start, decided_by=decided, margin=margin,
                       violation_set=None, notes=_trajectory_notes(claim, worst, refine), detail=detail)
     if log:
-        log(_one_line(res))
+        log(result_line(res))
     return res
 
 

@@ -33,23 +33,15 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from sblf_tools.api_checks import (
-    check_array,
-    check_choice,
-    check_law,
-    check_reference,
-    check_reference_start,
-    check_scenario,
-    check_variant,
-    check_vessel,
-    show,
-)
-from sblf_tools.barrier import barrier_gap, quadratic_v1, sblf_v1
-from sblf_tools.config import Scenario
-from sblf_tools.errors import UsageError
-from sblf_tools.rbf import RBFLayer, build_rbf, gaussian_basis
-from sblf_tools.reference import Reference, paper_reference
-from sblf_tools.vessel import Vessel, build_vessel
+from sblf_tools.model.barrier import barrier_gap, quadratic_v1, sblf_v1
+from sblf_tools.model.rbf import RBFLayer, build_rbf, gaussian_basis
+from sblf_tools.model.reference import Reference, check_reference, paper_reference
+from sblf_tools.model.vessel import Vessel, check_vessel
+from sblf_tools.paper.checks import check_law, check_reference_start, check_scenario, check_variant
+from sblf_tools.paper.config import Scenario
+from sblf_tools.paper.declaration import build_vessel
+from sblf_tools.util.errors import UsageError
+from sblf_tools.util.validation import check_array, check_choice, show
 
 __all__ = [
     "Interpretation",

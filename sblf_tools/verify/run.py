@@ -1,0 +1,122 @@
+"""The verification run that ``sblf verify`` and the reports call: claim --out, load the claims, verify them,
+write verification.json and verification.md.
+
+Every refusal (an --out that is not ours, an unusable claims file, a claim that cannot be verified as stated)
+is one line and exit 2, before the verification work starts.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+from ..design.declared import design_variants, prepare_declared
+from ..util.outdir import claim
+from ..util.provenance import TIMINGS_FILE, write_timings
+from ..util.toml import load_toml
+from .claims import Claim
+from .constants import design_constants
+from .context import Context, Settings
+from .engine import preflight, verify_claims
+from .generated import compose_invariance, design_claims
+from .loading import default_claim_files, display_path, load_claims_file, select_claims
+from .markdown import claims_title, plural, write_markdown
+from .output import claim_timings, write_json
+from .tiers import VERDICTS
+
+__all__ = ["run_verify", "declared_claims", "summary_counts", "MAX_WORKERS"]
+
+MAX_WORKERS = 256
+
+
+def run_verify(out_dir, config_file: str | None = None, patterns: str | None = None, claims_files: Sequence | None = None,
+               settings: Settings | None = None, log: Callable[[str], None] | None = None, user_config: dict | None = None,
+               workers: int = 1, force: bool = False, design_file: str | None = None, design_options: dict | None = None):
+    """Load, select, verify and write: what ``sblf verify`` does. Returns (payload, results).
+
+    ``out_dir`` is claimed first (:func:`sblf_tools.outdir.claim`, refused with a UsageError before any work);
+    a directory this call created is removed again when loading or checking the claims fails.
+    """
+    t_start = time.perf_counter()
+    created = _first_missing(Path(out_dir))
+    out = claim(out_dir, "verify", force=force)
+    try:
+        user = load_toml(config_file) if config_file else (user_config or {})
+        ctx = Context(user, settings)
+        if design_file is not None:
+            files = [Path(design_file)]
+            claims = declared_claims(design_file, design_options or {}, ctx.settings)
+
+            ctx._constants = design_constants([c.design_of for c in claims])
+        else:
+            files = [Path(f) for f in claims_files] if claims_files else default_claim_files()
+            claims = []
+            for f in files:
+                claims += load_claims_file(f, ctx)
+        selected = select_claims(claims, patterns)
+        # refuse bad claims before the long work: compile each and check its domain
+        for c in selected:
+            if isinstance(c, Claim):
+                preflight(c, ctx.settings)
+    except BaseException:
+        _remove_if_empty(out.path, created)
+        raise
+    shown = [display_path(f) for f in files]
+    n_workers = min(workers, len(selected)) if workers > 1 and len(selected) > 1 else 1
+    if log:
+        log(f"sblf verify: {plural(len(selected), 'claim')} from {', '.join(shown)} ({plural(n_workers, 'worker')})")
+    results = verify_claims(selected, ctx, log, workers=workers)
+    if design_file is not None:
+        results = compose_invariance(results, selected, log)
+    display = {str(Path(f).resolve()): d for f, d in zip(files, shown)}
+    payload = write_json(out.file("verification.json"), results, ctx,
+                         {"claims_files": shown, "patterns": patterns}, display=display)
+    out.record("counterexamples.npz")
+    title = None if not (claims_files or design_file) else claims_title(shown)
+    write_markdown(out.file("verification.md"), payload, title=title)
+    total = time.perf_counter() - t_start
+    write_timings(out.path, "verify", {"total_seconds": round(total, 2), "workers": n_workers,
+                                       "claims": claim_timings([r.asdict() for r in results])})
+    out.record(TIMINGS_FILE)
+    out.finish()
+    return payload, results
+
+
+def declared_claims(design_file, options: dict, settings: Settings) -> list:
+    """The generated claims (verify/generated.py) of every variant of ``design_file`` (or the one given)."""
+    variants = [options["variant"]] if options.get("variant") else [v or None for v in design_variants(design_file)]
+    claims = []
+    for variant in variants:
+        prep = prepare_declared(design_file, law=options.get("law"), variant=variant, parametric=True)
+        claims += design_claims(prep.loop.design, prep.scenario, horizon=prep.scenario.t_final,
+                                ic_samples=settings.ic_samples)
+    return claims
+
+
+def _first_missing(path: Path) -> Path | None:
+    """The outermost ancestor of ``path`` (or itself) that does not exist yet: what claiming it creates."""
+    missing = None
+    for p in [path, *path.parents]:
+        if p.exists():
+            break
+        missing = p
+    return missing
+
+
+def _remove_if_empty(path: Path, created: Path | None) -> None:
+    """Remove the directories claiming ``path`` created (only while they are empty)."""
+    if created is None:
+        return
+    for p in [path, *path.parents]:
+        try:
+            p.rmdir()
+        except OSError:
+            return
+        if p == created:
+            return
+
+
+def summary_counts(results) -> dict:
+    """Claims per verdict (every verdict listed, zeros included)."""
+    return {v: sum(r.verdict == v for r in results) for v in VERDICTS}
