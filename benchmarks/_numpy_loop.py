@@ -112,7 +112,7 @@ class NumpyClosedLoop:
         return out
 
     def rk4(self, x: np.ndarray, n: int, dt: float, k0: int = 0) -> np.ndarray:
-        """``n`` RK4 steps with t_k = k dt (the global indexing of sblf_tools.simulate)."""
+        """``n`` RK4 steps with t_k = k dt (the global indexing of sblf_tools.sim.simulate)."""
         f = self.rhs
         h = dt
         for k in range(k0 + 1, k0 + n + 1):

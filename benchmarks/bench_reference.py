@@ -1,6 +1,6 @@
 """Benchmark: the reference integrator on the paper's loop (sblf-nn printed, 1542 states), beside the fixed-step C loop.
 
-Reference integrator (:func:`sblf_tools.reference_integrator.integrate_reference` over the compiled
+Reference integrator (:func:`sblf_tools.sim.reference_integrator.integrate_reference` over the compiled
 right-hand side ``sblf_eval_monitor``), three methods, two horizons:
 
 - ``t_final = 0.9 s``: past the first graze of the psi barrier (t = 0.8746 s, gap ~9e-9);

@@ -3,7 +3,7 @@
 Constraint claim, |z1(t)| < Nb for all t > 0 (hence |eta| < Nc1) from any z1(0) in the barrier: checked along
 solutions of the package's closed loop from the paper's initial condition (pinned) and from Sobol-sampled z1(0)
 in Omega_0 = {|z1_i| < Nb_i} (plus a shell next to the barrier), v(0) as configured. Each run gets a verdict
-class (sblf_tools.verdict): a fixed-step run that stops at a barrier is re-examined by the error-controlled
+class (sblf_tools.sim.verdict): a fixed-step run that stops at a barrier is re-examined by the error-controlled
 reference integrator, and only a crossing that the reference solution reproduces refutes the claim; a run whose
 integration breaks down (``unresolved``) decides nothing, and the claim is then ``undecided``.
 

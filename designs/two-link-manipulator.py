@@ -1,6 +1,6 @@
 """A 2-link planar manipulator in a vertical plane with joint-tracking constraints |q_i - q_d,i| < k_b,i.
 
-Plant: M(q) qdd + C(q, qd) qd + g(q) + f(qd) = tau (sblf_tools.manipulator, the CICESE direct-drive arm of
+Plant: M(q) qdd + C(q, qd) qd + g(q) + f(qd) = tau (sblf_tools.model.manipulator, the CICESE direct-drive arm of
 Kelly, Santibanez, Loria, "Control of Robot Manipulators in Joint Space", Springer 2005; see that module for
 the parameter values and how far they were confirmed). In the toolkit's form: eta = q, v = qd, J = I,
 n = C qd + g + f. M depends on q, so the derivation adds -1/2 M_dot z2 to the law (V2 = V1 + z2^T M(q) z2 / 2).

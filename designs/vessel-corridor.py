@@ -2,7 +2,7 @@
 approaches the upper wall.
 
 Plant: Cybership II, eq. (1) of Zhao, He, Ge 2014 with the coefficients of Skjetne, Fossen, Kokotovic,
-Automatica 41(2), 2005 (sblf_tools.vessel). Corridor (made up for the example): the walls of the sway channel
+Automatica 41(2), 2005 (sblf_tools.model.vessel). Corridor (made up for the example): the walls of the sway channel
 are y_high(t) = 1 - 0.5 (1 - e^(-t/5)) and y_low(t) = -1 + 0.3 (1 - e^(-t/5)) m, so the channel narrows from
 2 m to 1.2 m; the reference y_d(t) = 0.4 (1 - e^(-t/4)) m moves towards the upper wall, so the error bounds
 k_b,y(t) = y_high - y_d shrink from 1 m to 0.1 m while k_a,y(t) = y_d - y_low grows to 1.1 m. Surge: x_d = 0.2 t

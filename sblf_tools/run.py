@@ -76,7 +76,7 @@ def run(prep: Prepared, backend="casadi", out_dir: str | None = None, quiet: boo
 
     ``integrator="fixed"`` (default) runs the fixed-step simulator on ``backend`` (a name or a Backend
     object); a run that does not end ``kept`` is then re-examined by the reference integrator unless
-    ``recheck=False`` (see :mod:`sblf_tools.verdict`); its right-hand side comes from ``recheck_backend``
+    ``recheck=False`` (see :mod:`sblf_tools.sim.verdict`); its right-hand side comes from ``recheck_backend``
     (default: ``backend``'s compiled library if it has one, else the CasADi VM). ``integrator="reference"``
     runs the error-controlled reference integrator only. ``out_dir`` receives trajectory.npz and run.json
     (deterministic) and, with ``timings=True``, the wall times in the untracked timings.json; the names

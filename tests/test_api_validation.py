@@ -1,5 +1,5 @@
 """Bad input to the symbolic core's Python API fails at once, with one line naming the argument, the value and
-what is valid (sblf_tools.api_checks); valid custom vessels, references and replaced Scenarios build the same
+what is valid (sblf_tools.util.validation); valid custom vessels, references and replaced Scenarios build the same
 numbers as before."""
 
 import dataclasses

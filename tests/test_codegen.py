@@ -506,7 +506,7 @@ _BUILD_SCRIPT = textwrap.dedent(
     """
     import json, sys
     from sblf_tools import codegen
-    from sblf_tools.cache import BuildCache
+    from sblf_tools.codegen.cache import BuildCache
     from sblf_tools.run import prepare
     lib = codegen.build_library(prepare(None, "sblf-ideal", "printed").loop, "rk4",
                                 codegen.BuildOptions(cc=sys.argv[2]), cache=BuildCache(sys.argv[1]))

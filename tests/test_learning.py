@@ -1,4 +1,4 @@
-"""Learning diagnostics (sblf_tools.learning): the replay against an independent numpy evaluation of
+"""Learning diagnostics (sblf_tools.studies.learning): the replay against an independent numpy evaluation of
 eq. (5), the relative errors on known cases, the verdict rule on constructed inputs."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import sblf_tools as sb
-from sblf_tools.studies.learning import (
+from sblf_tools.studies.cross_checks.learning import (
     TARGET_SHARE,
     diagnose_run,
     learning_verdict,

@@ -9,7 +9,7 @@ import pytest
 from sblf_tools.paper.config import resolve
 from sblf_tools.paper.preparation import prepare
 from sblf_tools.run import run
-from sblf_tools.studies.sweep import (
+from sblf_tools.studies.cross_checks.sweep import (
     _worker_init,
     _worker_run,
     apply_point,

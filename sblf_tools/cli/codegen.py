@@ -2,7 +2,7 @@
 
 Every bad input is refused before the long work with one line and exit code 2 (``UsageError``,
 ``ConfigError``, ``CacheError``): the configuration, the build cache, the compiler, then ``--out``
-(claimed through :mod:`sblf_tools.outdir`). What ``--out`` receives is deterministic: the same input
+(claimed through :mod:`sblf_tools.util.outdir`). What ``--out`` receives is deterministic: the same input
 gives byte-identical files, with no absolute path and no time in them; the machine's side of a run
 (wall times, the cache entry, the compiler's path) goes to the untracked ``timings.json``.
 """

@@ -1,4 +1,4 @@
-"""``sblf montecarlo``: the command line of a robustness study (sblf_tools.montecarlo)."""
+"""``sblf montecarlo``: the command line of a robustness study (sblf_tools.studies.montecarlo)."""
 
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ def _cmd_montecarlo(args) -> int:
         table = UNCERTAINTY_SET
         if not args.quiet:
             print("sblf montecarlo: no uncertainty declared ([uncertainty] in --config, or --vary KEY=DIST): drawing "
-                  "from the set U of the report's robustness section (sblf_tools.robustness.UNCERTAINTY_SET)",
+                  "from the set U of the report's robustness section (sblf_tools.studies.robustness.UNCERTAINTY_SET)",
                   file=sys.stderr)
     unc = uncertainty_from_table(table, args.vary)
     backend = cli.select_backend(args.backend, quiet=args.quiet)

@@ -1,5 +1,5 @@
 """``sblf reproduce`` (the paper reproduction, sblf_tools.report, then the shipped designs' reports) and
-``sblf report --design FILE`` (the report of one declared design, sblf_tools.design_report)."""
+``sblf report --design FILE`` (the report of one declared design, sblf_tools.report.design)."""
 
 from __future__ import annotations
 

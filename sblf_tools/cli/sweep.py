@@ -1,4 +1,4 @@
-"""``sblf sweep``: the command line of parameter sweeps (sblf_tools.sweep)."""
+"""``sblf sweep``: the command line of parameter sweeps (sblf_tools.studies.sweep)."""
 
 from __future__ import annotations
 

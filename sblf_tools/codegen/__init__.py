@@ -47,7 +47,7 @@ themselves (``casadi.external`` broadcasts scalars and passes NaN through).
 
 Hardening: the compiler runs in process groups of its own that die with the Python process
 (:mod:`.process`); a first compile announces itself in one line (``note``, :func:`set_build_notes`);
-``sblf codegen --out`` is claimed through :mod:`sblf_tools.outdir` and receives deterministic files only
+``sblf codegen --out`` is claimed through :mod:`sblf_tools.util.outdir` and receives deterministic files only
 (the machine's side goes to ``timings.json``).
 
 The package is split by responsibility (compiler, functions, sources, build, process, library, backend, cli);

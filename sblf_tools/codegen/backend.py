@@ -23,7 +23,7 @@ def _as_int(name: str, value, lo: int) -> int:
 class CBackend:
     """The compiled backend: the step loop runs in C (``sblf_rollout``), one call per chunk.
 
-    Same :class:`~sblf_tools.simulate.Chunk` as :class:`~sblf_tools.simulate.CasadiBackend` for the
+    Same :class:`~sblf_tools.sim.simulate.Chunk` as :class:`~sblf_tools.sim.simulate.CasadiBackend` for the
     same arguments, bitwise (see the module docstring). Construction compiles the library on first
     use of a model (~3 s for the NN law) and loads it from the build cache afterwards.
 
@@ -141,7 +141,7 @@ def rollout_batch(backend: CBackend, x0s, ps, n_steps: int, dt: float, *, store_
     """B independent runs of ``n_steps`` from step 0 in one C call on ``threads`` threads (``sblf_rollout_batch``).
 
     ``x0s`` (B, n_states), ``ps`` (B, n_p) (ignored for a loop without p), ``samplings`` a list of B
-    :class:`~sblf_tools.simulate.Sampling` with equal ``every``/``period`` for a sampled-data loop. Chunk b is
+    :class:`~sblf_tools.sim.simulate.Sampling` with equal ``every``/``period`` for a sampled-data loop. Chunk b is
     bitwise ``backend.advance(0, x0s[b], n_steps, ...)`` with ``p_value = ps[b]``, for any thread count.
     """
     loop = backend.loop
@@ -211,7 +211,7 @@ def rollout_batch(backend: CBackend, x0s, ps, n_steps: int, dt: float, *, store_
 
 
 class ReplayBackend:
-    """Returns a chunk computed beforehand (by :func:`rollout_batch`) to :func:`~sblf_tools.simulate.simulate`,
+    """Returns a chunk computed beforehand (by :func:`rollout_batch`) to :func:`~sblf_tools.sim.simulate.simulate`,
     which then evaluates the stored rows and the metrics exactly as for a live backend."""
 
     name = "c"

@@ -187,7 +187,7 @@ def build_library(
     The sources are generated in memory (~0.2 s for the NN law) and hashed with the compiler's
     identity, the flags and the CasADi version; an intact cache entry with that key is loaded
     without compiling, anything else is built in a temporary directory and published atomically
-    (see :mod:`sblf_tools.cache`).
+    (see :mod:`sblf_tools.codegen.cache`).
 
     ``label`` (e.g. ``"sblf-nn/printed/paper"``) is recorded in the manifest of a new build, for
     ``sblf cache info``; it does not enter the key. ``note(text)`` is called once, just before an

@@ -57,7 +57,7 @@ def export(library: CompiledLibrary, out, extra: dict | None = None, data_files:
            *, label: str | None = None, wall_s: float | None = None) -> Path:
     """Copy a built library's files into ``out`` and write ``out/manifest.json`` after them.
 
-    ``out`` is an :class:`~sblf_tools.outdir.OutDir` already claimed, or a path (claimed here: a
+    ``out`` is an :class:`~sblf_tools.util.outdir.OutDir` already claimed, or a path (claimed here: a
     directory holding files sblf did not write is refused). ``extra`` is merged into the manifest;
     ``data_files`` (name -> text) are written alongside (e.g. the scenario's initial state). Every
     file is replaced atomically; files an earlier export wrote and this one does not (a parametric

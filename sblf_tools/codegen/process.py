@@ -66,7 +66,7 @@ def _die_with(parent: int) -> Callable[[], None]:
     """preexec_fn: ask for SIGTERM when ``parent`` dies; if it already died (before prctl took
     effect, a race prctl cannot see), exit at once.
 
-    The child was forked with SIGINT/SIGTERM held (:func:`~sblf_tools.interrupt.deferred`) and still has the
+    The child was forked with SIGINT/SIGTERM held (:func:`~sblf_tools.util.interrupt.deferred`) and still has the
     parent's Python handler for SIGTERM, which only records a signal: a parent death between prctl and exec
     would be swallowed and the compiler orphaned. So SIGTERM gets its default action first (libc's signal,
     which asks nothing of the interpreter), then prctl, then the mask is restored: a SIGTERM held meanwhile

@@ -115,7 +115,7 @@ def _symbol(x, name: str, n: int | None = None) -> ca.SX:
 
 def make_plant(eta, v, t, J, M, n, d=None, J_inv=None, name: str = "plant",
                axis_names: tuple | None = None, info: dict | None = None) -> Plant:
-    """A :class:`~sblf_tools.plant.Plant` from CasADi expressions of the symbols ``eta``, ``v`` (n x 1), ``t``.
+    """A :class:`~sblf_tools.model.plant.Plant` from CasADi expressions of the symbols ``eta``, ``v`` (n x 1), ``t``.
 
     ``J``, ``M``: n x n (a scalar means that multiple of I); ``n``: n x 1 n(eta, v); ``d``: n x 1 (default 0);
     ``J_inv``: default J^-1 by CasADi (give it when it is known, e.g. J^T for a rotation)."""
@@ -175,9 +175,9 @@ def _per_axis(value, name: str, n: int, lo: float = 0.0, strict: bool = True) ->
 
 
 def check_declaration(decl) -> Declaration:
-    """Everything :func:`~sblf_tools.backstepping.derive` relies on; one-line DeclarationError otherwise."""
+    """Everything :func:`~sblf_tools.design.derive.derive` relies on; one-line DeclarationError otherwise."""
     if not isinstance(decl, Declaration):
-        raise DeclarationError(f"declare() returned {show(decl)}; valid: a sblf_tools.declaration.Declaration")
+        raise DeclarationError(f"declare() returned {show(decl)}; valid: a sblf_tools.design.declaration.Declaration")
     if not isinstance(decl.name, str) or not decl.name or "/" in decl.name:
         raise DeclarationError(f"name = {show(decl.name)} is not valid; valid: a non-empty name without '/'")
     if not isinstance(decl.plant, Plant):

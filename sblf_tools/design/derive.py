@@ -245,6 +245,165 @@ def param_symbols(layout) -> tuple[ca.SX, dict[str, ca.SX]]:
     return p, out
 
 
+def _parametric_constraint(c: Constraint, prm: dict[str, ca.SX]) -> Constraint:
+    """The constraint with its constant bounds as runtime parameters (time-varying bounds stay as declared)."""
+    if c.kind == "symmetric":
+        return replace(c, k_lower=prm["Nb"], k_upper=prm["Nb"])
+    if c.kind == "asymmetric":
+        return replace(c, k_lower=prm["k_a"], k_upper=prm["k_b"])
+    return c
+
+
+def _step1(plant: Plant, law, reference: Reference, cs: Constraint, barrier: str, prm: dict[str, ca.SX],
+           J, J_inv) -> SimpleNamespace:
+    """Step 1, eqs. (10)-(13) generalised: z1, V1 with Lambda and psi, the law's context, alpha1, alpha1_dot."""
+    eta, v, t = plant.eta, plant.v, plant.t
+    K1, K2 = prm["K1"], prm["K2"]
+    z1 = eta - reference.eta_d  # Step 1: z1 := eta - eta_d
+    V1, lam, psi = barrier_terms(barrier, z1, cs, t)
+    k_lower, k_upper = cs.bounds(t)
+    ctx = SimpleNamespace(J=J, J_inv=J_inv, z1=z1, eta_d_dot=reference.eta_d_dot, K1=K1, K2=K2, k_lower=k_lower,
+                          k_upper=k_upper, Nb=k_upper, Lambda=lam, t=t, eta=eta, v=v)
+    alpha1 = _alpha1(law, ctx, reference, K1, z1, lam, psi, J_inv)
+    alpha1_dot = alpha1_dot_expr(alpha1, eta, v, t, J)
+    return SimpleNamespace(z1=z1, V1=V1, lam=lam, psi=psi, ctx=ctx, alpha1=alpha1, alpha1_dot=alpha1_dot)
+
+
+def _alpha1(law, ctx: SimpleNamespace, reference: Reference, K1, z1, lam, psi, J_inv) -> ca.SX:
+    """alpha1 = J^-1 (-Lambda K1 z1 - psi + eta_d_dot), the corrected eq. (12), or the law's own alpha1."""
+    if law.alpha1 is not None:
+        return ca.SX(law.alpha1(ctx))
+    if lam is None:
+        return J_inv @ (-K1 @ z1 + reference.eta_d_dot)
+    inner = -lam * (K1 @ z1) + reference.eta_d_dot
+    return J_inv @ (inner - psi if psi is not None else inner)
+
+
+def _step2(plant: Plant, law, cs: Constraint, barrier: str, prm: dict[str, ca.SX], J, M,
+           s1: SimpleNamespace) -> SimpleNamespace:
+    """Step 2 (eqs. (14)-(18)): z2, V2 (eq. (14)), f_model (eq. (22)), the coupling, (z2^T)^dagger of (20), Z."""
+    eta, v = plant.eta, plant.v
+    z2 = v - s1.alpha1  # z2 := v - alpha1
+    V2 = s1.V1 + 0.5 * ca.dot(z2, M @ z2)
+    f_model = plant.forces() + M @ s1.alpha1_dot
+    if not plant.M_is_constant:  # z2^T (1/2 M_dot) z2 of V2_dot, cancelled in the law
+        f_model = f_model - 0.5 * (plant.M_dot() @ z2)
+    coupling = _coupling(law, s1.ctx, J, s1.z1, s1.lam, barrier, cs, plant.t)
+    pinv = pinv_row(z2, law.pinv_mode, prm["pinv_delta"])
+    Z = ca.vertcat(eta, v, s1.alpha1, s1.alpha1_dot)
+    return SimpleNamespace(z2=z2, V2=V2, f_model=f_model, coupling=coupling, pinv=pinv, Z=Z)
+
+
+def _coupling(law, ctx: SimpleNamespace, J, z1, lam, barrier: str, cs: Constraint, t) -> ca.SX:
+    """The coupling term J^T Lambda^-1 z1 cancelled by the law (J^T z1 without a barrier), or the law's own."""
+    if law.coupling is not None:
+        return ca.SX(law.coupling(ctx))
+    if lam is None:
+        return J.T @ z1
+    # Lambda built afresh: the same operations as the alpha1 of Step 1, a separate subexpression (the paper's
+    # generated code has always computed it twice; CSE is the C compiler's job).
+    return J.T @ (z1 / barrier_terms(barrier, z1, cs, t)[1])
+
+
+def _model_based_law(n: int, prm: dict[str, ca.SX], s2: SimpleNamespace) -> SimpleNamespace:
+    """The model-based law, eq. (18): tau = C v + D v + g - d + M alpha1_dot - K2 z2 - (coupling)."""
+    return SimpleNamespace(rbf=None, W=ca.SX(0, 1), S=ca.SX(0, 1), nn_out=ca.SX.zeros(n, 1),
+                           tau=s2.f_model - prm["K2"] @ s2.z2 - s2.coupling, W_dot=ca.SX(0, 1), extras={})
+
+
+def _rbf_network(net, n: int, Z: ca.SX, width) -> tuple[RBFLayer, ca.SX, list[ca.SX], ca.SX, list[ca.SX], ca.SX]:
+    """The RBF network of eq. (5): layer, weights W (and per-output blocks), S(Z), per-output S_j, W_hat^T S(Z)."""
+    nodes = tuple(net.nodes) if isinstance(net.nodes, (tuple, list)) else (int(net.nodes),) * n
+    box = net.centre_box
+    rbf = build_rbf(nodes, net.width, net.centres, net.seed, n_inputs=Z.shape[0],
+                    box=None if box is None else np.broadcast_to(np.asarray(box, dtype=float), (int(Z.shape[0]),)))
+    W, blocks = _nn_weights(rbf)
+    S = gaussian_basis(rbf, Z, width=width)
+    S_j = [S[:k] for k in rbf.nodes]
+    nn_out = ca.vertcat(*[ca.dot(blocks[j], S_j[j]) for j in range(n)])
+    return rbf, W, blocks, S, S_j, nn_out
+
+
+def _adaptive_tau(nn, law, prm: dict[str, ca.SX], cs: Constraint, s1: SimpleNamespace,
+                  s2: SimpleNamespace) -> ca.SX:
+    """tau of eq. (20) given the network's output ``nn`` (n x 1)."""
+    K1, K2, z1 = prm["K1"], prm["K2"], s1.z1
+    tau = -K2 @ s2.z2 - s2.coupling + nn
+    if law.eq20_term:
+        # eq. (20): - sum_i Nb_i^2 (z2^T)^dagger z1^T K1 z1 / (Nb_i^2 - z1_i^2)
+        Nb = cs.k_upper
+        z1Kz1 = ca.dot(z1, K1 @ z1)
+        den = law.eq20_denominator(z1, Nb) if law.eq20_denominator is not None else barrier_gap(z1, Nb)
+        tau = tau - s2.pinv * z1Kz1 * ca.sum1(Nb**2 / den)
+    return tau
+
+
+def _adaptive_law(n: int, law, prm: dict[str, ca.SX], cs: Constraint, s1: SimpleNamespace,
+                  s2: SimpleNamespace) -> SimpleNamespace:
+    """The adaptive law, eq. (20) with the RBF network in place of the model, and its update law, eq. (21)."""
+    net = law.network
+    rbf, W, blocks, S, S_j, nn_out = _rbf_network(net, n, s2.Z, prm["width"])
+    tau = _adaptive_tau(nn_out, law, prm, cs, s1, s2)
+    # The same law with the network's output as a symbol, built by the same operations: what the compiled
+    # rollout evaluates after its own loop over the nodes (codegen/functions.py, nn_kernel_functions).
+    nn_sym = ca.SX.sym("nn_out", n)
+    extras = {"nn_sym": nn_sym, "tau_of_nn": _adaptive_tau(nn_sym, law, prm, cs, s1, s2)}
+    # eq. (21): W_hat_i_dot = -Gamma_i (S_i(Z) z2_i + varsigma_i W_hat_i), Gamma_i = gamma_i I
+    gamma, sigma = prm["gamma"], prm["sigma"]
+    W_dot = ca.vertcat(*[-gamma[j] * (S_j[j] * s2.z2[j] + sigma[j] * blocks[j]) for j in range(n)])
+    if not net.adapt:  # nn.adapt = false: the network is frozen at W0 (no-NN baseline)
+        W_dot = ca.SX.zeros(W_dot.shape)
+    return SimpleNamespace(rbf=rbf, W=W, S=S, nn_out=nn_out, tau=tau, W_dot=W_dot, extras=extras)
+
+
+def _assemble_design(decl, cs: Constraint, barrier: str, layout, p: ca.SX, p_value, law_name, variant,
+                     interpretation, s1: SimpleNamespace, s2: SimpleNamespace, nn: SimpleNamespace) -> Design:
+    """The Design of the derived expressions (parametric: p still a symbol)."""
+    plant, law, c = decl.plant, decl.law, decl.constraint
+    n = plant.n_axes
+    return Design(
+        law=law_name or f"{decl.barrier}-{'nn' if law.kind == 'adaptive-rbf' else 'ideal'}",
+        variant=variant if variant is not None else decl.variant,
+        vessel=plant,
+        reference=decl.reference,
+        rbf=nn.rbf,
+        interpretation=interpretation,
+        Nb=np.asarray(c.k_upper, dtype=float).ravel() if c.kind == "symmetric" else None,
+        K1=gain_matrix(law.K1, n, "K1"),
+        K2=gain_matrix(law.K2, n, "K2"),
+        t=plant.t,
+        eta=plant.eta,
+        v=plant.v,
+        W=nn.W,
+        z1=s1.z1,
+        alpha1=s1.alpha1,
+        alpha1_dot=s1.alpha1_dot,
+        z2=s2.z2,
+        V1=s1.V1,
+        V2=s2.V2,
+        f_model=s2.f_model,
+        Z=s2.Z,
+        S=nn.S,
+        nn_out=nn.nn_out,
+        pinv=s2.pinv,
+        tau=nn.tau,
+        W_dot=nn.W_dot,
+        p=p,
+        p_value=declaration_param_values(decl, layout) if p_value is None else np.asarray(p_value, dtype=float),
+        Nb_expr=cs.k_upper,
+        extras={"coupling": s2.coupling, **nn.extras},
+        tau_max=None if decl.sim.tau_max is None else np.asarray(decl.sim.tau_max, dtype=float),
+        constraint=cs,
+        barrier_kind=barrier,
+        law_kind=law.kind,
+        Lambda=s1.lam,
+        psi=s1.psi,
+        name=decl.name,
+        param_layout=tuple(layout),
+        declaration=decl,
+    )
+
+
 def derive(decl, parametric: bool = False, law_name: str | None = None, variant: str | None = None,
            interpretation=None, layout=None, p_value=None) -> Design:
     """Every expression of the declared design ``decl`` (declaration.Declaration), one derivation path.
@@ -258,132 +417,17 @@ def derive(decl, parametric: bool = False, law_name: str | None = None, variant:
     """
     plant, law = decl.plant, decl.law
     n = plant.n_axes
-    eta, v, t = plant.eta, plant.v, plant.t
-    c = decl.constraint
-    layout = layout or param_layout(n, c.kind)
+    layout = layout or param_layout(n, decl.constraint.kind)
     p, prm = param_symbols(layout)
-    K1, K2 = prm["K1"], prm["K2"]
-    if c.kind == "symmetric":
-        cs = replace(c, k_lower=prm["Nb"], k_upper=prm["Nb"])
-    elif c.kind == "asymmetric":
-        cs = replace(c, k_lower=prm["k_a"], k_upper=prm["k_b"])
-    else:
-        cs = c
+    cs = _parametric_constraint(decl.constraint, prm)
     barrier = BARRIER_ALIASES[decl.barrier]
-    reference = decl.reference
     J, J_inv = plant.J, plant.J_inv
     M = ca.DM(plant.M) if plant.M_is_constant else plant.M_expr
-
-    z1 = eta - reference.eta_d  # Step 1: z1 := eta - eta_d
-    V1, lam, psi = barrier_terms(barrier, z1, cs, t)
-    k_lower, k_upper = cs.bounds(t)
-    ctx = SimpleNamespace(J=J, J_inv=J_inv, z1=z1, eta_d_dot=reference.eta_d_dot, K1=K1, K2=K2, k_lower=k_lower,
-                          k_upper=k_upper, Nb=k_upper, Lambda=lam, t=t, eta=eta, v=v)
-    if law.alpha1 is not None:
-        alpha1 = ca.SX(law.alpha1(ctx))
-    elif lam is None:
-        alpha1 = J_inv @ (-K1 @ z1 + reference.eta_d_dot)
-    else:
-        inner = -lam * (K1 @ z1) + reference.eta_d_dot
-        alpha1 = J_inv @ (inner - psi if psi is not None else inner)
-    alpha1_dot = alpha1_dot_expr(alpha1, eta, v, t, J)
-    z2 = v - alpha1  # z2 := v - alpha1
-    V2 = V1 + 0.5 * ca.dot(z2, M @ z2)
-    f_model = plant.forces() + M @ alpha1_dot
-    if not plant.M_is_constant:  # z2^T (1/2 M_dot) z2 of V2_dot, cancelled in the law
-        f_model = f_model - 0.5 * (plant.M_dot() @ z2)
-    if law.coupling is not None:
-        coupling = ca.SX(law.coupling(ctx))
-    elif lam is None:
-        coupling = J.T @ z1
-    else:
-        # Lambda built afresh: the same operations as the alpha1 of Step 1, a separate subexpression (the paper's
-        # generated code has always computed it twice; CSE is the C compiler's job).
-        coupling = J.T @ (z1 / barrier_terms(barrier, z1, cs, t)[1])
-    pinv = pinv_row(z2, law.pinv_mode, prm["pinv_delta"])
-    Z = ca.vertcat(eta, v, alpha1, alpha1_dot)
-
-    rbf = None
+    s1 = _step1(plant, law, decl.reference, cs, barrier, prm, J, J_inv)
+    s2 = _step2(plant, law, cs, barrier, prm, J, M, s1)
     if law.kind == "model-based":
-        # eq. (18): tau = C v + D v + g - d + M alpha1_dot - K2 z2 - (coupling)
-        W = ca.SX(0, 1)
-        S = ca.SX(0, 1)
-        nn_out = ca.SX.zeros(n, 1)
-        tau = f_model - K2 @ z2 - coupling
-        W_dot = ca.SX(0, 1)
-        extras_nn = {}
+        nn = _model_based_law(n, prm, s2)
     else:
-        net = law.network
-        nodes = tuple(net.nodes) if isinstance(net.nodes, (tuple, list)) else (int(net.nodes),) * n
-        box = net.centre_box
-        rbf = build_rbf(nodes, net.width, net.centres, net.seed, n_inputs=Z.shape[0],
-                        box=None if box is None else np.broadcast_to(np.asarray(box, dtype=float), (int(Z.shape[0]),)))
-        W, blocks = _nn_weights(rbf)
-        S = gaussian_basis(rbf, Z, width=prm["width"])
-        S_j = [S[:k] for k in rbf.nodes]
-        nn_out = ca.vertcat(*[ca.dot(blocks[j], S_j[j]) for j in range(n)])
-
-        def law_tau(nn):
-            """tau of eq. (20) given the network's output ``nn`` (n x 1)."""
-            tau = -K2 @ z2 - coupling + nn
-            if law.eq20_term:
-                # eq. (20): - sum_i Nb_i^2 (z2^T)^dagger z1^T K1 z1 / (Nb_i^2 - z1_i^2)
-                Nb = cs.k_upper
-                z1Kz1 = ca.dot(z1, K1 @ z1)
-                den = law.eq20_denominator(z1, Nb) if law.eq20_denominator is not None else barrier_gap(z1, Nb)
-                tau = tau - pinv * z1Kz1 * ca.sum1(Nb**2 / den)
-            return tau
-
-        tau = law_tau(nn_out)
-        # The same law with the network's output as a symbol, built by the same operations: what the compiled
-        # rollout evaluates after its own loop over the nodes (codegen/functions.py, nn_kernel_functions).
-        nn_sym = ca.SX.sym("nn_out", n)
-        extras_nn = {"nn_sym": nn_sym, "tau_of_nn": law_tau(nn_sym)}
-        # eq. (21): W_hat_i_dot = -Gamma_i (S_i(Z) z2_i + varsigma_i W_hat_i), Gamma_i = gamma_i I
-        gamma, sigma = prm["gamma"], prm["sigma"]
-        W_dot = ca.vertcat(*[-gamma[j] * (S_j[j] * z2[j] + sigma[j] * blocks[j]) for j in range(n)])
-        if not net.adapt:  # nn.adapt = false: the network is frozen at W0 (no-NN baseline)
-            W_dot = ca.SX.zeros(W_dot.shape)
-    Nb_value = np.asarray(c.k_upper, dtype=float).ravel() if c.kind == "symmetric" else None
-    design = Design(
-        law=law_name or f"{decl.barrier}-{'nn' if law.kind == 'adaptive-rbf' else 'ideal'}",
-        variant=variant if variant is not None else decl.variant,
-        vessel=plant,
-        reference=reference,
-        rbf=rbf,
-        interpretation=interpretation,
-        Nb=Nb_value,
-        K1=gain_matrix(law.K1, n, "K1"),
-        K2=gain_matrix(law.K2, n, "K2"),
-        t=t,
-        eta=eta,
-        v=v,
-        W=W,
-        z1=z1,
-        alpha1=alpha1,
-        alpha1_dot=alpha1_dot,
-        z2=z2,
-        V1=V1,
-        V2=V2,
-        f_model=f_model,
-        Z=Z,
-        S=S,
-        nn_out=nn_out,
-        pinv=pinv,
-        tau=tau,
-        W_dot=W_dot,
-        p=p,
-        p_value=declaration_param_values(decl, layout) if p_value is None else np.asarray(p_value, dtype=float),
-        Nb_expr=cs.k_upper,
-        extras={"coupling": coupling, **extras_nn},
-        tau_max=None if decl.sim.tau_max is None else np.asarray(decl.sim.tau_max, dtype=float),
-        constraint=cs,
-        barrier_kind=barrier,
-        law_kind=law.kind,
-        Lambda=lam,
-        psi=psi,
-        name=decl.name,
-        param_layout=tuple(layout),
-        declaration=decl,
-    )
+        nn = _adaptive_law(n, law, prm, cs, s1, s2)
+    design = _assemble_design(decl, cs, barrier, layout, p, p_value, law_name, variant, interpretation, s1, s2, nn)
     return design if parametric else design.numeric()

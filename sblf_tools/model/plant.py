@@ -2,7 +2,7 @@
 
 The vessel of eq. (1) is one instance (J the rotation, n = C(v) v + D(v) v + g(eta), M constant); a rigid
 manipulator is another (J = I, n = C(q, q_dot) q_dot + g(q) + friction, M(q)). Every controller expression
-of :mod:`~sblf_tools.backstepping` is built from this interface only.
+of :mod:`~sblf_tools.design.derive` is built from this interface only.
 """
 
 from __future__ import annotations

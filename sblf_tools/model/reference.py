@@ -71,10 +71,10 @@ def paper_reference_closed_form(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
 
 
 def check_reference(reference, name: str = "reference"):
-    """A :class:`~sblf_tools.reference.Reference` of its scalar symbol t only (3x1 eta_d and derivatives)."""
+    """A :class:`~sblf_tools.model.reference.Reference` of its scalar symbol t only (3x1 eta_d and derivatives)."""
     if not isinstance(reference, Reference):
         raise UsageError(f"{name} = {show(reference)} ({type(reference).__name__}) is not a Reference; valid: None "
-                         f"(eq. (35)) or a sblf_tools.reference.Reference from reference_from_expr(t, eta_d)")
+                         f"(eq. (35)) or a sblf_tools.model.reference.Reference from reference_from_expr(t, eta_d)")
     t = check_symbol(reference.t, f"{name}.t", 1)
     for field in ("eta_d", "eta_d_dot", "eta_d_ddot"):
         check_expr(getattr(reference, field), f"{name}.{field}", (3, 1), (t,), f"{name}.t")

@@ -226,7 +226,7 @@ def custom_vessel(
 ) -> Vessel:
     """A user-supplied vessel: constant SPD ``M`` and callables building C(v), D(v), g(eta), d(eta, v, t).
 
-    Checked before use (:mod:`~sblf_tools.api_checks`, UsageError): M finite, symmetric, positive definite
+    Checked before use (:mod:`~sblf_tools.util.validation`, UsageError): M finite, symmetric, positive definite
     with cond(M) <= ``api_checks.M_COND_LIMIT``; each callable returns a 3x3 (C, D) or 3x1 (g, d) SX
     expression of its own arguments only, finite at ``api_checks.SAMPLE_POINTS``.
     """
@@ -299,10 +299,10 @@ def vessel_term(fn: Callable, name: str, args: dict[str, ca.SX], shape: tuple[in
 
 
 def check_vessel(vessel, name: str = "vessel"):
-    """A :class:`~sblf_tools.vessel.Vessel` whose expressions are in its own eta, v, t only (no evaluation)."""
+    """A :class:`~sblf_tools.model.vessel.Vessel` whose expressions are in its own eta, v, t only (no evaluation)."""
     if not isinstance(vessel, Vessel):
         raise UsageError(f"{name} = {show(vessel)} ({type(vessel).__name__}) is not a Vessel; valid: None (the "
-                         f"scenario's) or a sblf_tools.vessel.Vessel from build_cybership or custom_vessel")
+                         f"scenario's) or a sblf_tools.model.vessel.Vessel from build_cybership or custom_vessel")
     syms = (check_symbol(vessel.eta, f"{name}.eta", 3), check_symbol(vessel.v, f"{name}.v", 3),
             check_symbol(vessel.t, f"{name}.t", 1))
     check_mass_matrix(vessel.M, f"{name}.M")

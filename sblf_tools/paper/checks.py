@@ -78,14 +78,14 @@ def _field(name: str) -> str:
 def check_scenario(sc, paper_reference: bool = True) -> Scenario:
     """Re-validate every field of a Scenario (e.g. one made by ``dataclasses.replace``) as config does.
 
-    The ranges are those of :func:`~sblf_tools.config.scenario_from_config`; messages name the Scenario
+    The ranges are those of :func:`~sblf_tools.paper.config.scenario_from_config`; messages name the Scenario
     field and its configuration key. ``paper_reference``: also check Assumption 2 (A0 >= the amplitudes of
     eq. (35)) and z1(0) inside the barrier for eq. (35); a custom reference is checked by
     :func:`check_reference_start`.
     """
     if not isinstance(sc, Scenario):
         raise UsageError(f"scenario = {show(sc)} ({type(sc).__name__}) is not a Scenario; valid: a "
-                         f"sblf_tools.config.Scenario, e.g. sblf_tools.config.resolve(user_config)[1]")
+                         f"sblf_tools.paper.config.Scenario, e.g. sblf_tools.paper.config.resolve(user_config)[1]")
     E = ConfigError
     check_int(sc.seed, _field("seed"), 0, exc=E)
     for name, key in (("parameter_set", ("vessel", "parameter_set")), ("disturbance_model", ("disturbance", "model")),

@@ -71,9 +71,9 @@ def literal_psi_denominator(z1, Nb) -> ca.SX:
 
 
 def build_vessel(scenario) -> Vessel:
-    """The vessel a :class:`~sblf_tools.config.Scenario` describes."""
+    """The vessel a :class:`~sblf_tools.paper.config.Scenario` describes."""
     if not isinstance(scenario, Scenario):
-        raise UsageError(f"scenario = {show(scenario)} is not a Scenario; valid: a sblf_tools.config.Scenario")
+        raise UsageError(f"scenario = {show(scenario)} is not a Scenario; valid: a sblf_tools.paper.config.Scenario")
     disturbance = None
     if scenario.disturbance_model == "sinusoid":
         disturbance = (

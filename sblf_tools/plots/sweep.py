@@ -134,8 +134,8 @@ def heatmap_figures(params, rows: list[dict]) -> dict:
     The numbers are the fixed-step run's; a cell whose verdict is not ``kept`` is hatched and labelled with
     its class (the re-checked one).
     """
-    import matplotlib.colors as mcolors
-    import matplotlib.patches as mpatches
+    import matplotlib.colors as mcolors  # matplotlib: heavy, loaded only where a figure is drawn
+    import matplotlib.patches as mpatches  # matplotlib: heavy, loaded only where a figure is drawn
 
 
     keys = [k for k, _ in params]

@@ -153,7 +153,7 @@ def write_design_report(design_file, out_dir, backend: str = "c", quiet: bool = 
 
     ``t_final`` / ``dt`` override the declaration's Simulation (as ``--t-final`` / ``--dt``); ``settings``: the
     verifier's (verify.context.Settings, default its defaults); ``verify=False`` skips the verification.
-    The declaration is loaded and checked, and ``out_dir`` claimed (sblf_tools.outdir), before any work: a bad
+    The declaration is loaded and checked, and ``out_dir`` claimed (sblf_tools.util.outdir), before any work: a bad
     file or directory is a one-line UsageError (DeclarationError) and no directory is created for it.
     Returns the content of metrics.json.
     """

@@ -12,6 +12,7 @@ import json
 import os
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -151,6 +152,20 @@ def _metrics_json(specs, out: Path, sweep_rows, verification) -> dict:
             "paper_high_gain": SCENARIOS["paper-high-gain"].get("_sweep_point")}
 
 
+@dataclass
+class _Results:
+    """What figures, metrics.json and report.md are made from (computed, or loaded back by --redraw)."""
+
+    sweep_rows: list = field(default_factory=list)
+    verification: dict | None = None
+    study: dict = field(default_factory=dict)
+    series: dict = field(default_factory=dict)
+    actuator: dict = field(default_factory=dict)
+    learning: list = field(default_factory=list)
+    robust: dict = field(default_factory=dict)
+    checks: dict = field(default_factory=dict)
+
+
 def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool = False,
               with_sweep: bool = True, with_verification: bool = True, redraw_only: bool = False,
               force: bool = False) -> Path:
@@ -165,82 +180,22 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
     out_path = Path(out)
     specs = default_runs()
     if redraw_only:
-        missing = [s.name for s in specs if not (out_path / "runs" / s.name / "run.json").exists()]
-        if missing:
-            raise ConfigError(f"--redraw: no saved runs {missing} under {out_path}/runs; run `sblf reproduce` first")
+        _require_saved_runs(specs, out_path)
     outdir = claim(out_path, "reproduce", force=force)
     if not quiet:
         what = "redrawing figures and report from the saved runs" if redraw_only else f"backend {backend}"
         print(f"sblf reproduce: writing {out_path} ({what})", file=sys.stderr)
     t_all = time.perf_counter()
-    sweep_rows, verification, study, series, actuator, learning, robust = [], None, {}, {}, {}, [], {}
-    checks: dict = {}
     walls: dict = {}
     try:
         if redraw_only:
-            outdir.record(*(f for f in outdir.previous if f.startswith("runs/")))  # kept as they are
-            if (out_path / "sweep" / "results.json").exists():
-                sweep_rows = json.loads((out_path / "sweep" / "results.json").read_text())["points"]
-            if (out_path / "verification" / "verification.json").exists():
-                verification = json.loads((out_path / "verification" / "verification.json").read_text())
-            loaded = {name: json.loads((out_path / name).read_text()) for name in
-                      ("barrier_study.json", "actuator_study.json", "learning.json", "cross_check.json")
-                      if (out_path / name).exists()}
-            outdir.record(*loaded)
-            if (out_path / APPROACH_FILE).exists():
-                series = _load_series(out_path / APPROACH_FILE)
-                outdir.record(APPROACH_FILE)
-
-            robust = load_robustness(out_path)  # robustness/<study>/ keeps its files (its own manifest)
-            study = loaded.get("barrier_study.json", {})
-            actuator = loaded.get("actuator_study.json", {})
-            learning = loaded.get("learning.json", {}).get("runs", [])
-            checks = loaded.get("cross_check.json", {})
+            res = _load_results(out_path, outdir)
         else:
-            walls["runs_s"], checks = _run_all(specs, out_path, backend, quiet, outdir)
-            _write_json(outdir.file("cross_check.json"), checks)
-            t0 = time.perf_counter()
-            study, series = barrier_study(backend, quiet=quiet)
-            _write_json(outdir.file("barrier_study.json"), study)
-            _save_series(outdir.file(APPROACH_FILE), series)
-            walls["barrier_study_s"] = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            actuator = actuator_study(backend, quiet=quiet)
-            _write_json(outdir.file("actuator_study.json"), actuator)
-            walls["actuator_study_s"] = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            learning = _learning(specs, out_path, backend)
-            _write_json(outdir.file("learning.json"), {"runs": learning})
-            walls["learning_s"] = time.perf_counter() - t0
-            t0 = time.perf_counter()
-
-            robust = robustness_studies(out_path, backend, quiet, force)
-            walls["robustness_s"] = time.perf_counter() - t0
-            if with_sweep:
-                t0 = time.perf_counter()
-                # the main job recomputes the design study (resume is for interrupted sweeps); the sweep claims
-                # out/sweep itself and replaces only its own files there
-                base = {"sim": {"store_every": REPORT_STORE_EVERY}}
-                sweep_rows = run_sweep(SWEEP_GRID, base, "sblf-nn", SCENARIOS["paper-high-gain"]["_variant"],
-                                       str(out_path / "sweep"), backend=backend, quiet=quiet, keep_trajectories=False,
-                                       resume=False, force=force)
-                walls["sweep_s"] = time.perf_counter() - t0
-            if with_verification:
-                t0 = time.perf_counter()
-                verification = _verification(out_path, quiet, force)
-                walls["verification_s"] = time.perf_counter() - t0
-        figs = _draw(specs, out_path, study, series, actuator)
-        outdir.record(*(f for files in figs.values() for f in files))
-        outdir.record(*(f.replace(".png", ".svg") for files in figs.values() for f in files))
-        metrics = _metrics_json(specs, out_path, sweep_rows, verification)
-        metrics["barrier_study"] = study
-        metrics["robustness"] = {name: {"n": r["n"], "counts": r["counts"], "kept": r["kept"],
-                                        "min_gap_all": r["quantiles"]["min_gap"]["all"]} for name, r in robust.items()}
-        _write_json(outdir.file("metrics.json"), metrics)
-
-        text = report_markdown(specs, out_path, figs, sweep_rows, verification, backend, study, actuator,
-                                learning, checks, robust)
-        write_text_atomic(outdir.file("report.md"), text)
+            res = _compute_results(specs, out_path, outdir, backend, quiet, force, with_sweep, with_verification,
+                                   walls)
+        figs = _draw_and_record(specs, out_path, outdir, res)
+        _write_metrics(specs, out_path, outdir, res)
+        _write_report(specs, out_path, outdir, figs, res, backend)
         walls["total_s"] = time.perf_counter() - t_all
         write_timings(out_path, "redraw" if redraw_only else "reproduce", walls)
         outdir.record(TIMINGS_FILE)
@@ -249,6 +204,109 @@ def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool =
         raise
     outdir.finish()
     return out_path
+
+
+def _require_saved_runs(specs: list[RunSpec], out_path: Path) -> None:
+    """--redraw: refuse unless every run is saved under ``out_path/runs``."""
+    missing = [s.name for s in specs if not (out_path / "runs" / s.name / "run.json").exists()]
+    if missing:
+        raise ConfigError(f"--redraw: no saved runs {missing} under {out_path}/runs; run `sblf reproduce` first")
+
+
+def _load_results(out_path: Path, outdir) -> _Results:
+    """--redraw: the saved sweep, verification, studies, approach series and robustness studies, recorded as kept."""
+    res = _Results()
+    outdir.record(*(f for f in outdir.previous if f.startswith("runs/")))  # kept as they are
+    if (out_path / "sweep" / "results.json").exists():
+        res.sweep_rows = json.loads((out_path / "sweep" / "results.json").read_text())["points"]
+    if (out_path / "verification" / "verification.json").exists():
+        res.verification = json.loads((out_path / "verification" / "verification.json").read_text())
+    loaded = {name: json.loads((out_path / name).read_text()) for name in
+              ("barrier_study.json", "actuator_study.json", "learning.json", "cross_check.json")
+              if (out_path / name).exists()}
+    outdir.record(*loaded)
+    if (out_path / APPROACH_FILE).exists():
+        res.series = _load_series(out_path / APPROACH_FILE)
+        outdir.record(APPROACH_FILE)
+    res.robust = load_robustness(out_path)  # robustness/<study>/ keeps its files (its own manifest)
+    res.study = loaded.get("barrier_study.json", {})
+    res.actuator = loaded.get("actuator_study.json", {})
+    res.learning = loaded.get("learning.json", {}).get("runs", [])
+    res.checks = loaded.get("cross_check.json", {})
+    return res
+
+
+def _compute_results(specs: list[RunSpec], out_path: Path, outdir, backend: str, quiet: bool, force: bool,
+                     with_sweep: bool, with_verification: bool, walls: dict) -> _Results:
+    """Every run and study, the sweep and the verification, each saved as it ends; wall times into ``walls``."""
+    res = _Results()
+    walls["runs_s"], res.checks = _run_all(specs, out_path, backend, quiet, outdir)
+    _write_json(outdir.file("cross_check.json"), res.checks)
+    _run_studies(specs, out_path, outdir, backend, quiet, force, res, walls)
+    if with_sweep:
+        t0 = time.perf_counter()
+        res.sweep_rows = _design_study(out_path, backend, quiet, force)
+        walls["sweep_s"] = time.perf_counter() - t0
+    if with_verification:
+        t0 = time.perf_counter()
+        res.verification = _verification(out_path, quiet, force)
+        walls["verification_s"] = time.perf_counter() - t0
+    return res
+
+
+def _run_studies(specs: list[RunSpec], out_path: Path, outdir, backend: str, quiet: bool, force: bool,
+                 res: _Results, walls: dict) -> None:
+    """The barrier (dt) study, the actuator study, the learning diagnostics and the robustness studies, in order."""
+    t0 = time.perf_counter()
+    res.study, res.series = barrier_study(backend, quiet=quiet)
+    _write_json(outdir.file("barrier_study.json"), res.study)
+    _save_series(outdir.file(APPROACH_FILE), res.series)
+    walls["barrier_study_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res.actuator = actuator_study(backend, quiet=quiet)
+    _write_json(outdir.file("actuator_study.json"), res.actuator)
+    walls["actuator_study_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res.learning = _learning(specs, out_path, backend)
+    _write_json(outdir.file("learning.json"), {"runs": res.learning})
+    walls["learning_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res.robust = robustness_studies(out_path, backend, quiet, force)
+    walls["robustness_s"] = time.perf_counter() - t0
+
+
+def _design_study(out_path: Path, backend: str, quiet: bool, force: bool) -> list[dict]:
+    """The design study: `sblf sweep` over SWEEP_GRID on sblf-nn, into ``out_path/sweep``."""
+    # the main job recomputes the design study (resume is for interrupted sweeps); the sweep claims
+    # out/sweep itself and replaces only its own files there
+    base = {"sim": {"store_every": REPORT_STORE_EVERY}}
+    return run_sweep(SWEEP_GRID, base, "sblf-nn", SCENARIOS["paper-high-gain"]["_variant"],
+                     str(out_path / "sweep"), backend=backend, quiet=quiet, keep_trajectories=False,
+                     resume=False, force=force)
+
+
+def _draw_and_record(specs: list[RunSpec], out_path: Path, outdir, res: _Results) -> dict[str, list[str]]:
+    """Every figure drawn from the saved runs and studies, its PNG and SVG recorded as sblf's."""
+    figs = _draw(specs, out_path, res.study, res.series, res.actuator)
+    outdir.record(*(f for files in figs.values() for f in files))
+    outdir.record(*(f.replace(".png", ".svg") for files in figs.values() for f in files))
+    return figs
+
+
+def _write_metrics(specs: list[RunSpec], out_path: Path, outdir, res: _Results) -> None:
+    """metrics.json: the deterministic numbers of the runs, sweep, verification, barrier and robustness studies."""
+    metrics = _metrics_json(specs, out_path, res.sweep_rows, res.verification)
+    metrics["barrier_study"] = res.study
+    metrics["robustness"] = {name: {"n": r["n"], "counts": r["counts"], "kept": r["kept"],
+                                    "min_gap_all": r["quantiles"]["min_gap"]["all"]} for name, r in res.robust.items()}
+    _write_json(outdir.file("metrics.json"), metrics)
+
+
+def _write_report(specs: list[RunSpec], out_path: Path, outdir, figs, res: _Results, backend: str) -> None:
+    """report.md (sblf_tools.report.text)."""
+    text = report_markdown(specs, out_path, figs, res.sweep_rows, res.verification, backend, res.study, res.actuator,
+                           res.learning, res.checks, res.robust)
+    write_text_atomic(outdir.file("report.md"), text)
 
 
 APPROACH_FILE = "approach_series.npz"  # the rows of the barrier study inside the windows of figures/approach_zoom

@@ -13,7 +13,7 @@ Classes (``verdict.class`` in run.json)
                 re-checked; says nothing about the constraint beyond the time reached)
 
 A fixed-step run that does not end ``kept`` is re-examined by the reference integrator
-(:mod:`sblf_tools.reference_integrator`) from t = 0: ``fixed_step_artefact`` is true when the reference
+(:mod:`sblf_tools.sim.reference_integrator`) from t = 0: ``fixed_step_artefact`` is true when the reference
 solution passes the fixed-step stop time without that event, false when it reproduces it, null when it
 breaks down first (or no re-check ran). The run's class is then the reference's: a verdict never rests on
 a fixed-step crossing alone.

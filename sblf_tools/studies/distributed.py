@@ -26,7 +26,7 @@ def check_address(address: str | None) -> str | None:
     if address != "local" and not (isinstance(address, str) and address.startswith(("tcp://", "tls://", "inproc://"))):
         raise UsageError(f"--dask {address!r} is not valid; valid: local, or a scheduler address tcp://HOST:PORT")
     try:
-        import distributed  # noqa: F401
+        import distributed  # noqa: F401  (optional extra [dask]: its absence is a clear error here)
     except ImportError:
         raise UsageError("--dask needs dask.distributed: pip install 'sblf_tools[dask]' "
                          "(or pip install 'dask[distributed]')") from None
@@ -36,7 +36,7 @@ def check_address(address: str | None) -> str | None:
 @contextlib.contextmanager
 def dask_client(address: str, workers: int | None = None, quiet: bool = True):
     """A dask Client on ``address`` ("local": a LocalCluster of ``workers`` single-threaded processes)."""
-    from distributed import Client, LocalCluster
+    from distributed import Client, LocalCluster  # optional extra [dask], checked by check_address
 
     cluster = None
     if address == "local":
@@ -62,7 +62,7 @@ def dask_client(address: str, workers: int | None = None, quiet: bool = True):
 
 def as_completed_results(client, fn, items, *args) -> Iterator:
     """Submit ``fn(item, *args)`` for every item; yield the results as they complete."""
-    from distributed import as_completed
+    from distributed import as_completed  # optional extra [dask]
 
     futures = [client.submit(fn, item, *args, pure=False) for item in items]
     try:

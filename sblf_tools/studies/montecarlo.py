@@ -1,8 +1,8 @@
 """Monte Carlo robustness studies: ``sblf montecarlo --n N --out DIR``.
 
 Each run draws its initial condition, plant coefficients, disturbance and actuator limit from the declared
-uncertainty (:mod:`sblf_tools.uncertainty`), is simulated on the perturbed plant under the nominal controller
-(:mod:`sblf_tools.uncertain_loop`), and gets a verdict class (:mod:`sblf_tools.verdict`): a run that does
+uncertainty (:mod:`sblf_tools.model.uncertainty`), is simulated on the perturbed plant under the nominal controller
+(:mod:`sblf_tools.design.uncertain_loop`), and gets a verdict class (:mod:`sblf_tools.sim.verdict`): a run that does
 not end ``kept`` is re-examined by a second method before its class is final, the error-controlled
 reference integrator for a continuous controller, the same run with an 8x finer plant step (same samples,
 same noise) for a sampled-data one (whose plant between samples is a smooth ODE under a held torque).
@@ -261,7 +261,7 @@ def run_montecarlo(study: Study, out_dir: str, workers: int | None = None, quiet
     ``workers`` processes each take blocks of ``block`` runs (default ``4 * threads``); with the C backend a
     block's rollouts run in one C call on ``threads`` threads. The results do not depend on any of the three.
     ``keep_runs=False`` removes the per-run files (``runs/``, what a resume needs) once the results are written.
-    ``dask``: run the blocks on dask.distributed ("local" or a scheduler address, sblf_tools.distributed)
+    ``dask``: run the blocks on dask.distributed ("local" or a scheduler address, sblf_tools.studies.distributed)
     instead of the local process pool; the results are the same bytes.
     """
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):

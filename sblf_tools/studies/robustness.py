@@ -1,5 +1,5 @@
 """The robustness section of ``sblf reproduce``: Monte Carlo studies of the shipped design and, for contrast,
-the printed one, over one stated uncertainty set (sblf_tools.montecarlo)."""
+the printed one, over one stated uncertainty set (sblf_tools.studies.montecarlo)."""
 
 from __future__ import annotations
 

@@ -272,8 +272,8 @@ def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str
     heatmaps.
 
     ``recheck`` (default): every point that does not end ``kept`` is re-examined by the reference
-    integrator, and its verdict class is the reference's (sblf_tools.verdict). ``out_dir`` is claimed
-    (sblf_tools.outdir): files sblf did not write there are refused unless ``force``, and never deleted.
+    integrator, and its verdict class is the reference's (sblf_tools.sim.verdict). ``out_dir`` is claimed
+    (sblf_tools.util.outdir): files sblf did not write there are refused unless ``force``, and never deleted.
     Wall times go to ``out_dir/timings.json`` only, so results.json/csv are the same on every machine.
     ``dask`` ("local" or a scheduler address): the points run on dask.distributed instead of the local pool
     (same results; the workers write into ``out_dir``, which a remote cluster must share).

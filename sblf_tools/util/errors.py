@@ -37,7 +37,7 @@ class DeclarationError(UsageError):
 class CacheError(UsageError, RuntimeError):
     """The cache directory cannot be used (a file, not writable, or a build could not be published).
 
-    A :class:`~sblf_tools.errors.UsageError` (the ``sblf`` command reports it in one line, exit code 2)
+    A :class:`~sblf_tools.util.errors.UsageError` (the ``sblf`` command reports it in one line, exit code 2)
     and, as before, a RuntimeError.
     """
 

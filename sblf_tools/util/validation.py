@@ -2,9 +2,9 @@
 
 Every public builder checks its arguments here before it builds anything, so that bad input fails at
 once with one line that names the argument, the offending value and what is valid, instead of deep
-inside CasADi (or, worse, as a NaN trajectory). Fields of a :class:`~sblf_tools.config.Scenario`
-(configuration values) raise :class:`~sblf_tools.config.ConfigError`; other API arguments raise
-:class:`~sblf_tools.errors.UsageError`. Both are ValueErrors.
+inside CasADi (or, worse, as a NaN trajectory). Fields of a :class:`~sblf_tools.paper.config.Scenario`
+(configuration values) raise :class:`~sblf_tools.util.errors.ConfigError`; other API arguments raise
+:class:`~sblf_tools.util.errors.UsageError`. Both are ValueErrors.
 
 The checks only read their arguments: no expression built for valid input changes.
 """

@@ -269,7 +269,7 @@ def safe_identifier(s: str) -> str:
 def barrier_measure(result, prep) -> dict:
     """Trajectory measure for a constraint claim: max over t and i of |z1_i(t)|/Nb_i (claim: < 1).
 
-    Decided by the run's verdict (sblf_tools.verdict), never by a fixed-step crossing alone: a fixed-step
+    Decided by the run's verdict (sblf_tools.sim.verdict), never by a fixed-step crossing alone: a fixed-step
     stop is re-examined by the reference integrator, and ``lhs`` is the closest approach of the solution
     that decides (1 - min gap). ``info["class"]`` is the verdict class; ``unresolved`` runs decide nothing.
     """

@@ -4,7 +4,7 @@ Two runs with the same arguments on one machine write byte-identical files: no w
 interpreter or platform, no git commit, no absolute path, fixed zip member dates. What is machine- or
 moment-dependent (seconds per claim and per method, the total, the environment) is split off by
 :func:`split_timings` and written by the command to the untracked ``timings.json``
-(:func:`sblf_tools.provenance.write_timings`).
+(:func:`sblf_tools.util.provenance.write_timings`).
 """
 
 from __future__ import annotations

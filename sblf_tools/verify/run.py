@@ -35,7 +35,7 @@ def run_verify(out_dir, config_file: str | None = None, patterns: str | None = N
                workers: int = 1, force: bool = False, design_file: str | None = None, design_options: dict | None = None):
     """Load, select, verify and write: what ``sblf verify`` does. Returns (payload, results).
 
-    ``out_dir`` is claimed first (:func:`sblf_tools.outdir.claim`, refused with a UsageError before any work);
+    ``out_dir`` is claimed first (:func:`sblf_tools.util.outdir.claim`, refused with a UsageError before any work);
     a directory this call created is removed again when loading or checking the claims fails.
     """
     t_start = time.perf_counter()
