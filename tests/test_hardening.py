@@ -15,13 +15,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from sblf_tools.studies.sweep import parse_param, run_sweep
 
 from sblf_tools.cli import main
 from sblf_tools.paper.config import MAX_NODES, resolve
 from sblf_tools.paper.preparation import prepare
 from sblf_tools.run import run
 from sblf_tools.sim.simulate import CasadiBackend, simulate
-from sblf_tools.studies.cross_checks.sweep import parse_param, run_sweep
 from sblf_tools.util import interrupt
 from sblf_tools.util.errors import ConfigError, UsageError
 from sblf_tools.util.outdir import MANIFEST
@@ -231,7 +231,7 @@ def test_same_command_twice_gives_byte_identical_outputs_without_machine_data(tm
 
 
 def test_an_interrupted_sweep_keeps_its_points_and_the_rerun_resumes(tmp_path, monkeypatch):
-    import sblf_tools.studies.cross_checks.sweep as sweep_mod
+    import sblf_tools.studies.sweep as sweep_mod
 
     real = sweep_mod.as_completed
 

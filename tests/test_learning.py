@@ -7,9 +7,7 @@ import json
 
 import numpy as np
 import pytest
-
-import sblf_tools as sb
-from sblf_tools.studies.cross_checks.learning import (
+from sblf_tools.studies.learning import (
     TARGET_SHARE,
     diagnose_run,
     learning_verdict,
@@ -18,6 +16,8 @@ from sblf_tools.studies.cross_checks.learning import (
     rel_error,
     replay_frozen,
 )
+
+import sblf_tools as sb
 
 # Unequal node counts so that the per-output slicing S_j = first l_j nodes is exercised; width 20
 # keeps every node well away from 0 and 1 along the run (a non-trivial basis).

@@ -149,7 +149,7 @@ def test_saved_figures_are_byte_identical(tmp_path, rows):
 
 
 def test_study_progress_lines(capsys):
-    from sblf_tools.studies.cross_checks.cross_checks import _fmt_num, _say
+    from sblf_tools.studies.cross_checks import _fmt_num, _say
 
     assert [_fmt_num(x) for x in (1e-3, 2.5e-4, 1.25e-4, 0.875, 20.0)] == ["1e-3", "2.5e-4", "1.25e-4", "0.875", "20"]
     _say(True, "dt study", 1, 10, "RK4 dt = 1e-3 s", "stopped", 0.0)

@@ -146,8 +146,8 @@ def test_redraw_regenerates_the_committed_report_byte_for_byte(tmp_path, committ
 def test_committed_robustness_section_matches_its_studies(committed):
     """Each robustness study under reports/paper/robustness/ is complete, its counts add up, its Wilson interval
     is recomputable from them, and report.md / metrics.json quote exactly those numbers."""
-    from sblf_tools.studies.cross_checks.montecarlo import wilson_interval
-    from sblf_tools.studies.cross_checks.robustness import STUDIES
+    from sblf_tools.studies.montecarlo import wilson_interval
+    from sblf_tools.studies.robustness import STUDIES
 
     metrics = json.loads((PAPER / "metrics.json").read_text())
     text = (PAPER / "report.md").read_text()

@@ -5,11 +5,7 @@ import os
 
 import numpy as np
 import pytest
-
-from sblf_tools.paper.config import resolve
-from sblf_tools.paper.preparation import prepare
-from sblf_tools.run import run
-from sblf_tools.studies.cross_checks.sweep import (
+from sblf_tools.studies.sweep import (
     _worker_init,
     _worker_run,
     apply_point,
@@ -18,6 +14,10 @@ from sblf_tools.studies.cross_checks.sweep import (
     point_id,
     run_sweep,
 )
+
+from sblf_tools.paper.config import resolve
+from sblf_tools.paper.preparation import prepare
+from sblf_tools.run import run
 from sblf_tools.util.errors import ConfigError
 
 

@@ -276,24 +276,14 @@ def _kernel_update(kernel: NNKernel | None) -> str:
     return "\n".join(lines)
 
 
-PAPER_AXES = ("x", "y", "psi")
-PAPER_SIM_AXES = ("x (north)", "y (east)", "psi (heading)")
-PAPER_SIM_BASE = ("eta_x", "eta_y", "eta_psi", "v_u", "v_v", "v_r")
-
-
 def _c_strings(names) -> str:
     return ", ".join('"' + str(n).replace("\\", "\\\\").replace('"', '\\"') + '"' for n in names)
 
 
 def sim_texts(loop: ClosedLoop) -> dict[str, str]:
     """sim.c.in's axis names (messages) and CSV column names of eta, v, the ratios and tau."""
-    names = tuple(loop.axis_names)
     n = loop.n_axes
-    if names == PAPER_AXES:
-        axes, base = PAPER_SIM_AXES, PAPER_SIM_BASE
-    else:
-        axes = names
-        base = tuple(f"eta_{a}" for a in names) + tuple(f"v_{a}" for a in names)
+    axes, _, base = loop.design.vessel.labels()
     return {
         "sim_axes": _c_strings(axes),
         "sim_base": _c_strings(base),

@@ -22,15 +22,10 @@ __all__ = ["ClosedLoop", "build_closed_loop", "saturate", "OUTPUT_NAMES", "state
 OUTPUT_NAMES = ("eta_d", "z1", "z2", "alpha1", "alpha1_dot", "tau", "V1", "V2", "nn_out", "f_model", "tau_applied")
 
 
-_PAPER_AXES = ("x", "y", "psi")
-
-
-def state_labels(n_weights_per_axis: tuple[int, ...] = (), axis_names: tuple[str, ...] = _PAPER_AXES) -> list[str]:
-    """Human-readable names of the state entries (used in stop messages)."""
-    if tuple(axis_names) == _PAPER_AXES:
-        labels = ["eta_x", "eta_y", "eta_psi", "v_u (surge)", "v_v (sway)", "v_r (yaw rate)"]
-    else:
-        labels = [f"eta_{a}" for a in axis_names] + [f"v_{a}" for a in axis_names]
+def state_labels(plant_labels: tuple[str, ...], n_weights_per_axis: tuple[int, ...] = ()) -> list[str]:
+    """Human-readable names of the state entries (used in stop messages): the plant's labels of eta and v
+    (``Plant.labels``), then the network weights."""
+    labels = list(plant_labels)
     for j, n in enumerate(n_weights_per_axis):
         labels += [f"W_hat_{j + 1}[{k}]" for k in range(n)]
     return labels
@@ -67,7 +62,7 @@ class ClosedLoop:
 
     @property
     def labels(self) -> list[str]:
-        labels = state_labels(self.design.rbf.nodes if self.design.rbf is not None else (), self.axis_names)
+        labels = state_labels(self.design.vessel.labels()[1], self.design.rbf.nodes if self.design.rbf is not None else ())
         if self.kind == "sampled":
             labels += [f"u_{i + 1} (held tau_{i + 1})" for i in range(self.n_axes)]
         return labels

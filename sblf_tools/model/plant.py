@@ -73,6 +73,17 @@ class Plant:
     # so its laws' generated code stays instruction for instruction what it was (tests/test_paper_declaration.py;
     # sharing would save 15 of the 313 instructions of the model-based loop and change the optimizer's traces).
     forces_builder: Callable[[], ca.SX] | None = field(default=None, compare=False, repr=False)
+    # How messages and the standalone simulator name things (None: from axis_names): the axes in stop messages
+    # ("x (north)"), the 2n entries of eta and v in messages, and the eta, v column names of sblf_sim's CSV.
+    axis_labels: tuple[str, ...] | None = None
+    state_labels: tuple[str, ...] | None = None
+    column_names: tuple[str, ...] | None = None
+
+    def labels(self) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
+        """(axis labels, state labels of eta and v, CSV column names of eta and v), defaults filled in."""
+        names = tuple(self.axis_names)
+        columns = self.column_names or tuple(f"eta_{a}" for a in names) + tuple(f"v_{a}" for a in names)
+        return self.axis_labels or names, self.state_labels or columns, columns
 
     @property
     def n_axes(self) -> int:

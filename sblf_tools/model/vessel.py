@@ -30,6 +30,9 @@ __all__ = [
 ]
 
 AXES = ("x", "y", "psi")  # the generalised coordinates eta = [x, y, psi] of eq. (1): their names everywhere
+AXIS_LABELS = ("x (north)", "y (east)", "psi (heading)")  # in messages (earth-fixed frame, eq. (1))
+STATE_LABELS = ("eta_x", "eta_y", "eta_psi", "v_u (surge)", "v_v (sway)", "v_r (yaw rate)")  # v: body-fixed u, v, r
+COLUMN_NAMES = ("eta_x", "eta_y", "eta_psi", "v_u", "v_v", "v_r")  # sblf_sim's CSV
 
 
 @dataclass(frozen=True)
@@ -261,7 +264,8 @@ def vessel_plant(vessel: Vessel):
 
     return Plant(name=vessel.name, eta=vessel.eta, v=vessel.v, t=vessel.t, J=vessel.J, M_expr=ca.SX(ca.DM(vessel.M)),
                  n_forces=n_forces(), d=vessel.d, J_inv=vessel.J.T, axis_names=AXES,
-                 info={**vessel.info, "C": vessel.C, "D": vessel.D, "g": vessel.g}, forces_builder=n_forces)
+                 info={**vessel.info, "C": vessel.C, "D": vessel.D, "g": vessel.g}, forces_builder=n_forces,
+                 axis_labels=AXIS_LABELS, state_labels=STATE_LABELS, column_names=COLUMN_NAMES)
 
 
 # Where custom vessel terms are evaluated once to catch NaN/inf (a vessel at rest, where most runs start,

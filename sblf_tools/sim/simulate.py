@@ -35,8 +35,6 @@ __all__ = [
     "versions",
     "source_hash",
     "write_run",
-    "AXES",
-    "AXIS_KEYS",
     "axis_label",
     "is_symmetric",
     "bounds_at",
@@ -45,7 +43,6 @@ __all__ = [
     "run_metrics",
 ]
 
-AXES = ("x (north)", "y (east)", "psi (heading)")  # the paper's axes as messages name them
 FLAG_OK, FLAG_BARRIER, FLAG_NONFINITE, FLAG_DIVERGED = 0, 1, 2, 3
 STATUS = {FLAG_OK: "completed", FLAG_BARRIER: "barrier", FLAG_NONFINITE: "nonfinite", FLAG_DIVERGED: "diverged"}
 
@@ -221,8 +218,7 @@ class SimulationResult:
 
 def axis_label(loop: ClosedLoop, index: int) -> str:
     """The name of axis ``index`` in messages (the paper's with its direction)."""
-    names = tuple(loop.axis_names)
-    return AXES[index] if names == AXIS_KEYS else names[index]
+    return loop.design.vessel.labels()[0][index]
 
 
 def is_symmetric(loop: ClosedLoop) -> bool:
@@ -409,7 +405,6 @@ def outputs_tau(loop: ClosedLoop, t: float, x: np.ndarray, extra: list) -> np.nd
     return np.asarray(loop.outputs(t, x, *extra)[OUTPUT_NAMES.index("tau")]).ravel()
 
 
-AXIS_KEYS = ("x", "y", "psi")
 
 
 def stop_info(flag: int, index: int, t: float, loop: ClosedLoop) -> dict:

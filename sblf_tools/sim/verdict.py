@@ -24,7 +24,7 @@ kept, null (with ``constraint_violated_reason``) for unresolved.
 
 from __future__ import annotations
 
-from .simulate import AXIS_KEYS, SimulationResult, finite_or_none
+from .simulate import SimulationResult, finite_or_none
 
 __all__ = ["CLASSES", "classify", "combine_with_recheck", "apply_verdict", "constraint_violated", "summary_line"]
 
@@ -35,10 +35,10 @@ _STATUS_CLASS = {"barrier": "crossed", "unresolved": "unresolved", "diverged": "
 
 def classify(result: SimulationResult, integrator: str, near_gap: float = 1e-3) -> dict:
     """The verdict of one run from its status and metrics (no re-check); axes named by
-    ``result.extra["axis_names"]`` (default: the paper's x, y, psi)."""
+    ``result.extra["axis_names"]``."""
     m = result.metrics
     stop = result.extra.get("stop", {})
-    names = tuple(result.extra.get("axis_names", AXIS_KEYS))
+    names = tuple(result.extra["axis_names"])  # both simulators record them
     n = len(names)
     cls = _STATUS_CLASS.get(result.status)
     axis, t = stop.get("axis"), stop.get("t")
