@@ -64,7 +64,7 @@ class CBackend:
             return np.zeros(1)
         p = np.ascontiguousarray(self.p_value, dtype=np.float64)
         if p.shape != (n_p,):
-            raise ValueError(f"p_value must have shape ({n_p},) (PARAM_LAYOUT), got {p.shape}")
+            raise ValueError(f"p_value must have shape ({n_p},) (the design's param_layout), got {p.shape}")
         if not np.isfinite(p).all():
             i = int(np.argmin(np.isfinite(p)))
             raise ValueError(f"p_value[{i}] = {float(p[i])!r} is not finite; valid: finite numbers")

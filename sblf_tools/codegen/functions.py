@@ -9,7 +9,6 @@ import casadi as ca
 import numpy as np
 
 from ..design.closed_loop import ClosedLoop, saturate
-from ..paper.design import PARAM_LAYOUT
 from ..sim.simulate import is_symmetric, step_function
 from ..util.errors import UsageError
 
@@ -45,16 +44,16 @@ def ratio_expr(loop: ClosedLoop) -> ca.SX:
 
 
 def _p_entry(loop: ClosedLoop, name: str):
-    """Parameter ``name`` of the design's layout (PARAM_LAYOUT unless it declares ``param_layout``): a slice of
-    the symbol p (parametric loop) or its number, as SX."""
+    """Parameter ``name`` of the design's layout (``Design.param_layout``): a slice of the symbol p (parametric
+    loop) or its number, as SX."""
     k = 0
-    for entry, (r, c) in getattr(loop.design, "param_layout", None) or PARAM_LAYOUT:
+    for entry, (r, c) in loop.design.param_layout:
         if entry == name:
             if loop.is_parametric:
                 return loop.design.p[k : k + r * c]
             return ca.SX(ca.DM(np.asarray(loop.p_value[k : k + r * c], dtype=float)))
         k += r * c
-    raise KeyError(name)  # pragma: no cover - PARAM_LAYOUT names are fixed
+    raise KeyError(f"{name} is not a runtime parameter of this design; its layout: {[e for e, _ in loop.design.param_layout]}")
 
 
 @dataclass(frozen=True)

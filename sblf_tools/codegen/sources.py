@@ -292,7 +292,7 @@ def sim_texts(loop: ClosedLoop) -> dict[str, str]:
 
 
 def params_sha256(p_value) -> str:
-    """SHA-256 of the numbers of PARAM_LAYOUT (barrier, gains K1, K2, NN rates, width, pinv delta) as
+    """SHA-256 of the numbers of the design's param_layout (barrier, gains K1, K2, NN rates, width, pinv delta) as
     float64: what tells two builds of one law apart in ``sblf cache info``. Not recorded for a
     parametric library, whose p is a runtime input (its C does not depend on the scenario's p)."""
     return hashlib.sha256(np.ascontiguousarray(p_value, dtype="<f8").tobytes()).hexdigest()

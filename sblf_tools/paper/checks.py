@@ -8,28 +8,22 @@ import numbers
 import casadi as ca
 import numpy as np
 
-from ..model.reference import PAPER_AMPLITUDE, paper_reference_closed_form
 from ..model.vessel import AXES
 from ..util.errors import ConfigError, UsageError
 from ..util.validation import check_array, check_choice, check_int, check_number, check_spd, show
-from .config import LAWS, MAX_NODES, VARIANTS, Scenario, check_time_grid
+from .config import LAWS, MAX_NODES, VARIANTS, Scenario, check_paper_reference_fits, check_time_grid
 from .config_checks import CHOICES
 
 __all__ = ["check_reference_start", "check_law", "check_variant", "check_scenario"]
 
 
-def _inside_barrier_at_start(sc: Scenario, eta_d0: np.ndarray, paper: bool, name: str) -> None:
+def _inside_barrier_at_start(sc: Scenario, eta_d0: np.ndarray, name: str) -> None:
+    """z1(0) = eta0 - eta_d(0) of a custom reference inside the barrier (eq. (35): config.check_paper_reference_fits)."""
     eta0, Nb = np.asarray(sc.eta0, dtype=float), np.asarray(sc.Nb, dtype=float)
     for i, axis in enumerate(AXES):
         z = eta0[i] - eta_d0[i]
         if abs(z) < Nb[i]:
             continue
-        if paper:  # the scenario's own reference eq. (35): the scenario's eta0 is what is wrong
-            raise ConfigError(
-                f"Scenario.eta0[{i}] = {eta0[i]:.6g} puts z1_{axis}(0) = eta0 - eta_d(0) = {z:.6g} outside the barrier; "
-                f"valid: |z1_{axis}(0)| < Nb1[{axis}] = {Nb[i]:.6g}, i.e. eta0[{i}] in "
-                f"({eta_d0[i] - Nb[i]:.6g}, {eta_d0[i] + Nb[i]:.6g})"
-            )
         raise UsageError(
             f"{name} eta_d,{axis}(0) = {eta_d0[i]:.6g} puts z1_{axis}(0) = Scenario.eta0[{i}] - eta_d,{axis}(0) = "
             f"{eta0[i]:.6g} - {eta_d0[i]:.6g} = {z:.6g} outside the barrier; valid: |z1_{axis}(0)| < "
@@ -46,7 +40,7 @@ def check_reference_start(sc: Scenario, reference, name: str = "reference") -> N
         if not np.all(np.isfinite(val)):
             raise UsageError(f"{name}.{label}(0) = {show(val)} is not finite; valid: eta_d, eta_d_dot, eta_d_ddot "
                              f"finite at t = 0, where every run starts")
-    _inside_barrier_at_start(sc, values[0], False, name)
+    _inside_barrier_at_start(sc, values[0], name)
 
 
 def check_law(law) -> str:
@@ -129,10 +123,5 @@ def check_scenario(sc, paper_reference: bool = True) -> Scenario:
     check_time_grid(sc)  # config's own: dt divides t_final, step and stored-row budgets (messages: sim.* keys)
     check_number(sc.divergence_limit, _field("divergence_limit"), lo=0.0, exc=E)
     if paper_reference:
-        for i, axis in enumerate(AXES):
-            if A0[i] < PAPER_AMPLITUDE[i]:
-                raise E(f"Scenario.A0[{i}] ({axis}) = {A0[i]:.6g} is below the amplitude of the reference eq. (35), "
-                        f"max_t |eta_d,{axis}(t)| = {PAPER_AMPLITUDE[i]:.6g}; valid: A0 >= {PAPER_AMPLITUDE[i]:.6g} "
-                        f"(Assumption 2)")
-        _inside_barrier_at_start(sc, paper_reference_closed_form(np.array([0.0]))[0][:, 0], True, "reference")
+        check_paper_reference_fits(A0, sc.eta0, sc.Nb, "Scenario.A0", "Scenario.eta0")
     return sc

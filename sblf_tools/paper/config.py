@@ -16,6 +16,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..model.reference import PAPER_AMPLITUDE, paper_reference_closed_form
+from ..model.vessel import AXES
 from ..util.errors import ConfigError
 from ..util.toml import merge_tables
 from .config_checks import (
@@ -213,7 +214,7 @@ def scenario_from_config(cfg: dict) -> Scenario:
     Nc1 = cfg_vector(cfg, "constraints", "Nc1")
     A0 = cfg_vector(cfg, "constraints", "A0")
     Nb = Nc1 - A0
-    for i, axis in enumerate(("x", "y", "psi")):
+    for i, axis in enumerate(AXES):
         if Nc1[i] <= 0.0:
             raise ConfigError(
                 f"constraints.Nc1[{i}] ({axis}) = {Nc1[i]:.6g} is out of range; valid: Nc1 > 0 (|eta_{axis}| < Nc1)"
@@ -287,25 +288,32 @@ def scenario_from_config(cfg: dict) -> Scenario:
             f"'pinv.delta' = {sc.pinv_delta!r} is out of range for pinv.mode = 'regularised'; valid: delta > 0"
         )
 
-    # Assumption 2 / Sec. IV: |eta_d,i(t)| <= A0_i for all t. The eq. (35) amplitudes are exact.
-    for i, axis in enumerate(("x", "y", "psi")):
+    check_paper_reference_fits(A0, sc.eta0, sc.Nb, "constraints.A0", "initial.eta0")
+    check_time_grid(sc)
+    return sc
+
+
+def check_paper_reference_fits(A0, eta0, Nb, A0_name: str, eta0_name: str) -> None:
+    """The reference eq. (35) against the scenario: Assumption 2 / Sec. IV (|eta_d,i(t)| <= A0_i for all t; the eq.
+    (35) amplitudes are exact) and z1(0) = eta0 - eta_d(0) inside the barrier. ``A0_name``, ``eta0_name``: how
+    the message names the two values (configuration keys, or Scenario fields)."""
+    eta0, Nb = np.asarray(eta0, dtype=float), np.asarray(Nb, dtype=float)
+    for i, axis in enumerate(AXES):
         if A0[i] < PAPER_AMPLITUDE[i]:
             raise ConfigError(
-                f"constraints.A0[{i}] ({axis}) = {A0[i]:.6g} is below the amplitude of the reference eq. (35), "
+                f"{A0_name}[{i}] ({axis}) = {A0[i]:.6g} is below the amplitude of the reference eq. (35), "
                 f"max_t |eta_d,{axis}(t)| = {PAPER_AMPLITUDE[i]:.6g}; valid: A0 >= {PAPER_AMPLITUDE[i]:.6g} "
                 f"(Assumption 2: |eta_d| <= A0, which makes |z1| < Nb1 imply |eta| < Nc1)"
             )
     eta_d0 = paper_reference_closed_form(np.array([0.0]))[0][:, 0]
-    z1_0 = sc.eta0 - eta_d0
-    for i, axis in enumerate(("x", "y", "psi")):
-        if abs(z1_0[i]) >= sc.Nb[i]:
+    z1_0 = eta0 - eta_d0
+    for i, axis in enumerate(AXES):
+        if abs(z1_0[i]) >= Nb[i]:
             raise ConfigError(
-                f"initial.eta0[{i}] = {sc.eta0[i]:.6g} puts z1_{axis}(0) = eta0 - eta_d(0) = {z1_0[i]:.6g} outside the "
-                f"barrier; valid: |z1_{axis}(0)| < Nb1[{axis}] = {sc.Nb[i]:.6g}, i.e. eta0[{i}] in "
-                f"({eta_d0[i] - sc.Nb[i]:.6g}, {eta_d0[i] + sc.Nb[i]:.6g})"
+                f"{eta0_name}[{i}] = {eta0[i]:.6g} puts z1_{axis}(0) = eta0 - eta_d(0) = {z1_0[i]:.6g} outside the "
+                f"barrier; valid: |z1_{axis}(0)| < Nb1[{axis}] = {Nb[i]:.6g}, i.e. eta0[{i}] in "
+                f"({eta_d0[i] - Nb[i]:.6g}, {eta_d0[i] + Nb[i]:.6g})"
             )
-    check_time_grid(sc)
-    return sc
 
 
 # Budgets of one run, checked before any work (a horizon of 1e12 s or a step of 1e-300 s would otherwise

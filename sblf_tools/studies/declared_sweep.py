@@ -1,6 +1,6 @@
 """Parameter sweeps of a declared design: ``sblf sweep --design FILE --param K2_scale=0.5,1,2 --param gamma=1,10``.
 
-The swept keys are the runtime parameters of the design's parametric closed loop (backstepping.param_layout):
+The swept keys are the runtime parameters of the design's parametric closed loop (design.derive.param_layout):
 the constant bounds (``Nb``, or ``k_a`` / ``k_b``), ``K1``, ``K2`` (a number means that multiple of I),
 ``K1_scale`` / ``K2_scale`` (scale the declared matrix), ``gamma``, ``sigma`` (a number for every axis),
 ``width``, ``pinv_delta``. One compiled library serves the whole grid (nothing else changes between points).
