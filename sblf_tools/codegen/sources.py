@@ -283,7 +283,7 @@ def _c_strings(names) -> str:
 def sim_texts(loop: ClosedLoop) -> dict[str, str]:
     """sim.c.in's axis names (messages) and CSV column names of eta, v, the ratios and tau."""
     n = loop.n_axes
-    axes, _, base = loop.design.vessel.labels()
+    axes, _, base = loop.plant_labels()
     return {
         "sim_axes": _c_strings(axes),
         "sim_base": _c_strings(base),

@@ -60,9 +60,19 @@ class ClosedLoop:
     def axis_names(self) -> tuple[str, ...]:
         return tuple(self.design.axis_names)
 
+    def plant_labels(self) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
+        """(axis labels, labels of eta and v, sblf_sim's CSV column names of eta and v): the plant's own
+        (``Plant.labels``), or made from the axis names for a plant that declares none."""
+        own = getattr(self.design.vessel, "labels", None)
+        if callable(own):
+            return own()
+        names = self.axis_names
+        columns = tuple(f"eta_{a}" for a in names) + tuple(f"v_{a}" for a in names)
+        return names, columns, columns
+
     @property
     def labels(self) -> list[str]:
-        labels = state_labels(self.design.vessel.labels()[1], self.design.rbf.nodes if self.design.rbf is not None else ())
+        labels = state_labels(self.plant_labels()[1], self.design.rbf.nodes if self.design.rbf is not None else ())
         if self.kind == "sampled":
             labels += [f"u_{i + 1} (held tau_{i + 1})" for i in range(self.n_axes)]
         return labels

@@ -218,7 +218,7 @@ class SimulationResult:
 
 def axis_label(loop: ClosedLoop, index: int) -> str:
     """The name of axis ``index`` in messages (the paper's with its direction)."""
-    return loop.design.vessel.labels()[0][index]
+    return loop.plant_labels()[0][index]
 
 
 def is_symmetric(loop: ClosedLoop) -> bool:

@@ -29,7 +29,7 @@ TIMINGS_FILE = "timings.json"  # machine-dependent data of an output directory (
 
 def source_hash(root: Path | None = None) -> str:
     """SHA-256 over the package and derivations sources (what a result was computed with)."""
-    root = root or Path(__file__).resolve().parent.parent
+    root = root or Path(__file__).resolve().parents[2]  # sblf_tools/util/provenance.py -> the project root
     h = hashlib.sha256()
     files = sorted((root / "sblf_tools").rglob("*.py")) + sorted((root / "sblf_tools").rglob("*.in"))
     files += sorted((root / "derivations").glob("*.py"))
