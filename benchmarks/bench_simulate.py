@@ -84,7 +84,7 @@ def cached_start_fresh_process(cache_root: Path) -> dict:
     """Wall time of a fresh process's cached start: imports, prepare, CBackend (generate, hash, load)."""
     code = (
         "import time; t0 = time.perf_counter()\n"
-        "from sblf_tools.run import prepare\nfrom sblf_tools.codegen import CBackend\n"
+        "from sblf_tools import prepare\nfrom sblf_tools.codegen import CBackend\n"
         "t1 = time.perf_counter(); be = CBackend(prepare(None, 'sblf-nn', 'printed').loop)\n"
         "t2 = time.perf_counter(); import json; print(json.dumps({'imports_s': t1 - t0, 'start_s': t2 - t1, "
         "'built': be.library.built}))\n"

@@ -507,7 +507,7 @@ _BUILD_SCRIPT = textwrap.dedent(
     import json, sys
     from sblf_tools import codegen
     from sblf_tools.codegen.cache import BuildCache
-    from sblf_tools.run import prepare
+    from sblf_tools import prepare
     lib = codegen.build_library(prepare(None, "sblf-ideal", "printed").loop, "rk4",
                                 codegen.BuildOptions(cc=sys.argv[2]), cache=BuildCache(sys.argv[1]))
     print(json.dumps({"built": lib.built, "path": str(lib.path), "key": lib.key}))

@@ -81,7 +81,7 @@ _BUILD = textwrap.dedent(
     import sys
     from sblf_tools import codegen
     from sblf_tools.codegen.cache import BuildCache
-    from sblf_tools.run import prepare
+    from sblf_tools import prepare
     codegen.build_library(prepare(None, "sblf-ideal", "printed").loop, "rk4", codegen.BuildOptions(cc=sys.argv[2]),
                           cache=BuildCache(sys.argv[1]), note=None)
     """
@@ -160,7 +160,7 @@ _BUILD_SIGINT_IN_FORK = textwrap.dedent(
     import os, signal, sys
     from sblf_tools import codegen
     from sblf_tools.codegen.cache import BuildCache
-    from sblf_tools.run import prepare
+    from sblf_tools import prepare
     loop = prepare(None, "sblf-ideal", "printed").loop
     fired = []
     def ctrl_c_during_fork():  # as if the user's Ctrl-C arrived while the compiler is forked

@@ -122,13 +122,16 @@ def test_committed_design_report_is_current_and_its_claims_verify(name):
 
 
 def test_figures_do_not_depend_on_what_the_process_imported_before(tmp_path):
-    """`sblf reproduce` draws the design reports after the paper's figures (plots.py sets process-wide rcParams);
-    `sblf report` does not: the PNG bytes must be the same either way."""
+    """`sblf reproduce` draws the design reports after the paper's figures, which leave process-wide rcParams
+    behind (plots.runs sets some at import; the figure code more): the PNG bytes must not depend on them. Since
+    plots.design imports the plots package (and so plots.runs), the "paper-first" process changes the settings
+    that decide a PNG's bytes itself before drawing."""
     code = (
         "import sys, numpy as np\n"
+        "from sblf_tools.plots import design as dp\n"
         "if sys.argv[2] == 'paper-first':\n"
-        "    import sblf_tools.plots\n"
-        "from sblf_tools import design_plots as dp\n"
+        "    import matplotlib\n"
+        "    matplotlib.rcParams.update({'savefig.dpi': 37, 'figure.dpi': 37, 'font.size': 5, 'lines.linewidth': 4})\n"
         "t = np.linspace(0, 1, 50)\n"
         "arr = {'t': t, 'z1': np.sin(t)[:, None], 'eta': np.sin(t)[:, None], 'eta_d': np.cos(t)[:, None]}\n"
         "dp.save_png(dp.plot_tracking(arr, np.ones((50, 1)), np.ones((50, 1)), ('x1',), 'T'), sys.argv[1])\n"
