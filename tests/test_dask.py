@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import pytest
-from sblf_tools.studies.distributed import check_address
 
+from sblf_tools.studies.distributed import check_address
 from sblf_tools.util.errors import UsageError
 
 pytest.importorskip("distributed")
@@ -27,9 +27,10 @@ def test_unreachable_scheduler_is_one_clear_error(tmp_path):
 
 @pytest.mark.slow
 def test_montecarlo_and_sweep_on_a_local_cluster_equal_the_process_pool(tmp_path):
+    from test_montecarlo import _study
+
     from sblf_tools.studies.montecarlo import run_montecarlo
     from sblf_tools.studies.sweep import run_sweep
-    from test_montecarlo import _study
 
     s = _study(n=5)
     a = run_montecarlo(s, str(tmp_path / "pool"), workers=2, quiet=True)

@@ -296,10 +296,9 @@ def test_new_design_template_runs_and_its_claims_are_proved(tmp_path):
 
 
 def test_sweep_point_of_a_declared_design_equals_a_direct_run_with_that_gain(tmp_path):
+    from sblf_tools.run import run
     from sblf_tools.studies.declared_sweep import declared_base
     from sblf_tools.studies.sweep import run_sweep
-
-    from sblf_tools.run import run
 
     f = DESIGNS / "scalar.py"
     base = declared_base(str(f), None, None, 1.0)

@@ -15,13 +15,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sblf_tools.studies.sweep import parse_param, run_sweep
 
 from sblf_tools.cli import main
 from sblf_tools.paper.config import MAX_NODES, resolve
 from sblf_tools.paper.preparation import prepare
 from sblf_tools.run import run
 from sblf_tools.sim.simulate import CasadiBackend, simulate
+from sblf_tools.studies.sweep import parse_param, run_sweep
 from sblf_tools.util import interrupt
 from sblf_tools.util.errors import ConfigError, UsageError
 from sblf_tools.util.outdir import MANIFEST

@@ -7,6 +7,8 @@ import json
 
 import numpy as np
 import pytest
+
+import sblf_tools as sb
 from sblf_tools.studies.learning import (
     TARGET_SHARE,
     diagnose_run,
@@ -16,8 +18,6 @@ from sblf_tools.studies.learning import (
     rel_error,
     replay_frozen,
 )
-
-import sblf_tools as sb
 
 # Unequal node counts so that the per-output slicing S_j = first l_j nodes is exercised; width 20
 # keeps every node well away from 0 and 1 along the run (a non-trivial basis).

@@ -12,7 +12,6 @@ import shutil
 import casadi as ca
 import numpy as np
 import pytest
-from sblf_tools.studies.montecarlo import Study, run_montecarlo, wilson_interval
 
 from sblf_tools.cli import main
 from sblf_tools.design.uncertain_loop import Q_SLICES, build_uncertain_loop, nominal_q, q_for_draws
@@ -28,6 +27,7 @@ from sblf_tools.model.vessel import build_cybership
 from sblf_tools.paper.config import scenario_overlay
 from sblf_tools.paper.preparation import prepare
 from sblf_tools.sim.simulate import CasadiBackend, Sampling, simulate
+from sblf_tools.studies.montecarlo import Study, run_montecarlo, wilson_interval
 from sblf_tools.util.errors import ConfigError
 
 HAVE_CC = shutil.which("cc") is not None or shutil.which("gcc") is not None
@@ -473,9 +473,8 @@ def test_generated_c_builds_without_threads_for_targets_without_pthreads(tmp_pat
 def test_reference_integrator_sees_the_design_barrier_on_an_uncertain_loop():
     """Two methods on one perturbed run agree on the closest approach (the reference integrator once read the
     barrier from p, which in an uncertain loop holds plant coefficients)."""
-    from sblf_tools.studies.montecarlo import _Context
-
     from sblf_tools.run import run
+    from sblf_tools.studies.montecarlo import _Context
 
     gaps = {}
     for integ in ("fixed", "reference"):

@@ -5,6 +5,10 @@ import os
 
 import numpy as np
 import pytest
+
+from sblf_tools.paper.config import resolve
+from sblf_tools.paper.preparation import prepare
+from sblf_tools.run import run
 from sblf_tools.studies.sweep import (
     _worker_init,
     _worker_run,
@@ -14,10 +18,6 @@ from sblf_tools.studies.sweep import (
     point_id,
     run_sweep,
 )
-
-from sblf_tools.paper.config import resolve
-from sblf_tools.paper.preparation import prepare
-from sblf_tools.run import run
 from sblf_tools.util.errors import ConfigError
 
 
