@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import hashlib
+import importlib
 import json
 import os
 import shutil
@@ -545,21 +546,21 @@ def test_an_export_killed_half_way_leaves_nothing_the_next_one_refuses(tmp_path,
     """Files are listed as sblf's before they are written: after an interrupted export the directory is
     still ours (no --force needed) and the next export removes what it does not write."""
     _need_cc()
-    import sblf_tools.cli.codegen as cg_cli
+    cg_export = importlib.import_module("sblf_tools.codegen.export")  # the package re-exports the function export
 
     out = tmp_path / "gen"
     assert _run(capsys, ["codegen", "--law", "sblf-ideal", "--quiet", "--out", str(out)])[0] == 0
-    real = cg_cli._copy_atomic
+    real = cg_export.copy_atomic
 
     def interrupted(data, dst):
         if dst.name == "manifest.json":
             raise KeyboardInterrupt
         real(data, dst)
 
-    monkeypatch.setattr(cg_cli, "_copy_atomic", interrupted)
+    monkeypatch.setattr(cg_export, "copy_atomic", interrupted)
     code, err = _run(capsys, ["codegen", "--law", "sblf-ideal", "--parametric", "--quiet", "--out", str(out)])
     assert code == 130 and (out / "p.txt").is_file()
-    monkeypatch.setattr(cg_cli, "_copy_atomic", real)
+    monkeypatch.setattr(cg_export, "copy_atomic", real)
     code, err = _run(capsys, ["codegen", "--law", "sblf-ideal", "--quiet", "--out", str(out)])
     assert code == 0, err
     assert not (out / "p.txt").exists()
