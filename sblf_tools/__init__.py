@@ -2,6 +2,20 @@
 
 Reference design: Zhao, He, Ge, "Adaptive Neural Network Control of a Fully Actuated Marine
 Surface Vessel With Multiple Output Constraints", IEEE TCST 22(4), 2014.
+
+The data path, one subpackage per stage (each imports only the stages to its left and ``util``)::
+
+    model/         plant, reference, constraint, barrier, RBF network
+      -> design/   Declaration -> derive() -> Design -> build_closed_loop() -> ClosedLoop
+      -> paper/    the paper's Scenario and declaration: build_design(), prepare() -> Prepared
+      -> sim/      fixed-step simulate(), verdicts, the error-controlled reference integrator
+      -> codegen/  the closed loop as C: build_library(), CBackend, sblf_sim
+      -> run       run(prepared): a finished, recorded run with its verdict
+      -> plots/, studies/ (sweeps, Monte Carlo), verify/ (claims proved / refuted)
+      -> report/   reproduce() and design reports
+      -> cli/      the sblf command
+
+The names below are the top-level API (``import sblf_tools as sb; sb.prepare(...); sb.run(...)``).
 """
 
 from .util import interrupt

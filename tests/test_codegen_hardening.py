@@ -546,7 +546,7 @@ def test_an_export_killed_half_way_leaves_nothing_the_next_one_refuses(tmp_path,
     """Files are listed as sblf's before they are written: after an interrupted export the directory is
     still ours (no --force needed) and the next export removes what it does not write."""
     _need_cc()
-    cg_export = importlib.import_module("sblf_tools.codegen.export")  # the package re-exports the function export
+    cg_export = importlib.import_module("sblf_tools.codegen.exporting")  # the package re-exports the function export
 
     out = tmp_path / "gen"
     assert _run(capsys, ["codegen", "--law", "sblf-ideal", "--quiet", "--out", str(out)])[0] == 0

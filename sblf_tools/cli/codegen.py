@@ -26,7 +26,7 @@ from ..codegen.compiler import (
     BuildOptions,
     compiler_available,
 )
-from ..codegen.export import MANIFEST, entry_summary, export
+from ..codegen.exporting import MANIFEST, entry_summary, export
 from ..paper.config import resolve
 from ..util import outdir as outdir_mod
 from ..util.errors import CompileError, UsageError

@@ -60,7 +60,7 @@ from ..util.errors import CompileError, CompilerNotFound
 from .backend import CBackend, ReplayBackend, rollout_batch
 from .build import build_library, set_build_notes
 from .compiler import LIB_NAME, SIM_NAME, BuildOptions, Compiler, compiler_available, find_compiler
-from .export import export
+from .exporting import export
 from .functions import NNKernel, library_functions, nn_kernel_functions, reference_functions
 from .library import CheckedFunction, CompiledLibrary
 from .sources import Sources, generate_sources

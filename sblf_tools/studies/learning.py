@@ -23,6 +23,7 @@ import os
 import casadi as ca
 import numpy as np
 
+from ..model.vessel import AXES
 from ..paper.preparation import prepare
 from ..run import run
 from ..util.jsonio import strict
@@ -272,7 +273,7 @@ def learning_verdict(diag: dict, baseline: dict, adaptive: dict) -> tuple[str, s
     ok_a, counted = _approximates(diag)
     ok_b, why_b = _improves(baseline, adaptive)
     fwe = diag["frozen_weight_rel_error"]
-    axes = ", ".join(("x", "y", "psi")[i] for i in counted) or "none"
+    axes = ", ".join(AXES[i] for i in counted) or "none"
     text_a = (f"(A) frozen-weight relative error {_fmt(fwe)} on the axes with rms f_i >= {TARGET_SHARE:g} rms tau_i "
               f"({axes}): {'< ' if ok_a else 'not < '}{APPROX_TOL:g} on {'at least one' if ok_a else 'any'}")
     text_b = f"(B) {why_b}"

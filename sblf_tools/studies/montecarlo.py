@@ -33,6 +33,7 @@ from ..codegen import CBackend, ReplayBackend, rollout_batch, set_build_notes
 from ..design.prepared import Prepared
 from ..design.uncertain_loop import build_uncertain_loop, q_for_draws
 from ..model.uncertainty import Uncertainty, draw_run, noise_samples
+from ..model.vessel import AXES
 from ..paper.config import resolve
 from ..paper.preparation import prepare
 from ..plots.montecarlo import draw_columns, montecarlo_figures
@@ -52,7 +53,6 @@ __all__ = ["Study", "run_montecarlo", "wilson_interval", "summarise", "REFINE"]
 REFINE = 8  # plant-step refinement of the sampled-data re-check
 QUANTILES = (0.0, 0.01, 0.05, 0.25, 0.5, 0.75, 0.95, 0.99, 1.0)
 WILSON_Z = 1.959963984540054  # the 97.5 % point of N(0, 1): a 95 % interval
-_AXES = ("x", "y", "psi")
 
 
 def wilson_interval(k: int, n: int, z: float = WILSON_Z) -> tuple[float, float]:
@@ -425,7 +425,7 @@ def summarise(study: Study, rows: list[dict]) -> dict:
                       f"W_hat by forward Euler at T_c")
     per_axis = {}
     for key in ("min_gap", "peak_abs_tau", "rms_z1_tail"):
-        per_axis[key] = {ax: _quantiles([r[key][i] for r in rows]) for i, ax in enumerate(_AXES)}
+        per_axis[key] = {ax: _quantiles([r[key][i] for r in rows]) for i, ax in enumerate(AXES)}
     per_axis["min_gap"]["all"] = _quantiles([_axis_min(r["min_gap"]) for r in rows])
     worst = sorted(rows, key=lambda r: (_axis_min(r["min_gap"]) if _axis_min(r["min_gap"]) is not None
                                         else -math.inf, r["index"]))[:10]
@@ -462,7 +462,7 @@ def summarise(study: Study, rows: list[dict]) -> dict:
 def _write_csv(path: str, rows: list[dict]) -> None:
     draw_cols = draw_columns(rows)
     header = ["index", "class", "status", "t_stop", "axis", "state", "fixed_step_artefact", "near_contact"]
-    header += [f"{key}_{ax}" for key in ("min_gap", "peak_abs_tau", "rms_z1_tail") for ax in _AXES]
+    header += [f"{key}_{ax}" for key in ("min_gap", "peak_abs_tau", "rms_z1_tail") for ax in AXES]
     header += [c[0] for c in draw_cols]
     with atomic_open(path, "w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..model.uncertainty import uncertainty_from_table
+from ..model.vessel import AXES
 from ..paper.config import scenario_overlay
 from .montecarlo import QUANTILES, Study, run_montecarlo
 
@@ -125,7 +126,7 @@ def robustness_markdown(results: dict) -> str:
         lo, hi = k["wilson95"]
         classes = ", ".join(f"{c} {v}" for c, v in s["counts"].items() if v)
         gap = s["quantiles"]["min_gap"]["all"]["values"]
-        tau = [s["quantiles"]["peak_abs_tau"][ax]["values"][q[0.95]] for ax in ("x", "y", "psi")]
+        tau = [s["quantiles"]["peak_abs_tau"][ax]["values"][q[0.95]] for ax in AXES]
         L.append(f"| {spec.role} | {s['n']} | {k['count']} ({k['fraction']:.3f}; [{lo:.3f}, {hi:.3f}]) | {classes} | "
                  f"{_num(gap[q[0.01]])} / {_num(gap[q[0.05]])} / {_num(gap[q[0.5]])} | "
                  f"{', '.join(_num(t, '.4g') for t in tau)} |")

@@ -25,6 +25,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
+from ..model.vessel import AXES
 from ..paper.config import default_config, resolve
 from ..paper.design import param_values
 from ..paper.preparation import prepare
@@ -283,7 +284,7 @@ def run_sweep(params: list[tuple[str, list]], base: dict, law: str, variant: str
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise ConfigError(f"workers = {workers!r} is out of range; valid: an integer >= 1 (or None: all cores)")
     points = grid_points(params)
-    axes = ("x", "y", "psi")
+    axes = AXES
     if is_declared(base):  # the declaration, then every point, checked before any long work
         prep = prepare_base(base)
         axes = prep.loop.axis_names
@@ -368,7 +369,7 @@ def count_text(count: int, noun: str) -> str:
 
 
 def _write_results(out_dir: str, params, rows: list[dict], law: str, variant: str, base: dict,
-                   axes=("x", "y", "psi")) -> list[str]:
+                   axes=AXES) -> list[str]:
     keys = [k for k, _ in params]
     clean = [{k: v for k, v in r.items() if not k.startswith("_") and k != "files"} for r in rows]
     payload = {"law": law, "variant": variant, "params": {k: v for k, v in params}, "base_config": base,
