@@ -227,15 +227,20 @@ def test_a_signal_whose_exception_was_swallowed_is_raised_at_the_next_check():
     SystemError that an `except Exception` may take) still ends the watched block; outside it nothing is kept."""
     from sblf_tools.util import interrupt
 
-    with pytest.raises(KeyboardInterrupt), interrupt.watched():
-        try:
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(1)  # the handler raises here
-        except KeyboardInterrupt:
-            pass  # swallowed, as an at-fork hook or a SystemError-catching caller would
-        interrupt.check()
-    interrupt.check()  # the block ended: the signal is not raised a second time
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # as from a terminal: a runner started in the background (`cmd &`, nohup) inherits SIGINT ignored
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt), interrupt.watched():
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(1)  # the handler raises here
+            except KeyboardInterrupt:
+                pass  # swallowed, as an at-fork hook or a SystemError-catching caller would
+            interrupt.check()
+        interrupt.check()  # the block ended: the signal is not raised a second time
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 # -------------------------------------------------------------------------------------------------
