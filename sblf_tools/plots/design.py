@@ -11,11 +11,9 @@ PNG only, byte-reproducible: Agg renders deterministically, and the one varying 
 
 from __future__ import annotations
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from .pyplot import plt
 
 __all__ = ["plot_tracking", "plot_control", "plot_margin", "save_png", "GAP_FLOOR"]
 

@@ -9,7 +9,8 @@ import numpy as np
 
 from ..model.uncertainty import PLANT_GROUPS
 from ..model.vessel import AXES
-from .runs import plt, save_figure
+from .pyplot import plt
+from .runs import save_figure
 
 __all__ = ["montecarlo_figures", "ecdf"]
 

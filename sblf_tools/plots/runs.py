@@ -12,11 +12,9 @@ import json
 import os
 from dataclasses import dataclass
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from .pyplot import plt
 
 __all__ = [
     "SavedRun",
@@ -47,7 +45,6 @@ UNITS_POS = ("m", "m", "rad")
 UNITS_VEL = ("m/s", "m/s", "rad/s")
 UNITS_TAU = ("N", "N", "N m")
 
-plt.rcParams.update({"svg.hashsalt": "sblf_tools", "figure.dpi": 100, "savefig.dpi": 110, "font.size": 9})
 
 
 @dataclass
@@ -255,7 +252,7 @@ def plot_dt_study(study: dict):
     for ax in axes:
         ax.set_xlabel("RK4 step dt [s]")
         ax.set_xticks(dts, [f"{d:g}" for d in dts], minor=False)
-        ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
+        ax.xaxis.set_minor_locator(plt.NullLocator())
         ax.tick_params(axis="x", labelsize=6)
         ax.legend(fontsize=6)
     fig.suptitle(f"printed adaptive law, paper scenario, t <= {study['graze_horizon_s']:g} s", fontsize=9)

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..sim.verdict import CLASSES
-from .runs import plt, save_figure
+from .pyplot import plt
+from .runs import save_figure
 
 __all__ = ["QUANTITIES", "Cell", "sweep_cells", "cell_label", "format_ratio", "text_colour", "heatmap_figures",
            "heatmaps"]
