@@ -59,7 +59,7 @@ def _intro() -> list[str]:
         "`sblf simulate` saves it; figures are drawn from those files (`sblf_tools.plots`). Every closed-loop "
         "statement carries a **verdict class** (`kept`, `crossed`, `unresolved`, `diverged`, `nonfinite`): a "
         "fixed-step run that stops is re-examined by an error-controlled reference integrator "
-        "(`sblf_tools.reference_integrator`, scipy DOP853 at rtol 1e-10 over the compiled right-hand side), "
+        "(`sblf_tools.sim.reference_integrator`, scipy DOP853 at rtol 1e-10 over the compiled right-hand side), "
         "and the verdict is the reference's.\n",
     ]
 
@@ -143,7 +143,7 @@ def _learning_section(learning) -> list[str]:
     """### What the network contributes: the learning table, each verdict's rule, and the plain summary."""
     L = ["### What the network contributes\n", learning_table(list(learning)) + "\n"]
     if learning:
-        L.append("How each verdict was reached (the rule of `sblf_tools.learning.learning_verdict`, with the numbers):\n")
+        L.append("How each verdict was reached (the rule of `sblf_tools.studies.learning.learning_verdict`, with the numbers):\n")
         L.append("\n".join(f"- `{e['run']}`: {e.get('rule', '')}" for e in learning) + "\n")
         L.append("Plainly: " + _learning_summary(learning) + "\n")
     return L
