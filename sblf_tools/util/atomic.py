@@ -24,18 +24,25 @@ def temp_name(path: str | os.PathLike) -> Path:
 
 
 @contextlib.contextmanager
-def atomic_open(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator[IO]:
-    """``open(path, mode)`` that publishes the file by rename when the block ends without an exception (the
-    temporary file is removed if it raises)."""
+def _published(path: str | os.PathLike) -> Iterator[Path]:
+    """The temporary file to write; renamed to ``path`` when the block ends without an exception, removed if
+    it raises."""
     tmp = temp_name(path)
     try:
-        with open(tmp, mode, **kwargs) as fh:
-            yield fh
+        yield tmp
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.remove(tmp)
         raise
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator[IO]:
+    """``open(path, mode)`` that publishes the file by rename when the block ends without an exception (the
+    temporary file is removed if it raises)."""
+    with _published(path) as tmp, open(tmp, mode, **kwargs) as fh:
+        yield fh
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
@@ -64,13 +71,7 @@ def save_npz_atomic(path: str | os.PathLike, arrays: dict) -> None:
 def copy_atomic(data: bytes | Path, dst: str | os.PathLike) -> None:
     """Copy the file ``data`` (keeping its mode: an executable stays one) or write the bytes ``data`` to ``dst``."""
     if isinstance(data, Path):
-        tmp = temp_name(dst)
-        try:
+        with _published(dst) as tmp:
             shutil.copy2(data, tmp)
-            os.replace(tmp, dst)
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                os.remove(tmp)
-            raise
     else:
         write_bytes_atomic(dst, data)
