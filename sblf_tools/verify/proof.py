@@ -2,24 +2,26 @@
 
 The claim's residual ``r = lhs - rhs`` (``rhs - lhs`` for ``>=``) and tolerance ``tol = atol + rtol |scale|``
 are enclosed over boxes of the domain by walking the claim's own instruction list in arb balls
-(:mod:`balls`, :mod:`tape`). A box is *certified* for a component when ``sup r <= inf tol`` (the claim, as
-the verifier states it, holds at every point of the box), and *exactly* certified when ``sup r <= 0``; a box
-that reaches beyond double precision (gap coordinate below ``DOUBLE_GAP``) must be certified exactly, as a
-barrier-near counterexample is judged in exact arithmetic. Boxes
-that are not certified are split (the widest normalised coordinate) until every box is certified, a box
-refutes the claim (``inf r > sup tol`` with every assumption certainly satisfied: every point of it is a
-counterexample), or the budget ends; then the certified fraction of the domain is reported.
+(:mod:`balls`, :mod:`tape`). A box is *certified* when ``sup r <= 0``, exactly, and *certified within
+tolerance* when only ``sup r <= inf tol`` (the claim as the double-precision verifier states it; a box beyond
+double precision, gap coordinate below ``DOUBLE_GAP``, has no tolerance). Only a run that certifies every box
+is a certificate; one that certifies some only within tolerance says so and is not a proof. Boxes are split
+(the widest normalised coordinate; at 0 when they straddle it), the ones certified within tolerance after
+every undecided one, until every box is certified, a box refutes the claim (``inf r > sup tol`` with every
+assumption certainly satisfied) or the budget ends.
 
-Enclosures: the natural one (the tape in balls), intersected with the mean-value form
-``r(m) + J(B)(B - m)`` (J, the Jacobian of r, is itself a tape built by CasADi's AD) for small claims.
+Enclosures, counted per component in ``decided_by``: *natural* (the tape in balls) and, for small claims,
+from the tape in series arithmetic (:mod:`enclosures`): *mean-value*, *monotone* (a partial derivative of
+certified sign: sup r on a face) and *taylor* (that sign shown by higher derivatives), exact at end points,
+so that boxes touching the equality set come out ``sup r <= 0``, not ``<= eps``.
 
 Open bounds (the barrier) are reached in gap coordinates: each open component is split into a core
 ``|r| <= sqrt(1 - G0)`` and two layers where the box coordinate is ``g = 1 - r^2`` in ``[gap, G0]`` (split in
-log scale), ``x = c +- h sqrt(1 - g)`` formed in arb at a precision that follows ``g`` (down to the
-variable's stated gap, e.g. 1e-300).
+log scale), ``x = c +- h sqrt(1 - g)`` formed in arb at a precision that follows ``g`` (down to e.g. 1e-300).
 
-Measure: the certified fraction is Lebesgue measure of the box in the domain's coordinates (log scale for
-log-uniform variables), normalised to 1.
+A variable with an identically zero partial derivative (the exact test) is taken at one point; if a comparison
+reads it, it is piecewise constant (``z2^T (z2^T)^dagger``: 0 at z2 = 0, 1 elsewhere) and every piece is
+evaluated. Measure: Lebesgue measure in the domain's coordinates (log scale for log variables), normalised.
 """
 
 from __future__ import annotations
@@ -34,8 +36,20 @@ import numpy as np
 from flint import arb
 
 from ..util.errors import UnsupportedOp
-from .balls import gap_to_value, hull, lower, prec_for_gap, precision, upper
+from .balls import lower, prec_for_gap, precision, upper
 from .domains import DOUBLE_GAP
+from .enclosures import (
+    ExactEnclosure,
+    FlaggedComparisons,
+    comparison_flags,
+    coordinate_ball,
+    end_points,
+    exact_double,
+    generic_point,
+    jump_variables,
+    midpoint,
+    pieces,
+)
 from .exact import certify_zero
 from .precise import BallClaim, flat_names
 from .tape import run, tape_of
@@ -55,7 +69,7 @@ class ProofSettings:
     seconds: float = 300.0
     max_instructions: int = 20_000  # larger claims are not attempted (reported as such)
     max_vars: int = 16
-    mean_value_vars: int = 12  # mean-value form for claims with at most this many variables
+    mean_value_vars: int = 12  # series enclosures (mean-value, monotone, taylor) for at most this many variables
     bits: int = 128
 
 
@@ -100,22 +114,15 @@ def _split_width(seg, lo, hi) -> float:
     return (hi - lo) / (shi - slo) if shi > slo else 0.0
 
 
-def _midpoint(seg, lo, hi) -> float:
-    kind = seg[0]
-    if kind == "log" or kind.startswith("layer"):
-        return math.exp(0.5 * (math.log(lo) + math.log(hi)))  # geometric, without underflow at 1e-300
-    return 0.5 * (lo + hi)
+def _split_point(seg, lo, hi) -> float:
+    # the equality sets of the paper's bounds sit at 0 (z1 = 0, x = 0): as a face of the boxes, monotonicity
+    # certifies them exactly; strictly inside a box no enclosure can (sup r >= r(0) = 0 with a positive radius)
+    if seg[0] in ("lin", "core") and lo < 0.0 < hi:
+        return 0.0
+    return midpoint(seg, lo, hi)
 
 
-def _ball(seg, lo, hi, point: bool = False):
-    kind, _, _, _, c, h = seg
-    if kind.startswith("layer"):
-        side = -1 if kind == "layer-" else 1
-        g = arb(_midpoint(seg, lo, hi)) if point else hull(lo, hi)
-        return gap_to_value(c, h, side, g)
-    if point:
-        return arb(_midpoint(seg, lo, hi))
-    return hull(lo, hi)
+ENCLOSURES = ("natural", "mean-value", "monotone", "taylor", "infeasible")
 
 
 class _Prover:
@@ -132,38 +139,44 @@ class _Prover:
         self.m = self.bc.n_out
         x = claim.domain.x
         r, tol, assume = self.bc.function(x)
-        self.jac = None
         Jr = ca.jacobian(r, x)
-        sp = Jr.sparsity()
-        dep_r = [set() for _ in range(self.m)]
-        for k, j in zip(*sp.get_triplet()):
-            dep_r[k].add(j)
-        sp_t = ca.jacobian(ca.vertcat(tol, assume), x).sparsity()
-        dep_t = [set() for _ in range(self.m + self.bc.n_assume)]
-        for k, j in zip(*sp_t.get_triplet()):
-            dep_t[k].add(j)
+        dep_r = self._dependencies(Jr, self.m)
+        dep_t = self._dependencies(ca.jacobian(ca.vertcat(tol, assume), x), self.m + self.bc.n_assume)
         dep_assume = set().union(*dep_t[self.m:]) if self.bc.n_assume else set()
-        # variables a component provably does not depend on (its partial derivative is identically zero, by
-        # the exact test) are taken at one point: no dependency blow-up, no splitting
+        # one tape per component (its residual, tolerance, assumptions): a box of component k evaluates only
+        # what k needs; and its residual alone, for the series enclosures
+        name = self.bc.function.name()
+        self.tapes = [tape_of(ca.Function(f"{name}_{k}", [x], [ca.densify(r[k]), ca.densify(tol[k]), ca.densify(assume)]))
+                      for k in range(self.m)]
+        self.rtapes = [tape_of(ca.Function(f"r_{name}_{k}", [x], [ca.densify(r[k])])) for k in range(self.m)]
         self.frozen = [self._frozen(x, Jr, k, dep_r[k], constants) for k in range(self.m)]
+        # a zero derivative makes a variable irrelevant only where nothing jumps: one that reaches a comparison
+        # (s = z2^T (z2^T)^dagger: derivative 0, s = 0 at z2 = 0 and 1 elsewhere) is taken at one point with
+        # every comparison it reaches left undecided (both pieces), and at a generic point, off the jump
+        jumps = [jump_variables(self.tapes[k], self.n) for k in range(self.m)]
+        self.jumpy = [self.frozen[k] & jumps[k] for k in range(self.m)]
+        self.flags = [comparison_flags(self.tapes[k], self.n, self.jumpy[k]) for k in range(self.m)]
         Jt = ca.jacobian(tol, x)
-        self.frozen_tol = [self._frozen(x, Jt, k, dep_t[k], constants) for k in range(self.m)]
+        self.frozen_tol = [self._frozen(x, Jt, k, dep_t[k] - jumps[k], constants) for k in range(self.m)]
         # taken at a point in every output: no output (residual, tolerance, assumptions) depends on it
         self.frozen_all = [{j for j in range(self.n)
                             if (j not in dep_r[k] or j in self.frozen[k]) and (j not in dep_t[k] or j in self.frozen_tol[k])
                             and j not in dep_assume} for k in range(self.m)]
         self.split_vars = [sorted((dep_r[k] - self.frozen[k]) | (dep_assume - self.frozen[k])) for k in range(self.m)]
-        # one tape per component (its residual, tolerance, assumptions; its gradient row): a box of component
-        # k evaluates only what k needs
-        name = self.bc.function.name()
-        self.tapes = [tape_of(ca.Function(f"{name}_{k}", [x], [ca.densify(r[k]), ca.densify(tol[k]), ca.densify(assume)]))
-                      for k in range(self.m)]
+        self.exact = None
         if self.n <= settings.mean_value_vars:
-            try:
-                self.jac = [tape_of(ca.Function(f"jac_{name}_{k}", [x], [ca.densify(Jr[k, :].T)]))
-                            for k in range(self.m)]
-            except UnsupportedOp:
-                self.jac = None
+            self.exact = [ExactEnclosure(self.rtapes[k], constants,
+                                         flags=comparison_flags(self.rtapes[k], self.n, self.jumpy[k]))
+                          for k in range(self.m)]
+        self.tries = [0] * self.m  # series enclosures attempted / successful, per component
+        self.wins = [0] * self.m
+
+    @staticmethod
+    def _dependencies(J, rows: int) -> list:
+        deps = [set() for _ in range(rows)]
+        for k, j in zip(*J.sparsity().get_triplet()):
+            deps[k].add(j)
+        return deps
 
     @staticmethod
     def _frozen(x, Jac, k: int, deps, constants) -> set:
@@ -186,47 +199,81 @@ class _Prover:
         return prec_for_gap(min(gaps), self.settings.bits) if gaps else self.settings.bits
 
     def evaluate(self, box, k):
-        """'exact' / 'certified' / 'infeasible' / 'refutes' / None (undecided) for component k on ``box``."""
+        """(status, enclosure) for component k on ``box``: status 'exact' (sup r <= 0), 'certified' (within
+        tolerance only), 'infeasible', 'refutes' or None (undecided); the enclosure that decided an exact box."""
         with precision(self._bits(box)):
-            balls = [_ball(self.seg(j, si), lo, hi, point=j in self.frozen_all[k]) for j, (si, lo, hi) in enumerate(box)]
-            r, tol, assume = run(self.tapes[k], [balls], self.bc.arith)
-            self.work += self.tapes[k].n_instructions
+            balls = [self._input(k, j, entry, point=j in self.frozen_all[k]) for j, entry in enumerate(box)]
+            rk, tk, assume = self._natural(k, balls)
             if any(upper(a) < 0 for a in assume):
-                return "infeasible"
+                return "infeasible", "infeasible"
             if self.frozen[k] - self.frozen_all[k]:
                 pts = list(balls)
                 for j in self.frozen[k]:
-                    si, lo, hi = box[j]
-                    pts[j] = _ball(self.seg(j, si), lo, hi, point=True)
-                r = run(self.tapes[k], [pts], self.bc.arith)[0]
-                self.work += self.tapes[k].n_instructions
-            rk, tk = r[0], tol[0]
-            # beyond double precision (a layer box reaching below DOUBLE_GAP) the claim is certified in exact
-            # arithmetic, sup r <= 0: the double-rounding tolerance has no meaning there (as for refutation)
+                    pts[j] = self._input(k, j, box[j], point=True)
+                rk = self._natural(k, pts)[0]
+            # beyond double precision (a layer box reaching below DOUBLE_GAP) the claim is judged in exact
+            # arithmetic: the double-rounding tolerance has no meaning there (as for refutation)
             beyond = self._beyond_double(box)
             thr = 0.0 if beyond else lower(tk)
-            if rk.is_finite() and upper(rk) <= thr:
-                return "exact" if upper(rk) <= 0 else "certified"
+            sup_r = upper(rk) if rk.is_finite() else math.inf
+            if sup_r <= 0:
+                return "exact", "natural"
             feasible = all(lower(a) >= 0 for a in assume)
             if feasible and rk.is_finite() and tk.is_finite() and lower(rk) > (0.0 if beyond else upper(tk)):
-                return "refutes"
-            if self.jac is not None:
-                mids = list(balls)
-                for j in self.split_vars[k]:
-                    si, lo, hi = box[j]
-                    mids[j] = _ball(self.seg(j, si), lo, hi, point=True)
-                for j in self.frozen[k]:
-                    si, lo, hi = box[j]
-                    mids[j] = _ball(self.seg(j, si), lo, hi, point=True)
-                rm = run(self.tapes[k], [mids], self.bc.arith)[0][0]
-                J = run(self.jac[k], [balls], self.bc.arith)[0]
-                self.work += self.tapes[k].n_instructions + self.jac[k].n_instructions
-                enc = rm
-                for j in self.split_vars[k]:
-                    enc = enc + J[j] * (balls[j] - mids[j])
-                if enc.is_finite() and upper(enc) <= thr:
-                    return "exact" if upper(enc) <= 0 else "certified"
-            return None
+                return "refutes", None
+            # r > 0 on the whole box: no enclosure can make it exact
+            if self.exact is None or (rk.is_finite() and lower(rk) > 0) or not self._worth_trying(k, sup_r <= thr):
+                return ("certified" if sup_r <= thr else None), None
+            bound, how = self._series(box, k, balls)
+            if bound <= 0:
+                return "exact", how
+            return ("certified" if min(sup_r, bound) <= thr else None), None
+
+    def _input(self, k, j, entry, point: bool):
+        si, lo, hi = entry
+        seg = self.seg(j, si)
+        if point and j in self.jumpy[k]:
+            return arb(generic_point(seg))
+        return coordinate_ball(seg, lo, hi, point=point)
+
+    def _natural(self, k, balls) -> tuple:
+        """(r, tol, assumptions) of component k in balls: the union over the pieces of its piecewise-constant
+        variables (every point of the box lies in one; the pieces keep the two uses of one comparison in step)."""
+        out = None
+        for forced in pieces(self.flags[k]) if self.jumpy[k] else [()]:
+            ar = FlaggedComparisons(self.bc.arith, self.flags[k], forced) if self.jumpy[k] else self.bc.arith
+            r, tol, assume = run(self.tapes[k], [balls], ar)
+            self.work += self.tapes[k].n_instructions
+            if out is None:
+                out = [r[0], tol[0], list(assume)]
+            else:
+                out = [out[0].union(r[0]), out[1].union(tol[0]), [a.union(b) for a, b in zip(out[2], assume)]]
+        return tuple(out)
+
+    def _worth_trying(self, k: int, within: bool) -> bool:
+        # the series enclosures cost several natural ones: once they keep failing on a claim, only the boxes
+        # certified within tolerance (those touching the equality set) get them
+        return within or self.tries[k] < 64 or 20 * self.wins[k] >= self.tries[k]
+
+    def _series(self, box, k, balls) -> tuple[float, str | None]:
+        """The best upper bound of r on the box from the series enclosures (inf if none) and its enclosure."""
+        enc = self.exact[k]
+        work0 = enc.work
+        self.tries[k] += 1
+        coords, mids = [], {}
+        for j, (si, lo, hi) in enumerate(box):
+            seg = self.seg(j, si)
+            if j in self.split_vars[k]:
+                coords.append(("free", balls[j], *end_points(seg, lo, hi)))
+                mids[j] = (coordinate_ball(seg, lo, hi, point=True) if seg[0].startswith("layer")
+                           else exact_double(midpoint(seg, lo, hi)))
+            else:  # r does not depend on it (frozen or absent): the domain's centre, exactly
+                coords.append(("fixed", exact_double(generic_point(seg) if j in self.jumpy[k] else seg[4])))
+        bound, how = enc.bound(coords, mids)
+        best = math.inf if bound is None else bound
+        self.work += enc.work - work0
+        self.wins[k] += best <= 0
+        return best, how
 
     def volume(self, box, k) -> float:
         v = 1.0
@@ -240,29 +287,36 @@ class _Prover:
         widths = [_split_width(self.seg(j, box[j][0]), box[j][1], box[j][2]) for j in js]
         j = js[int(np.argmax(widths))]
         si, lo, hi = box[j]
-        mid = _midpoint(self.seg(j, si), lo, hi)
+        mid = _split_point(self.seg(j, si), lo, hi)
         a, b = list(box), list(box)
         a[j], b[j] = (si, lo, mid), (si, mid, hi)
         return tuple(a), tuple(b)
 
-    def component(self, k: int, deadline: float, max_work: int, max_boxes: int) -> dict:
+    def _initial(self, k) -> list:
         boxes = [()]
         for j, segs in enumerate(self.segs):
             if j in self.split_vars[k]:
                 boxes = [b + ((si, sg[1], sg[2]),) for b in boxes for si, sg in enumerate(segs)]
             else:  # not split: its whole range as one ball (the component does not depend on it)
                 boxes = [b + (self._whole(j, (0, segs[0][1], segs[0][2])),) for b in boxes]
+        return boxes
+
+    def component(self, k: int, deadline: float, max_work: int, max_boxes: int) -> dict:
+        """Branch and bound on component k. Heap entries (rank, -volume, n, box, evaluated): rank 1 for boxes
+        certified within tolerance (or inside one), split only after every undecided box (rank 0)."""
         heap, counter, total = [], 0, 0.0
-        for b in boxes:
+        for b in self._initial(k):
             v = self.volume(b, k)
             total += v
-            heapq.heappush(heap, (-v, counter, b))
+            heapq.heappush(heap, (0, -v, counter, b, False))
             counter += 1
-        done = {"exact": 0.0, "certified": 0.0, "infeasible": 0.0}
-        n_boxes, refuting, smallest_gap = 0, None, None
+        done = {"exact": 0.0, "infeasible": 0.0}
+        decided = dict.fromkeys(ENCLOSURES, 0)
+        tol_open = 0.0  # volume of the open boxes of rank 1
+        stuck = []  # undecided boxes that cannot be split (no variable to split): (rank, volume)
+        n_boxes, refuting, smallest_gap, stopped_by = 0, None, None, None
         work0 = self.work
         check_at = work0 + max_work // 4
-        stopped_by = None
         while heap:
             if self.work - work0 >= max_work or n_boxes >= max_boxes:
                 stopped_by = "work budget"
@@ -272,32 +326,57 @@ class _Prover:
                 break
             if check_at is not None and self.work >= check_at:
                 # a quarter of the work spent without certifying a thousandth: the rest will not finish it
-                if sum(done.values()) < 1e-3 * total:
+                if sum(done.values()) + tol_open < 1e-3 * total:
                     stopped_by = "no progress"
                     break
                 check_at = None
-            negv, _, box = heapq.heappop(heap)
-            n_boxes += 1
-            res = self.evaluate(box, k)
-            if res == "refutes":
-                refuting = box
-                break
-            if res is not None:
-                done[res] += -negv
-                for j, (si, lo, hi) in enumerate(box):
-                    if self.seg(j, si)[0].startswith("layer"):
-                        smallest_gap = lo if smallest_gap is None else min(smallest_gap, lo)
+            rank, negv, _, box, evaluated = heapq.heappop(heap)
+            tol_open -= -negv if rank else 0.0
+            if not evaluated:
+                n_boxes += 1
+                res, how = self.evaluate(box, k)
+                if res == "refutes":
+                    refuting = box
+                    break
+                if res in ("exact", "infeasible"):
+                    done[res] += -negv
+                    decided[how] += 1
+                    smallest_gap = self._smallest_gap(box, smallest_gap)
+                    continue
+                if res == "certified":  # not done: split once every undecided box is
+                    heapq.heappush(heap, (1, negv, counter, box, True))
+                    counter += 1
+                    tol_open += -negv
+                    continue
+            if not self.split_vars[k]:
+                stuck.append((rank, -negv))
                 continue
             for child in self.split(box, k):
-                heapq.heappush(heap, (-self.volume(child, k), counter, child))
+                v = self.volume(child, k)
+                heapq.heappush(heap, (rank, -v, counter, child, False))
                 counter += 1
+                tol_open += v if rank else 0.0
         total = total or 1.0
-        return {"component": k, "certified": refuting is None and not heap, "stopped_by": stopped_by,
-                "fraction": sum(done.values()) / total, "exact_fraction": (done["exact"] + done["infeasible"]) / total,
-                "boxes": n_boxes, "work": self.work - work0, "open_boxes": len(heap), "refuting_box": refuting,
-                "smallest_gap": smallest_gap,
+        certified = refuting is None and not heap and not stuck
+        within = refuting is None and all(e[0] == 1 for e in heap) and all(rk == 1 for rk, _ in stuck)
+        tol_open = max(0.0, tol_open) + sum(v for rk, v in stuck if rk == 1)
+        # no box left open: the whole domain, not a sum of volumes rounded to 1 - 3e-16
+        exact_fraction = 1.0 if certified else min(1.0, sum(done.values()) / total)
+        return {"component": k, "certified": certified, "certified_within_tolerance": within, "stopped_by": stopped_by,
+                "fraction": 1.0 if within else min(1.0, (sum(done.values()) + tol_open) / total),
+                "exact_fraction": exact_fraction, "decided_by": decided,
+                "boxes": n_boxes, "work": self.work - work0, "open_boxes": len(heap) + len(stuck),
+                "open_within_tolerance": sum(e[0] == 1 for e in heap) + sum(rk == 1 for rk, _ in stuck),
+                "refuting_box": refuting, "smallest_gap": smallest_gap,
                 "variables": [self.names[j] for j in self.split_vars[k]],
-                "frozen": [self.names[j] for j in sorted(self.frozen[k])]}
+                "frozen": [self.names[j] for j in sorted(self.frozen[k])],
+                "piecewise_constant": [self.names[j] for j in sorted(self.jumpy[k])]}
+
+    def _smallest_gap(self, box, smallest):
+        for j, (si, lo, hi) in enumerate(box):
+            if self.seg(j, si)[0].startswith("layer"):
+                smallest = lo if smallest is None else min(smallest, lo)
+        return smallest
 
     def _whole(self, j, entry):
         if len(self.segs[j]) == 1:
@@ -317,12 +396,43 @@ class _Prover:
         return flat_names(self.claim.domain)
 
 
+def _percent(f: float) -> str:
+    """f as a percentage, rounded down, with the digits that keep it below 100 unless f is 1 (99.93, 99.9997)."""
+    if f >= 1.0:
+        return "100"
+    for digits in range(2, 13):
+        v = math.floor(100 * f * 10**digits) / 10**digits
+        if v < 100.0:
+            return f"{v:.{digits}f}"
+    return f"{100 * f:.12f}"
+
+
+def _run_components(pv: _Prover, settings: ProofSettings, t0: float) -> tuple[list, tuple | None]:
+    comps, refuting, used, used_boxes = [], None, 0, 0
+    for k in range(pv.m):
+        left = pv.m - k
+        deadline = time.perf_counter() + max(0.0, (settings.seconds - (time.perf_counter() - t0)) / left)
+        c = pv.component(k, deadline, (settings.max_work - used) // left, (settings.max_boxes - used_boxes) // left)
+        used += c["work"]
+        used_boxes += c["boxes"]
+        comps.append(c)
+        if c["refuting_box"] is not None:
+            refuting = (c["refuting_box"], k)
+            break
+    return comps, refuting
+
+
 def prove_inequality(claim, settings: ProofSettings | None = None, constants=None) -> dict:
-    """Branch and bound over the claim's whole stated domain; the certificate (or what is left of it)."""
+    """Branch and bound over the claim's whole stated domain; the certificate (or what is left of it).
+
+    ``certified``: sup(lhs - rhs) <= 0 (for ``<=``; sup(rhs - lhs) for ``>=``) on every box of the domain.
+    ``certified_within_tolerance``: every box satisfies at least sup r <= inf(atol + rtol |scale|), the claim as
+    the double-precision verifier states it; true but ``certified`` false is not a proof (``reason`` says so).
+    """
     settings = settings or ProofSettings()
     t0 = time.perf_counter()
-    info = {"method": "ball arithmetic branch and bound (python-flint arb, natural and mean-value enclosures)",
-            "certified": False}
+    info = {"method": "ball arithmetic branch and bound (python-flint arb; natural, mean-value, monotone and "
+                      "taylor enclosures)", "certified": False}
     n_instr = claim.function().n_instructions()
     if claim.domain.size > settings.max_vars or n_instr > settings.max_instructions:
         info.update(attempted=False, reason=f"not attempted: {claim.domain.size} variable{'s' * (claim.domain.size != 1)}, "
@@ -334,52 +444,49 @@ def prove_inequality(claim, settings: ProofSettings | None = None, constants=Non
     except UnsupportedOp as exc:
         info.update(attempted=False, reason=f"not attempted: {exc}")
         return info
-    comps = []
-    refuting = None
-    used, used_boxes = 0, 0
-    for k in range(pv.m):
-        left = pv.m - k
-        deadline = time.perf_counter() + max(0.0, (settings.seconds - (time.perf_counter() - t0)) / left)
-        c = pv.component(k, deadline, (settings.max_work - used) // left, (settings.max_boxes - used_boxes) // left)
-        used += c["work"]
-        used_boxes += c["boxes"]
-        if c["refuting_box"] is not None:
-            refuting = (c["refuting_box"], k)
-        comps.append(c)
-        if refuting:
-            break
-    miss = sum(1.0 - c["fraction"] for c in comps) + (pv.m - len(comps))
+    comps, refuting = _run_components(pv, settings, t0)
+    missing = pv.m - len(comps)
     gaps = [c["smallest_gap"] for c in comps if c["smallest_gap"] is not None]
+    exact = not missing and refuting is None and all(c["certified"] for c in comps)
+    within = not missing and refuting is None and all(c["certified_within_tolerance"] for c in comps)
     info.update(
         attempted=True,
+        certified_within_tolerance=within,
+        tolerance={"atol": float(claim.atol), "rtol": float(claim.rtol)},
         boxes=sum(c["boxes"] for c in comps),
         work=sum(c["work"] for c in comps),
         open_boxes=sum(c["open_boxes"] for c in comps),
         seconds=round(time.perf_counter() - t0, 3),
-        certified_fraction=max(0.0, 1.0 - miss),
-        exact_fraction=max(0.0, 1.0 - sum(1.0 - c["exact_fraction"] for c in comps) - (pv.m - len(comps))),
-        mean_value_form=pv.jac is not None,
+        certified_fraction=max(0.0, 1.0 - sum(1.0 - c["fraction"] for c in comps) - missing),
+        exact_fraction=max(0.0, 1.0 - sum(1.0 - c["exact_fraction"] for c in comps) - missing),
+        decided_by={e: sum(c["decided_by"][e] for c in comps) for e in ENCLOSURES},
+        mean_value_form=pv.exact is not None,
         smallest_gap_certified=min(gaps) if gaps else None,
         precision_bits=settings.bits,
         components=[{k: v for k, v in c.items() if k != "refuting_box"} for c in comps],
         reproducible=True,  # False below when the wall clock, not the work budget, ended it
     )
+    why = sorted({c.get("stopped_by") for c in comps if c.get("stopped_by")})
+    info["reproducible"] = "wall-clock cap" not in why
     if refuting is not None:
         box, k = refuting
         info["refuting_box"] = {"component": int(k), "box": _box_record(pv, box)}
         info["reason"] = "a box on which every point violates the claim"
-        return info
-    if all(c["certified"] for c in comps) and len(comps) == pv.m:
+    elif exact:
         info["certified"] = True
         gap_vars = [v.gap for v in claim.domain.variables if v.gap > 0]
         info["covers"] = "the whole stated domain" + (
             f", open bounds down to gap coordinate {min(gap_vars):g}" if gap_vars else "")
+    elif within:
+        side = "lhs - rhs" if claim.sense == "<=" else "rhs - lhs"
+        info["reason"] = (f"certified within atol {claim.atol:g}, rtol {claim.rtol:g} on every box; exactly "
+                          f"(sup({side}) <= 0) on {_percent(info['exact_fraction'])} % of the domain: not a proof "
+                          f"({info['open_boxes']} {'box' if info['open_boxes'] == 1 else 'boxes'} certified only within "
+                          f"tolerance when the budget ended; stopped by: {', '.join(why) or 'boxes that cannot be split'})")
     else:
-        why = sorted({c.get("stopped_by") for c in comps if c.get("stopped_by")})
         info["reason"] = (f"budget exhausted ({settings.max_work:.3g} instruction evaluations" + (f", {settings.seconds:g} s cap" if
-                          "wall-clock cap" in why else "") + f"; stopped by: {', '.join(why)}) with "
+                          "wall-clock cap" in why else "") + f"; stopped by: {', '.join(why) or 'boxes that cannot be split'}) with "
                           f"{info['open_boxes']} {'box' if info['open_boxes'] == 1 else 'boxes'} undecided")
-        info["reproducible"] = "wall-clock cap" not in why
     return info
 
 
