@@ -74,7 +74,7 @@ def claims(ctx):
             rhs11 = d.vessel.J @ (z2 + d.alpha1) - d.reference.eta_d_dot
             out.append(Claim(
                 "eq11", r"\dot z_1 = J(\eta)(z_2 + \alpha_1) - \dot\eta_d", z1_dot, rhs11, dom,
-                kind="identity", title="derivative of z1 = eta - eta_d",
+                kind="definition", title="derivative of z1 = eta - eta_d (with v = z2 + alpha1: a definition)",
                 scale=ca.fabs(z1_dot) + ca.fabs(d.vessel.J @ d.v) + ca.fabs(d.reference.eta_d_dot),
             ))
             J = d.vessel.J

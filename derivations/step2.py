@@ -58,8 +58,8 @@ def claims(ctx):
             dom15 = dom.with_(extra_vars=[vd])
             z2_dot = time_derivative(z2, d, v_dot=vd.symbol)
             out.append(Claim(
-                "eq15", r"\dot z_2 = \dot v - \dot\alpha_1", z2_dot, vd.symbol - d.alpha1_dot, dom15,
-                title="derivative of z2 = v - alpha1 (alpha1_dot exact, by the chain rule)",
+                "eq15", r"\dot z_2 = \dot v - \dot\alpha_1", z2_dot, vd.symbol - d.alpha1_dot, dom15, kind="definition",
+                title="derivative of z2 = v - alpha1 (a definition; alpha1_dot exact, by the chain rule)",
                 scale=derivative_magnitude(z2, d, v_dot=vd.symbol) + ca.fabs(d.alpha1_dot),
             ))
         tau = Var.new("tau", 3, -TAU, TAU, unit="N, N, N m")

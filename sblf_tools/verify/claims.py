@@ -79,6 +79,9 @@ class Claim:
         samples_log2: int | None = None,
         starts: int | None = None,
         source: str = "",
+        provers: Sequence[str] | None = None,
+        sos_solver: str = "CLARABEL",
+        obstacle: str = "",
     ):
         if not isinstance(id, str) or not id.strip():
             raise ClaimError(f"claim {id!r}: the id must be a non-empty string")
@@ -104,6 +107,10 @@ class Claim:
                 raise ClaimError(f"{label}: {name} = {val!r} is out of range; valid: "
                                  + ("an integer 4 ... 20" if name == "samples_log2" else "an integer >= 0"))
         self.samples_log2, self.starts = samples_log2, starts
+        self.provers = _provers(provers, label)
+        if sos_solver not in SOS_SOLVERS:
+            raise ClaimError(f"{label}: sos_solver = {sos_solver!r} is unknown; valid: {', '.join(SOS_SOLVERS)}")
+        self.sos_solver, self.obstacle = sos_solver, str(obstacle)
         lhs, rhs = _sx(lhs, f"{label} lhs"), _sx(rhs, f"{label} rhs")
         if lhs.shape != rhs.shape:
             raise ClaimError(
@@ -236,13 +243,29 @@ class Claim:
         if self.sense == ">=":
             r = -r
         tol = self.atol + self.rtol * np.abs(ev["scale"])
-        viol = np.abs(r) if self.kind == "identity" else r
+        viol = np.abs(r) if self.kind != "inequality" else r
         bad = ~(np.isfinite(ev["lhs"]) & np.isfinite(ev["rhs"]))
         viol = np.where(bad, np.inf, viol)
         return r, viol, tol
 
     def label(self) -> str:
         return f"{self.id} ({self.variant})"
+
+
+PROVER_NAMES = ("exact zero test", "sign-evident normal form", "Handelman representation (LP, exact)",
+                "sum of squares", "ball arithmetic")
+SOS_SOLVERS = ("CLARABEL", "SCS")  # maintained interior-point / splitting solvers that cvxpy installs by default
+
+
+def _provers(provers, label: str) -> tuple:
+    if provers is None:
+        return PROVER_NAMES
+    provers = tuple(provers)
+    bad = [p for p in provers if p not in PROVER_NAMES]
+    if bad or not provers:
+        what = f"provers = {list(provers)!r}: unknown prover {bad[0]!r}" if bad else "provers is empty"
+        raise ClaimError(f"{label}: {what}; valid: {', '.join(PROVER_NAMES)}")
+    return provers
 
 
 def _tolerance(value, name: str, label: str) -> float:

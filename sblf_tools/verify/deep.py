@@ -103,7 +103,7 @@ def scale_guard(claim, bc, groups: dict, settings) -> str | None:
         return None
     ev = claim.evaluate(X, settings.threads)
     r = ev["lhs"] - ev["rhs"]
-    viol = np.abs(r) if claim.kind == "identity" else (r if claim.sense == "<=" else -r)
+    viol = np.abs(r) if claim.kind != "inequality" else (r if claim.sense == "<=" else -r)
     tol0 = claim.atol + claim.rtol * (np.abs(ev["lhs"]) + np.abs(ev["rhs"]))
     ratio = np.where(np.isfinite(viol), viol / tol0, 0.0)
     if not (ratio > 1).any():

@@ -14,7 +14,8 @@ from ..util.errors import ClaimError, ClaimsFileError
 __all__ = ["ClaimError", "ClaimsFileError", "Var", "Band", "near_bound", "near_zero", "magnitude_band", "Shell", "Pin", "Domain"]
 
 
-KINDS = ("identity", "inequality")
+# a definition (z1_dot of (11), z2_dot of (15)) is checked like an identity and never counted among the proved
+KINDS = ("identity", "inequality", "definition")
 
 # Double precision samples open bounds down to this gap coordinate g = 1 - r^2 (z1 = Nb sqrt(1 - g) keeps
 # ~4 significant digits of Nb^2 - z1^2 there); closer points are sampled and proved in ball arithmetic.

@@ -13,6 +13,7 @@ import numpy as np
 
 from ..util import interrupt
 from ..util.errors import ClaimError
+from .chains import Chain, decide_chain
 from .claims import Claim, TrajectoryClaim
 from .context import Context, Settings
 from .deep import deep_record, deep_sampling, full_vector, scale_guard
@@ -160,7 +161,7 @@ def _sampling_methods(s: _Sampled, deep_info: dict) -> list:
 def _objective_weights(claim: Claim, x0: np.ndarray, comp: int) -> np.ndarray:
     """The NLP parameter for one start: a unit weight on component comp (signed like the residual for identities)."""
     wv = np.zeros(claim.n_out)
-    if claim.kind == "identity":
+    if claim.kind != "inequality":
         ev0 = claim.evaluate(x0[:, None], 1)
         r0, _, _ = claim.residual(ev0)
         wv[comp] = 1.0 if r0[comp, 0] >= 0 else -1.0
@@ -367,7 +368,10 @@ def _not_refuted(claim: Claim, settings: Settings, constants, bc, groups: dict, 
     if guard:
         weaknesses.append(guard)
     proof = _attempt_proof(claim, settings, constants, guard)
-    if proof is not None and proof.get("proved"):
+    if proof is not None and proof.get("proved") and claim.kind == "definition":
+        # checked exactly, listed, never counted among the proved
+        verdict, decided = "definition", f"checked: {proof['certificate']}"
+    elif proof is not None and proof.get("proved"):
         verdict, decided = "proved", f"certificate: {proof['certificate']}"
     else:
         verdict = "not-refuted"
@@ -447,6 +451,26 @@ def preflight(claim, settings: Settings) -> None:
 
 def verify_claims(claims: Sequence, ctx: Context, log=None, workers: int = 1) -> list:
     """Every claim; ``log`` gets one line per claim as it finishes ("[k/N] id variant verdict ...").
+
+    Chains (:class:`~.chains.Chain`) are decided last, from their links' records, in the order given."""
+    chains = [k for k, c in enumerate(claims) if isinstance(c, Chain)]
+    if not chains:
+        return _verify_claims(claims, ctx, log, workers)
+    others = [c for c in claims if not isinstance(c, Chain)]
+    done = iter(_verify_claims(others, ctx, log, workers))
+    results = [None if isinstance(c, Chain) else next(done) for c in claims]
+    records = {(r.claim.id, r.claim.variant): r.asdict() for r in results if r is not None}
+    for k in chains:
+        res = decide_chain(claims[k], records)
+        records[(claims[k].id, claims[k].variant)] = res.asdict()
+        results[k] = res
+        if log:
+            log(f"[chain]{res.line()}")
+    return results
+
+
+def _verify_claims(claims: Sequence, ctx: Context, log=None, workers: int = 1) -> list:
+    """Every claim that is not a chain (see :func:`verify_claims`)."""
 
     ``workers > 1``: claims run in forked worker processes (each claim's computation is seeded by its id, so the
     verdicts and numbers do not depend on the number of workers); the results come back detached from their

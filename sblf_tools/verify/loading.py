@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Sequence
 
 from ..util.errors import ClaimError, ClaimsFileError
+from .chains import Chain
 from .claims import Claim, TrajectoryClaim, safe_identifier
 from .context import Context
 
@@ -135,7 +136,7 @@ def load_claims_file(path, ctx: Context) -> list:
         raise ClaimsFileError(f"claims file {shown}: {what} {_describe(items)}; valid: {VALID_ITEMS}")
     out, seen = [], {}
     for i, c in enumerate(items):
-        if not isinstance(c, (Claim, TrajectoryClaim)):
+        if not isinstance(c, (Claim, TrajectoryClaim, Chain)):
             raise ClaimsFileError(f"claims file {shown}: item {i} of {what.split()[0]} is {_describe(c)}, not a claim; "
                                   f"valid: {VALID_ITEMS}")
         key = (c.id, c.variant)
@@ -172,11 +173,22 @@ def select_claims(claims: Sequence, patterns: str | None) -> list:
     if not pats:
         raise ClaimError(f"--claims {patterns!r} holds no pattern; valid: comma-separated id patterns, e.g. "
                          f"'eq13,eq2*' or 'eq19:corrected'")
-    out = [c for c in claims if any(fnmatch.fnmatchcase(c.id, p) or fnmatch.fnmatchcase(f"{c.id}:{c.variant}", p) for p in pats)]
-    if not out:
+    picked = {(c.id, c.variant) for c in claims
+              if any(fnmatch.fnmatchcase(c.id, p) or fnmatch.fnmatchcase(f"{c.id}:{c.variant}", p) for p in pats)}
+    if not picked:
         ids = ", ".join(sorted({c.id for c in claims}))
         raise ClaimError(f"--claims {patterns!r} matches no claim; ids: {one_line(ids, 400)}")
-    return out
+    # a selected chain brings its links (and theirs): it is decided from them
+    by_key = {(c.id, c.variant): c for c in claims}
+    todo = [k for k in picked if isinstance(by_key[k], Chain)]
+    while todo:
+        for lk in by_key[todo.pop()].links:
+            key = (lk.id, lk.variant)
+            if key in by_key and key not in picked:
+                picked.add(key)
+                if isinstance(by_key[key], Chain):
+                    todo.append(key)
+    return [c for c in claims if (c.id, c.variant) in picked]
 
 
 def project_root() -> Path:

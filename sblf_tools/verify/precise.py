@@ -97,7 +97,7 @@ class BallClaim:
         return r, tol, g
 
     def violation(self, r: arb) -> arb:
-        return self.arith.fabs(r) if self.claim.kind == "identity" else r
+        return self.arith.fabs(r) if self.claim.kind != "inequality" else r
 
     def evaluate_point(self, p: PrecisePoint, bits: int) -> dict:
         """Balls of the violation and tolerance per component at ``p`` and ``bits`` of precision."""

@@ -98,6 +98,15 @@ class ClaimResult:
         """True when work counts, not wall clocks, decided everything (the record is the same on any machine)."""
         return not self.wall_capped()
 
+    def reason(self) -> str | None:
+        """For a not-refuted claim: one line, which prover got how far and the obstacle."""
+        if self.verdict != "not-refuted":
+            return None
+        pr = self.proof or {}
+        obstacle = getattr(self.claim, "obstacle", "")
+        line = pr.get("reason") or self.detail or "no certificate attempted"
+        return f"{obstacle}: {line}" if obstacle else str(line)
+
     def asdict(self) -> dict:
         c = self.claim
         dom = getattr(c, "domain", None) or getattr(c, "initial", None)
@@ -108,6 +117,7 @@ class ClaimResult:
             "statement": c.statement,
             "verdict": self.verdict,
             "verdict_detail": self.detail or None,
+            "reason": self.reason(),
             "worst_violation": finite_or_none(self.worst_violation) if self.worst_violation is not None else None,
             "counterexample": ({k: v for k, v in self.counterexample.items() if k != "vector"}
                                if self.counterexample else None),

@@ -1,0 +1,142 @@
+"""The sign-evident normal form of a polynomial: a change of variables after which every coefficient is >= 0.
+
+``P >= 0`` on a box is *evident* when, after substituting each variable by a function of a new variable
+``p >= 0``, the result is ``Q(p) / (positive denominators)`` with every coefficient of ``Q`` nonnegative (and
+variables of unknown sign in even powers only). The substitutions, tried per variable in this order:
+
+- ``x`` in even powers only, box within ``|x| < h``: ``x^2 = h^2 w/(1 + w)``, ``w >= 0`` (then the barrier's
+  ``h^2 - x^2 = h^2/(1 + w)``: the BLF denominators ``den_i`` become evidently positive);
+- ``x >= 0`` (its box starts at ``lo >= 0``): ``x`` itself, and if that fails ``x = lo + p``;
+- a finite box ``[lo, hi]``: ``x = (lo + hi p)/(1 + p)`` (a Möbius map of ``p >= 0`` onto ``[lo, hi)``);
+- otherwise ``x`` keeps its sign unknown and must appear in even powers only.
+
+Every map is onto a superset of the variable's box, so a certificate holds on the box, and the record says on
+which set: e.g. a gain with box [1e-2, 1e2] proved with ``x >= 0`` is proved for every gain >= 0. All
+arithmetic is exact (python-flint ``fmpq_mpoly``); the check is the list of the terms' signs.
+"""
+
+from __future__ import annotations
+
+from math import comb
+
+import flint
+
+__all__ = ["evident", "Bounds"]
+
+
+class Bounds:
+    """What is known of variable j: its box (exact rationals or None for unbounded), or ``nonneg``."""
+
+    def __init__(self, lo=None, hi=None, nonneg: bool = False):
+        self.lo, self.hi, self.nonneg = lo, hi, nonneg
+        if nonneg and (lo is None or lo < 0):
+            self.lo = flint.fmpq(0)
+
+
+def _terms(p) -> dict:
+    return p.to_dict()
+
+
+def _even_in(terms: dict, j: int) -> bool:
+    return all(e[j] % 2 == 0 for e in terms)
+
+
+def _w_substitution(terms: dict, j: int, h2) -> dict:
+    """x_j^2 = h2 w/(1 + w), times (1 + w)^E (E the largest power of x_j^2): exponents of slot j become w's."""
+    E = max(e[j] // 2 for e in terms)
+    out: dict = {}
+    for e, c in terms.items():
+        k = e[j] // 2
+        base = c * h2**k
+        for m in range(E - k + 1):
+            ne = e[:j] + (k + m,) + e[j + 1:]
+            out[ne] = out.get(ne, 0) + base * comb(E - k, m)
+    return {e: c for e, c in out.items() if c != 0}
+
+
+def _shift(terms: dict, j: int, lo) -> dict:
+    """x_j = lo + p."""
+    out: dict = {}
+    for e, c in terms.items():
+        n = e[j]
+        for m in range(n + 1):
+            ne = e[:j] + (m,) + e[j + 1:]
+            out[ne] = out.get(ne, 0) + c * comb(n, m) * lo ** (n - m)
+    return {e: c for e, c in out.items() if c != 0}
+
+
+def _moebius(terms: dict, j: int, lo, hi) -> dict:
+    """x_j = (lo + hi p)/(1 + p), times (1 + p)^n (n the degree in x_j)."""
+    n = max(e[j] for e in terms)
+    out: dict = {}
+    for e, c in terms.items():
+        k = e[j]
+        # (lo + hi p)^k (1 + p)^(n - k)
+        for a in range(k + 1):
+            ca_ = comb(k, a) * lo ** (k - a) * hi**a
+            for b in range(n - k + 1):
+                ne = e[:j] + (a + b,) + e[j + 1:]
+                out[ne] = out.get(ne, 0) + c * ca_ * comb(n - k, b)
+    return {e: c for e, c in out.items() if c != 0}
+
+
+def _signs_ok(terms: dict, free: set) -> bool:
+    return all(c > 0 for c in terms.values()) and all(e[j] % 2 == 0 for e in terms for j in free)
+
+
+def _plan(terms: dict, bounds: dict, j: int, option: int):
+    """The substitution for variable j: (name, new terms) or None if ``option`` does not apply."""
+    b = bounds.get(j)
+    if b is None:
+        return None
+    if option == 0 and _even_in(terms, j) and b.lo is not None and b.hi is not None:
+        h = max(abs(b.lo), abs(b.hi))
+        return ("even: x^2 = h^2 w/(1+w)", _w_substitution(terms, j, h * h), f"|x| < {h}")
+    if option == 1 and b.lo is not None and b.lo >= 0:
+        return ("x >= 0", terms, "x >= 0")
+    if option == 2 and b.lo is not None and b.lo > 0:
+        return ("x = lo + p", _shift(terms, j, b.lo), f"x >= {b.lo}")
+    if option == 3 and b.lo is not None and b.hi is not None:
+        return ("x = (lo + hi p)/(1 + p)", _moebius(terms, j, b.lo, b.hi), f"{b.lo} <= x < {b.hi}")
+    return None
+
+
+PASSES = ((0, 1, 2, 3), (0, 2, 3, 1), (3, 0, 2, 1))  # broadest sets first: x >= 0 before x >= lo
+
+
+def _one_pass(terms: dict, bounds: dict, names: list, order: tuple):
+    used = sorted({j for e in terms for j, k in enumerate(e) if k})
+    subs, free = {}, set()
+    for j in used:
+        for option in order:
+            plan = _plan(terms, bounds, j, option)
+            if plan is not None:
+                terms = plan[1]
+                subs[names[j]] = {"map": plan[0], "covers": plan[2]}
+                break
+        else:
+            free.add(j)
+            subs[names[j]] = {"map": "none (sign unknown: even powers only)", "covers": "any real"}
+    return terms, subs, free
+
+
+def evident(p, bounds: dict, names: list) -> dict:
+    """Certify ``p >= 0`` on the variables' sets by a sign-evident normal form (module doc).
+
+    ``bounds``: variable index -> :class:`Bounds`. Returns ``certified``, ``substitutions`` (variable -> the
+    map and the set it covers) and, when not certified, ``reason`` naming a term without evident sign."""
+    terms0 = _terms(p)
+    if not terms0:
+        return {"certified": True, "substitutions": {}, "terms": 0}
+    first = None
+    for order in PASSES:
+        terms, subs, free = _one_pass(terms0, bounds, names, order)
+        if _signs_ok(terms, free):
+            return {"certified": True, "substitutions": subs, "terms": len(terms)}
+        first = first or (terms, subs, free)
+    terms, subs, free = first
+    bad = [(e, c) for e, c in terms.items() if c < 0 or any(e[j] % 2 for j in free)]
+    e, c = bad[0]
+    mono = "*".join(f"{names[j]}^{k}" for j, k in enumerate(e) if k) or "1"
+    return {"certified": False, "substitutions": subs, "terms": len(terms),
+            "reason": f"{len(bad)} of {len(terms)} terms of the normal form have no evident sign, e.g. {c} {mono}"[:240]}
