@@ -45,8 +45,10 @@ from sblf_tools.design.derive import pinv_row
 from sblf_tools.model.barrier import sblf_scalar
 from sblf_tools.verify import (
     Along,
+    Chain,
     Claim,
     Domain,
+    Link,
     Pin,
     Shell,
     Var,
@@ -224,19 +226,45 @@ def claims(ctx):
         "eq33-cs", r"-z_2^T\varepsilon(Z) \le |z_2^T||\varepsilon(Z)|", -ca.dot(z2v.symbol, epsv.symbol), zn * en, dom33,
         kind="inequality", title="Cauchy-Schwarz (|.| read as the Euclidean norm)", scale=zn * en,
     ))
+    # Young's inequality (33) as the paper uses it, composed of three exact steps: Young for the norms, the
+    # componentwise bound |eps_i| <= eps_bar_i giving |eps| <= |eps_bar|, and monotonicity of the bound in |eps|^2
+    d1 = Var.new("d1", 1, 1e-3, 1e3, log=True)
+    dom_y = Domain([z2v, epsv, d1], shells=[Shell("z2~0", {"z2": near_zero()}), Shell("eps~0", {"eps": near_zero()})])
+    out.append(Claim(
+        "eq33-young-norms", r"|z_2||\varepsilon| \le \frac{\|z_2\|^2}{2 d_1} + \frac{d_1\|\varepsilon\|^2}{2},\ d_1 > 0",
+        zn * en, ca.dot(z2v.symbol, z2v.symbol) / (2 * d1.symbol) + d1.symbol * ca.dot(epsv.symbol, epsv.symbol) / 2,
+        dom_y, kind="inequality", title="Young's inequality ab <= a^2/(2 d1) + d1 b^2/2 for the norms a = |z2|, b = |eps|",
+        scale=zn * en,
+    ))
     ebar = Var.new("eps_bar", 3, 0.0, 1e3, typical=(0.0, 100.0), unit="N, N, N m")
     rho = Var.new("rho", 3, -1.0, 1.0)
-    d1 = Var.new("d1", 1, 1e-3, 1e3, log=True)
     eps_sym = ca.SX.sym("eps", 3)
-    dom33b = Domain([z2v, ebar, rho, d1], substitute=[(eps_sym, rho.symbol * ebar.symbol)],
-                    shells=[Shell("|eps| = eps_bar", {"rho": near_bound((1e-12, 1e-6), axes="all")}),
-                            Shell("z2~0", {"z2": near_zero()})])
-    rhs33 = ca.dot(z2v.symbol, z2v.symbol) / (2 * d1.symbol) + d1.symbol * ca.dot(ebar.symbol, ebar.symbol) / 2
+    dom_e = Domain([ebar, rho], substitute=[(eps_sym, rho.symbol * ebar.symbol)],
+                   shells=[Shell("|eps| = eps_bar", {"rho": near_bound((1e-12, 1e-6), axes="all")})])
     out.append(Claim(
+        "eq33-eps-bound", r"\|\varepsilon\|^2 \le \|\bar\varepsilon\|^2\ \text{for}\ |\varepsilon_i| \le \bar\varepsilon_i",
+        ca.dot(eps_sym, eps_sym), ca.dot(ebar.symbol, ebar.symbol), dom_e, kind="inequality",
+        title="the componentwise bound of Assumption 2.3 bounds the norm", scale=ca.dot(ebar.symbol, ebar.symbol),
+    ))
+    zz = Var.new("zz", 1, 0.0, 3e4, unit="(m/s)^2")  # |z2|^2, |z2_i| <= 100
+    eb2 = Var.new("eb2", 1, 0.0, 3e6, unit="N^2")  # |eps_bar|^2, eps_bar_i <= 1e3
+    ratio = Var.new("r", 1, 0.0, 1.0)  # |eps|^2 = r |eps_bar|^2
+    d1c = Var.new("d1", 1, 1e-3, 1e3, log=True)
+    dom_c = Domain([zz, eb2, ratio, d1c])
+    out.append(Claim(
+        "eq33-young-monotone", r"\frac{\|z_2\|^2}{2 d_1} + \frac{d_1\|\varepsilon\|^2}{2} \le \frac{\|z_2\|^2}{2 d_1} + "
+                               r"\frac{d_1\|\bar\varepsilon\|^2}{2}\ \text{for}\ \|\varepsilon\|^2 \le \|\bar\varepsilon\|^2",
+        zz.symbol / (2 * d1c.symbol) + d1c.symbol * ratio.symbol * eb2.symbol / 2,
+        zz.symbol / (2 * d1c.symbol) + d1c.symbol * eb2.symbol / 2, dom_c, kind="inequality",
+        title="the combining step of (33): the bound grows with |eps|^2 (d1 > 0)",
+    ))
+    out.append(Chain(
         "eq33-young", r"|z_2^T||\varepsilon(Z)| \le \frac{\|z_2\|^2}{2 d_1} + \frac{d_1\|\bar\varepsilon\|^2}{2},"
                       r"\ |\varepsilon_i| \le \bar\varepsilon_i,\ d_1 > 0",
-        ca.norm_2(z2v.symbol) * ca.norm_2(eps_sym), rhs33, dom33b, kind="inequality", title="Young's inequality",
-        scale=rhs33,
+        [Link("eq33-young-norms", why="Young for a = |z2|, b = |eps|"),
+         Link("eq33-eps-bound", why="|eps|^2 <= |eps_bar|^2"),
+         Link("eq33-young-monotone", role="combine", why="the right side grows with |eps|^2")],
+        title="Young's inequality (33), composed",
     ))
 
     # ---- Lemma 3.1 -------------------------------------------------------------------------------------

@@ -53,6 +53,7 @@ from .context import (
     weight_blocks,
 )
 from .domains import Band, Domain, Pin, Shell, Var, magnitude_band, near_bound, near_zero
+from .chains import Chain, Link
 from .engine import preflight, verify_claim, verify_claims
 from .loading import default_claim_files, default_claims_dir, load_claims_file, select_claims
 from .markdown import write_markdown
@@ -74,6 +75,8 @@ __all__ = [
     "Along",
     "Claim",
     "TrajectoryClaim",
+    "Chain",
+    "Link",
     "barrier_measure",
     "Settings",
     "Context",

@@ -470,7 +470,7 @@ def verify_claims(claims: Sequence, ctx: Context, log=None, workers: int = 1) ->
 
 
 def _verify_claims(claims: Sequence, ctx: Context, log=None, workers: int = 1) -> list:
-    """Every claim that is not a chain (see :func:`verify_claims`)."""
+    """Every claim that is not a chain (see :func:`verify_claims`).
 
     ``workers > 1``: claims run in forked worker processes (each claim's computation is seeded by its id, so the
     verdicts and numbers do not depend on the number of workers); the results come back detached from their

@@ -148,6 +148,46 @@ def _reduce_sqrt(p, atoms: dict):
     return out
 
 
+def _norm_atoms(facts: "_Facts") -> dict:
+    """sqrt atom index -> the variables X of its argument when the argument is sum_{i in X} x_i^2 (a norm)."""
+    out = {}
+    for j, a in facts.sqrt_args().items():
+        d = a.to_dict()
+        xs = []
+        for e, c in d.items():
+            nz = [i for i, k in enumerate(e) if k]
+            if c != 1 or len(nz) != 1 or e[nz[0]] != 2:
+                break
+            xs.append(nz[0])
+        else:
+            out[j] = xs
+    return out
+
+
+def _eliminate_norms(target, facts: "_Facts"):
+    """target with every norm |x| = s whose vector x enters only through |x|^2 written in s alone: x_0^2 is
+    replaced by s^2 - x_1^2 - ... until no x_i is left (valid on the domain, where s^2 = |x|^2). Returns the
+    new target and the eliminated atoms, or (target, []) when no vector drops out."""
+    ctx = target.context()
+    g = ctx.gens()
+    done = []
+    for j, xs in _norm_atoms(facts).items():
+        if not any(e[i] for e in target.to_dict() for i in xs):
+            continue
+        rest = g[j] ** 2 - sum((g[i] ** 2 for i in xs[1:]), ctx.from_dict({}))
+        t = target
+        for _ in range(64):  # each pass lowers the degree in x_0 by 2
+            terms = t.to_dict()
+            if not any(e[xs[0]] >= 2 for e in terms):
+                break
+            t = sum((ctx.from_dict({e[:xs[0]] + (e[xs[0]] - 2,) + e[xs[0] + 1:]: c}) * rest if e[xs[0]] >= 2
+                     else ctx.from_dict({e: c}) for e, c in terms.items()), ctx.from_dict({}))
+        if not any(e[i] for e in t.to_dict() for i in xs):
+            target = t
+            done.append(j)
+    return target, done
+
+
 def _squared(target, facts: "_Facts", bounds, names, seconds: float, use_sos: bool) -> dict | None:
     """target = B + C, C the terms with sqrt atoms: C >= 0 and C^2 - B^2 >= 0, or -C >= 0, B >= 0 and
     B^2 - C^2 >= 0 (then |C| <= B): each side sqrt-free after s^2 = a (squaring removes a product of roots)."""
@@ -190,6 +230,15 @@ def _certify(target, facts, eqs, bounds, names, seconds: float, use_sos: bool, *
         return {**res, "method": HANDELMAN, "tried": tried}
     tried[HANDELMAN] = res.get("reason")
     if squared and facts_obj is not None:
+        reduced, gone = _eliminate_norms(target, facts_obj)
+        if gone:
+            fs2, eqs2 = facts_obj.relevant(_vars_of(reduced))
+            eqs2 = [h for h in eqs2 if not any(h.degrees()[j] for j in gone)]
+            red = _certify(reduced, fs2, eqs2, bounds, names, seconds, use_sos, owner=facts_obj, squared=False)
+            if red["certified"]:
+                return {**red, "eliminated": "vectors entering only through their norms, written in the norm",
+                        "tried": tried}
+            tried["norm elimination"] = red.get("reason")
         sq = _squared(target, facts_obj, bounds, names, seconds, use_sos)
         if sq is not None:
             return {**sq, "tried": tried}
