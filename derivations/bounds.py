@@ -286,6 +286,37 @@ def claims(ctx):
         notes="x = rho b (rho scalar): x^T x = rho^2 b^T b takes every value in [0, b^T b) that |x| < b allows, "
               "and both sides depend on x only through x^T x",
     ))
+    # Lemma 3.1 for every b > 0 (not a box of b): the residual does not depend on b at all (x = rho b), an identity
+    # of rational functions in b and the log atom, so the lemma for every b is the lemma at b = (1, 1, 1): a
+    # one-variable claim that the branch and bound proves exactly
+    r1 = Var.new("rho", 1, -1.0, 1.0, gap=GAP)
+    dom1 = Domain([r1], shells=[Shell("|x| -> b", {"rho": near_bound((GAP, 1e-2), axes="all")})],
+                  pins=[Pin("x=0", {"rho": 0.0})])
+    q = r1.symbol**2
+    lhs_unit, rhs_unit = ca.log(1 / (1 - q)), q / (1 - q)
+    res_b = ca.log(bb / (bb - xx)) - xx / (bb - xx)
+    res_1 = ca.substitute(ca.substitute(res_b, b.symbol, ca.DM.ones(3)), x_sym, r.symbol * ca.DM.ones(3))
+    out.append(Claim(
+        "lemma3.1-scale", r"\log\frac{b^T b}{b^T b - x^T x} - \frac{x^T x}{b^T b - x^T x}\ \text{at}\ x = \rho b\ "
+                          r"\text{is the same for every}\ b > 0",
+        res_b, res_1, doml, kind="identity", title="Lemma 3.1 does not depend on b (scaling)",
+        scale=ca.fabs(ca.log(bb / (bb - xx))) + xx / (bb - xx),
+        notes="an identity of rational functions in b, rho and the log atom (keyed by its reduced argument 1/(1 - rho^2)):"
+              " it holds for every b > 0, the sampled box is only where it is also evaluated",
+    ))
+    out.append(Claim(
+        "lemma3.1-unit", r"\log\frac{1}{1 - \rho^2} \le \frac{\rho^2}{1 - \rho^2},\ |\rho| < 1",
+        lhs_unit, rhs_unit, dom1, kind="inequality", title="Lemma 3.1 at b = (1, 1, 1)", scale=rhs_unit,
+    ))
+    out.append(Chain(
+        "lemma3.1-all-b", r"\log\frac{b^T b}{b^T b - x^T x} \le \frac{x^T x}{b^T b - x^T x}\ \text{for every}\ b > 0,"
+                          r"\ x = \rho b,\ |\rho| < 1",
+        [Link("lemma3.1-scale", why="the residual is the same for every b > 0"),
+         Link("lemma3.1-unit", role="combine", why="the lemma at b = (1, 1, 1)")],
+        title="Lemma 3.1 on the unbounded domain b > 0 (the lemma's quantifier)",
+        notes="the numeric-instance row lemma3.1 covers b in [1e-2, 1e2]^3 only; this chain covers every b > 0, with "
+              "|rho| closed at gap 1 - rho^2 >= 1e-300 as the other barrier claims",
+    ))
     doma, z1a, _ = error_domain(sc.Nb)
     doma = Domain([doma["z1"]], shells=[doma.shells[0]], pins=[Pin("z1=0", {"z1": 0.0})])
     out.append(Claim(

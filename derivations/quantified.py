@@ -325,8 +325,46 @@ def _eq20_pinv_lipschitz(ctx):
     )
 
 
+def _corrected_family(ctx, which):
+    """(13) and (19) corrected, as identities, for every K1 = L L^T + 1e-3 I in the box of L: the corrected alpha1
+    (Lambda K1 z1) and the corrected law (18) with the coupling J^T Lambda^-1 z1, rebuilt with the symbolic K1."""
+    d = ctx.design("sblf-ideal", "corrected")
+    gain_var, K1, pins = spd_gain()
+    ves = d.vessel
+    J, z1, Nb, M, K2 = ves.J, d.z1, ca.DM(d.Nb), ca.DM(ves.M), ca.DM(d.K2)
+    alpha1_K = alpha1_expr("sblf-ideal", "corrected", J, z1, d.reference.eta_d_dot, K1, Nb)
+    z2_K = d.v - alpha1_K
+    dom = gain_domain(d, alpha1_K, gain_var, pins, "sblf-ideal/corrected, SPD K1")
+    tex = GAIN_TEXT["spd"][0]
+    z1Kz1 = ca.dot(z1, K1 @ z1)
+    if which == "eq13":
+        V1_dot = time_derivative(d.V1, d)
+        cpl = _coupling_13(z1, J, z2_K, Nb)
+        return Claim(
+            "eq13-spd-K1", r"\dot V_1 = -z_1^T K_1 z_1 + z_1^T \Lambda^{-1} J(\eta) z_2\ \text{under the corrected } "
+                           r"\alpha_1 = J^T[-\Lambda K_1 z_1 + \dot\eta_d],\ " + tex,
+            V1_dot, -z1Kz1 + sum(cpl), dom, kind="identity", variant="corrected",
+            title="the corrected (13) for every SPD K1 (the paper's quantifier)",
+            scale=derivative_magnitude(d.V1, d) + ca.fabs(z1Kz1) + sum(ca.fabs(c) for c in cpl),
+            notes="an identity of rational functions in the entries of L: the exact test covers every K1 = L L^T + "
+                  "1e-3 I, not only the box the sampler draws from")
+    alpha1_dot_K = alpha1_dot_expr(alpha1_K, d.eta, d.v, d.t, J)
+    V2_K = d.V1 + 0.5 * ca.dot(z2_K, M @ z2_K)
+    tau_K = ves.forces() + M @ alpha1_dot_K - K2 @ z2_K - coupling_expr("sblf-ideal", "corrected", J, z1, Nb)
+    v_dot = ves.v_dot(tau_K)
+    V2_dot = time_derivative(V2_K, d, v_dot=v_dot)
+    rhs = -z1Kz1 - ca.dot(z2_K, K2 @ z2_K)
+    return Claim(
+        "eq19-spd-K1", r"\dot V_2 = -z_1^T K_1 z_1 - z_2^T K_2 z_2\ \text{along the corrected (18)},\ " + tex,
+        V2_dot, rhs, dom, kind="identity", variant="corrected",
+        title="the corrected (19) for every SPD K1", scale=derivative_magnitude(V2_K, d, v_dot=v_dot) + ca.fabs(rhs),
+        notes="an identity in the entries of L (and K2 the scenario's): every K1 = L L^T + 1e-3 I")
+
+
 def claims(ctx):
     return [
+        _corrected_family(ctx, "eq13"),
+        _corrected_family(ctx, "eq19"),
         _eq13_bound(ctx, "diagonal"),
         _eq13_bound(ctx, "spd"),
         _eq19_bound(ctx, "spd"),
