@@ -197,7 +197,9 @@ def claims(ctx):
         samples_log2=10,
     ))
     # Gamma_i = gamma_i I: lambda_max(Gamma_i^-1) = 1/gamma_i, W~^T Gamma^-1 W~ = |W~|^2/gamma_i
-    q = [sigma[i] * gamma[i] * ca.dot(Wt[i], Wt[i]) / gamma[i] for i in range(3)]  # sigma_i/lmax(G^-1) W~^T G^-1 W~
+    # sigma_i/lambda_max(Gamma_i^-1) W~^T Gamma_i^-1 W~, written so that no product of two constants is folded:
+    # fl(sigma_i gamma_i) = 0.001 is also fl(0.1^3), and a double cannot say which exact number it stands for
+    q = [sigma[i] * (gamma[i] * (ca.dot(Wt[i], Wt[i]) / gamma[i])) for i in range(3)]
     domt = Domain([wt], pins=[Pin("W~=0", {"W_tilde": 0.0})] + [
         Pin(f"only W~_{i + 1}", {"W_tilde": np.concatenate([np.full(n, 1.0 if j == i else 0.0)
                                                           for j, n in enumerate(dnn.rbf.nodes)])}, n=1) for i in range(3)])

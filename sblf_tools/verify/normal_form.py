@@ -34,23 +34,42 @@ class Bounds:
 
 
 def _terms(p) -> dict:
-    return p.to_dict()
+    """Sparse terms: {((j, k), ...): c} over the nonzero exponents (claims have up to thousands of variables)."""
+    return {tuple((j, k) for j, k in enumerate(e) if k): c for e, c in p.to_dict().items()}
+
+
+def _exp(e: tuple, j: int) -> int:
+    for i, k in e:
+        if i == j:
+            return k
+    return 0
+
+
+def _with(e: tuple, j: int, k: int) -> tuple:
+    """Monomial e with the exponent of j set to k."""
+    rest = [(i, x) for i, x in e if i != j]
+    if k:
+        rest.append((j, k))
+    return tuple(sorted(rest))
 
 
 def _even_in(terms: dict, j: int) -> bool:
-    return all(e[j] % 2 == 0 for e in terms)
+    return all(_exp(e, j) % 2 == 0 for e in terms)
+
+
+def _accumulate(out: dict, e: tuple, c) -> None:
+    out[e] = out.get(e, 0) + c
 
 
 def _w_substitution(terms: dict, j: int, h2) -> dict:
     """x_j^2 = h2 w/(1 + w), times (1 + w)^E (E the largest power of x_j^2): exponents of slot j become w's."""
-    E = max(e[j] // 2 for e in terms)
+    E = max(_exp(e, j) // 2 for e in terms)
     out: dict = {}
     for e, c in terms.items():
-        k = e[j] // 2
+        k = _exp(e, j) // 2
         base = c * h2**k
         for m in range(E - k + 1):
-            ne = e[:j] + (k + m,) + e[j + 1:]
-            out[ne] = out.get(ne, 0) + base * comb(E - k, m)
+            _accumulate(out, _with(e, j, k + m), base * comb(E - k, m))
     return {e: c for e, c in out.items() if c != 0}
 
 
@@ -58,38 +77,37 @@ def _shift(terms: dict, j: int, lo) -> dict:
     """x_j = lo + p."""
     out: dict = {}
     for e, c in terms.items():
-        n = e[j]
+        n = _exp(e, j)
         for m in range(n + 1):
-            ne = e[:j] + (m,) + e[j + 1:]
-            out[ne] = out.get(ne, 0) + c * comb(n, m) * lo ** (n - m)
+            _accumulate(out, _with(e, j, m), c * comb(n, m) * lo ** (n - m))
     return {e: c for e, c in out.items() if c != 0}
 
 
 def _moebius(terms: dict, j: int, lo, hi) -> dict:
     """x_j = (lo + hi p)/(1 + p), times (1 + p)^n (n the degree in x_j)."""
-    n = max(e[j] for e in terms)
+    n = max(_exp(e, j) for e in terms)
     out: dict = {}
     for e, c in terms.items():
-        k = e[j]
-        # (lo + hi p)^k (1 + p)^(n - k)
-        for a in range(k + 1):
+        k = _exp(e, j)
+        for a in range(k + 1):  # (lo + hi p)^k (1 + p)^(n - k)
             ca_ = comb(k, a) * lo ** (k - a) * hi**a
             for b in range(n - k + 1):
-                ne = e[:j] + (a + b,) + e[j + 1:]
-                out[ne] = out.get(ne, 0) + c * ca_ * comb(n - k, b)
+                _accumulate(out, _with(e, j, a + b), c * ca_ * comb(n - k, b))
     return {e: c for e, c in out.items() if c != 0}
 
 
 def _signs_ok(terms: dict, free: set) -> bool:
-    return all(c > 0 for c in terms.values()) and all(e[j] % 2 == 0 for e in terms for j in free)
+    return all(c > 0 for c in terms.values()) and all(k % 2 == 0 for e in terms for j, k in e if j in free)
 
 
 def _plan(terms: dict, bounds: dict, j: int, option: int):
-    """The substitution for variable j: (name, new terms) or None if ``option`` does not apply."""
+    """The substitution for variable j: (name, new terms, the set covered) or None if ``option`` does not apply."""
     b = bounds.get(j)
     if b is None:
         return None
     if option == 0 and _even_in(terms, j) and b.lo is not None and b.hi is not None:
+        if len(terms) * (1 + max(_exp(e, j) // 2 for e in terms)) > MAX_TERMS:
+            return None
         h = max(abs(b.lo), abs(b.hi))
         return ("even: x^2 = h^2 w/(1+w)", _w_substitution(terms, j, h * h), f"|x| < {h}")
     if option == 1 and b.lo is not None and b.lo >= 0:
@@ -97,15 +115,18 @@ def _plan(terms: dict, bounds: dict, j: int, option: int):
     if option == 2 and b.lo is not None and b.lo > 0:
         return ("x = lo + p", _shift(terms, j, b.lo), f"x >= {b.lo}")
     if option == 3 and b.lo is not None and b.hi is not None:
+        if len(terms) * (1 + max(_exp(e, j) for e in terms)) ** 2 > MAX_TERMS:
+            return None
         return ("x = (lo + hi p)/(1 + p)", _moebius(terms, j, b.lo, b.hi), f"{b.lo} <= x < {b.hi}")
     return None
 
 
+MAX_TERMS = 200_000  # a substitution that would make more terms is skipped (clearing (1 + w) over many variables)
 PASSES = ((0, 1, 2, 3), (0, 2, 3, 1), (3, 0, 2, 1))  # broadest sets first: x >= 0 before x >= lo
 
 
 def _one_pass(terms: dict, bounds: dict, names: list, order: tuple):
-    used = sorted({j for e in terms for j, k in enumerate(e) if k})
+    used = sorted({j for e in terms for j, _ in e})
     subs, free = {}, set()
     for j in used:
         for option in order:
@@ -128,6 +149,14 @@ def evident(p, bounds: dict, names: list) -> dict:
     terms0 = _terms(p)
     if not terms0:
         return {"certified": True, "substitutions": {}, "terms": 0}
+    nonneg = {j for j, b in bounds.items() if b.lo is not None and b.lo >= 0}
+    n_used = len({j for e in terms0 for j, _ in e})
+    if all(c > 0 for c in terms0.values()) and all(k % 2 == 0 for e in terms0 for j, k in e if j not in nonneg):
+        return {"certified": True, "substitutions": {}, "terms": len(terms0),
+                "direct": "every term is a positive multiple of squares and nonnegative variables"}
+    if n_used * len(terms0) > MAX_TERMS * 10:
+        return {"certified": False, "substitutions": {}, "terms": len(terms0),
+                "reason": f"not attempted beyond the direct check: {n_used} variables x {len(terms0)} terms"}
     first = None
     for order in PASSES:
         terms, subs, free = _one_pass(terms0, bounds, names, order)
@@ -135,8 +164,8 @@ def evident(p, bounds: dict, names: list) -> dict:
             return {"certified": True, "substitutions": subs, "terms": len(terms)}
         first = first or (terms, subs, free)
     terms, subs, free = first
-    bad = [(e, c) for e, c in terms.items() if c < 0 or any(e[j] % 2 for j in free)]
+    bad = [(e, c) for e, c in terms.items() if c < 0 or any(k % 2 for j, k in e if j in free)]
     e, c = bad[0]
-    mono = "*".join(f"{names[j]}^{k}" for j, k in enumerate(e) if k) or "1"
+    mono = "*".join(f"{names[j]}^{k}" for j, k in e) or "1"
     return {"certified": False, "substitutions": subs, "terms": len(terms),
             "reason": f"{len(bad)} of {len(terms)} terms of the normal form have no evident sign, e.g. {c} {mono}"[:240]}

@@ -24,7 +24,7 @@ from fractions import Fraction
 import flint
 
 from ..util.errors import NotExact, UnsupportedOp
-from . import normal_form, positivity
+from . import normal_form, positivity, quadratic
 from .precise import flat_names
 from .rational import branches, residual_tape
 
@@ -126,6 +126,7 @@ class _Facts:
 
 
 _SOLVER = ["CLARABEL"]  # the SOS solver of the claim being proved (one claim at a time per process)
+MAX_SOS_VARS = 14  # each fact adds a Gram block over these variables: 32 variables exhausted 24 GiB
 MAX_SOS_BASIS = 120  # monomials of half degree: larger SDPs cost minutes and gigabytes
 
 
@@ -219,6 +220,12 @@ def _certify(target, facts, eqs, bounds, names, seconds: float, use_sos: bool, *
     """target >= 0: the normal form, then a Handelman LP, then (with sqrt atoms) squaring, then a sum of squares
     (each exact). ``owner``: the branch's _Facts (for the squaring rule and the SOS multipliers)."""
     facts_obj = owner
+    if target.total_degree() <= 2:
+        # a quadratic is decided completely (on R^n, a superset of the domain) before anything else: cheap at
+        # any number of variables, and the normal form cannot see a completed square
+        quad = quadratic.prove_quadratic(target, names)
+        if quad is not None and quad["certified"]:
+            return {**quad, "method": SOS}
     nf = normal_form.evident(target, bounds, names)
     if nf["certified"]:
         return {**nf, "method": SIGN_EVIDENT}
@@ -243,7 +250,10 @@ def _certify(target, facts, eqs, bounds, names, seconds: float, use_sos: bool, *
         if sq is not None:
             return {**sq, "tried": tried}
     if use_sos:
-        if _sos_size(target) > MAX_SOS_BASIS:
+        n_vars = sum(1 for d in target.degrees() if d > 0)
+        if n_vars > MAX_SOS_VARS:
+            tried[SOS] = f"not attempted: {n_vars} variables (limit {MAX_SOS_VARS})"
+        elif _sos_size(target) > MAX_SOS_BASIS:
             tried[SOS] = f"not attempted: a half-degree basis of {_sos_size(target)} monomials (limit {MAX_SOS_BASIS})"
         else:
             from . import sos  # cvxpy is imported lazily inside it
