@@ -230,7 +230,7 @@ def claims(ctx):
     ))
     # Young's inequality (33) as the paper uses it, composed of three exact steps: Young for the norms, the
     # componentwise bound |eps_i| <= eps_bar_i giving |eps| <= |eps_bar|, and monotonicity of the bound in |eps|^2
-    d1 = Var.new("d1", 1, 1e-3, 1e3, log=True)
+    d1 = Var.new("d1", 1, 1e-3, 1e3, log=True, positive=True)
     dom_y = Domain([z2v, epsv, d1], shells=[Shell("z2~0", {"z2": near_zero()}), Shell("eps~0", {"eps": near_zero()})])
     out.append(Claim(
         "eq33-young-norms", r"|z_2||\varepsilon| \le \frac{\|z_2\|^2}{2 d_1} + \frac{d_1\|\varepsilon\|^2}{2},\ d_1 > 0",
@@ -251,7 +251,7 @@ def claims(ctx):
     zz = Var.new("zz", 1, 0.0, 3e4, unit="(m/s)^2")  # |z2|^2, |z2_i| <= 100
     eb2 = Var.new("eb2", 1, 0.0, 3e6, unit="N^2")  # |eps_bar|^2, eps_bar_i <= 1e3
     ratio = Var.new("r", 1, 0.0, 1.0)  # |eps|^2 = r |eps_bar|^2
-    d1c = Var.new("d1", 1, 1e-3, 1e3, log=True)
+    d1c = Var.new("d1", 1, 1e-3, 1e3, log=True, positive=True)
     dom_c = Domain([zz, eb2, ratio, d1c])
     out.append(Claim(
         "eq33-young-monotone", r"\frac{\|z_2\|^2}{2 d_1} + \frac{d_1\|\varepsilon\|^2}{2} \le \frac{\|z_2\|^2}{2 d_1} + "
@@ -273,7 +273,7 @@ def claims(ctx):
     # x = rho b with one scalar rho in (-1, 1): the sides depend on x only through x^T x = rho^2 b^T b, and
     # rho ranges over every value |x|/|b| that |x| < b allows, so this domain states Lemma 3.1 exactly (x
     # never leaves |x_i| < b_i); rho's open bounds are reached in gap coordinates down to 1 - rho^2 = 1e-300
-    b = Var.new("b", 3, 1e-2, 1e2, log=True)
+    b = Var.new("b", 3, 1e-2, 1e2, log=True, positive=True)
     r = Var.new("rho", 1, -1.0, 1.0, gap=GAP)
     x_sym = ca.SX.sym("x", 3)
     doml = Domain([b, r], substitute=[(x_sym, r.symbol * b.symbol)],
@@ -340,7 +340,7 @@ def claims(ctx):
         dom34 = tracking_domain(d)
         ws = Var.new("W_star", d.W.shape[0], -W_MAX, W_MAX, typical=(-1.0, 1.0))
         if variant == "printed":
-            d1v = Var.new("d1", 1, 1e-3, 1e3, log=True)
+            d1v = Var.new("d1", 1, 1e-3, 1e3, log=True, positive=True)
         else:
             d1v = Var.new("d1", 1, (1 + 1e-3) / (2 * lmin2), 1e3, log=True)
         extra_assume = [ca.dot(d.z2, d.z2) - 1e-300] if variant == "corrected" else []

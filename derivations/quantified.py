@@ -70,7 +70,7 @@ _L_INDEX = ((0, 0), (1, 0), (1, 1), (2, 0), (2, 1), (2, 2))
 # ---- quantified gains ---------------------------------------------------------------------------------------------
 def diagonal_gain():
     """K1 = diag(k), k log-uniform in K1_DIAG_RANGE; pin k = 1 (the scenario's K1 = I)."""
-    k = Var.new("k1", 3, K1_DIAG_RANGE[0], K1_DIAG_RANGE[1], log=True)
+    k = Var.new("k1", 3, K1_DIAG_RANGE[0], K1_DIAG_RANGE[1], log=True, positive=True)
     return k, ca.diag(k.symbol), [Pin("K1=I", {"k1": 1.0})]
 
 

@@ -85,6 +85,14 @@ BAD_FILES = {
     "bad-tolerance": (ONE.replace('C = Claim("one", "u = u", u, u,', 'C = Claim("one", "u = u", u, u, rtol=float("nan"), '
                                   'domain=') + "CLAIMS = [C]\n", ["claim 'one'", "rtol = nan", "valid:"]),
     "signature": ("def claims():\n    return []\n", ["claims(ctx) failed: TypeError"]),
+    "unknown-prover": (ONE.replace('C = Claim("one", "u = u", u, u,', 'C = Claim("one", "u = u", u, u, provers=["magic"], '
+                                   'domain=') + "CLAIMS = [C]\n", ["unknown prover 'magic'", "valid: exact zero test"]),
+    "unknown-solver": (ONE.replace('C = Claim("one", "u = u", u, u,', 'C = Claim("one", "u = u", u, u, sos_solver="MOSEK", '
+                                   'domain=') + "CLAIMS = [C]\n", ["sos_solver = 'MOSEK'", "valid: CLARABEL, SCS"]),
+    "gain-reaching-0": (ONE.replace('Var.of(u, 0.0, 1.0, name="u")', 'Var.of(u, 0.0, 1.0, name="u", positive=True)')
+                        + "CLAIMS = [C]\n", ["variable 'u'[0] has lo = 0", "valid: lo > 0"]),
+    "empty-range": (ONE.replace('Var.of(u, 0.0, 1.0, name="u")', 'Var.of(u, 1.0, 0.5, name="u")')
+                    + "CLAIMS = [C]\n", ["empty domain", "lo = 1 > hi = 0.5"]),
 }
 
 

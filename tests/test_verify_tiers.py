@@ -45,11 +45,16 @@ def _blf_domain():
 def test_true_inequality_next_to_the_barrier_is_proved_down_to_gap_1e300(ctx):
     """Lemma 3.1 in one variable: log(Nb^2/(Nb^2 - z^2)) <= z^2/(Nb^2 - z^2) on |z| < Nb (1 - z^2/Nb^2 >= 1e-300)."""
     z, dom = _blf_domain()
-    den = NB**2 - z**2
+    # (NB - z)(NB + z), not NB**2 - z**2: with NB**2 folded into a double the encoded claim is false by one
+    # rounding for |z| < ~3e-9 (+4e-36 at z = 1e-10 in 400-bit arithmetic), and an exact proof must not pass it
+    den = (NB - z) * (NB + z)
     claim = V.Claim("blf-lemma", "lemma", -ca.log1p(-(z / NB) ** 2), z**2 / den, dom, kind="inequality",
                     scale=z**2 / den)
     r = V.verify_claim(claim, ctx)
     assert r.verdict == "proved", r.proof
+    folded = V.Claim("blf-lemma-folded", "lemma", -ca.log1p(-(z / NB) ** 2), z**2 / (NB**2 - z**2), dom,
+                     kind="inequality", scale=z**2 / den)
+    assert V.verify_claim(folded, ctx).verdict != "proved"
     bb = r.proof["branch_and_bound"]
     assert bb["certified"] and bb["open_boxes"] == 0
     assert bb["smallest_gap_certified"] == 1e-300  # the layer next to the barrier was certified too

@@ -146,6 +146,10 @@ class Claim:
                 raise ClaimError(
                     f"{label}: empty domain: variable '{v.name}'[{i}] has lo = {v.lo[i]:g} > hi = {v.hi[i]:g}"
                 )
+            if v.positive and np.any(v.lo <= 0):
+                i = int(np.nonzero(v.lo <= 0)[0][0])
+                raise ClaimError(f"{label}: variable '{v.name}'[{i}] has lo = {v.lo[i]:g}, but the statement takes it "
+                                 f"positive; valid: lo > 0")
             if v.log and np.any(v.lo <= 0):
                 raise ClaimError(f"{label}: variable '{v.name}' is log-uniform but its lower bound is not > 0")
             tl, th = v.typical_bounds()

@@ -74,6 +74,7 @@ class Var:
     log: bool = False
     at_state: ca.SX | None = None
     unit: str = ""
+    positive: bool = False  # the statement excludes values <= 0 (a gain, a bound): the box must start above 0
 
     @staticmethod
     def new(name: str, n: int, lo, hi, **kw) -> "Var":
