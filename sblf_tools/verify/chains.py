@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 from ..util.errors import ClaimError
-from .claims import _valid_variant
+from .claims import valid_variant
 
 __all__ = ["Chain", "Link", "decide_chain", "ChainResult"]
 
@@ -43,7 +43,7 @@ class Chain:
         label = f"chain '{id}' ({variant})"
         if not isinstance(id, str) or not id.strip():
             raise ClaimError(f"{label}: the id must be a non-empty string")
-        if not _valid_variant(variant):
+        if not valid_variant(variant):
             raise ClaimError(f"{label}: variant {variant!r} is not a valid variant name")
         out = []
         for lk in links:

@@ -87,7 +87,7 @@ class Claim:
             raise ClaimError(f"claim {id!r}: the id must be a non-empty string")
         self.id = id
         label = f"claim '{id}' ({variant})"
-        if not _valid_variant(variant):
+        if not valid_variant(variant):
             raise ClaimError(f"{label}: variant must be one of {', '.join(VARIANTS)} or a declared design's variant name")
         if kind not in KINDS:
             raise ClaimError(f"{label}: kind must be one of {', '.join(KINDS)}, got {kind!r}")
@@ -283,7 +283,7 @@ def _tolerance(value, name: str, label: str) -> float:
     return v
 
 
-def _valid_variant(variant) -> bool:
+def valid_variant(variant) -> bool:
     """The paper's variants, or a declared design's (a name: letters, digits, '-', '_', '.')."""
     return variant in VARIANTS or (isinstance(variant, str) and bool(variant)
                                    and all(ch.isalnum() or ch in "-_." for ch in variant))
@@ -364,7 +364,7 @@ class TrajectoryClaim:
         if integrator not in ("fixed", "reference"):
             raise ClaimError(f"{label}: integrator must be 'fixed' or 'reference', got {integrator!r}")
         self.integrator = integrator
-        if not _valid_variant(variant):
+        if not valid_variant(variant):
             raise ClaimError(f"{label}: variant must be one of {', '.join(VARIANTS)} or a declared design's variant name")
         if not isinstance(initial, Domain) or not initial.variables:
             raise ClaimError(f"{label}: empty domain: no initial-condition variables")

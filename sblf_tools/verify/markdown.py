@@ -56,19 +56,21 @@ def _fmt_point(p) -> str:
 def _proof_line(pr: dict) -> str:
     ex = pr.get("exact") or {}
     bb = pr.get("branch_and_bound") or {}
+    method = pr.get("method") or pr.get("certificate")
     if pr.get("proved"):
         if pr.get("certificate") == "exact":
-            return (f"Certificate (exact): {pr.get('statement')}; GF(p) evaluation, p of {_num(ex.get('prime_bits'), 'd')} bits, "
-                    f"{plural(ex.get('points'), 'point')}, {plural(ex.get('choices', 0), 'branch choice')}; probability "
-                    f"that it is wrong <= 2^{_fmt(ex.get('log2_error_bound'), 4)}.")
-        return (f"Certificate (ball arithmetic): {pr.get('statement')}; {plural(bb.get('boxes'), 'box', 'boxes')}, "
-                f"{_num(bb.get('work'), ',')} instruction evaluations, exact (sup r <= 0) on "
-                f"{_pct(bb.get('exact_fraction'))} % of the domain, the rest within the claim's tolerance.")
-    parts = [f"No certificate: {pr.get('reason')}."]
-    if bb.get("attempted"):
-        parts.append(f"Ball arithmetic certified {_pct(bb.get('certified_fraction'))} % of the domain "
-                     f"({plural(bb.get('boxes'), 'box', 'boxes')}, {_num(bb.get('work'), ',')} instruction evaluations).")
-    return " ".join(parts)
+            return (f"Certificate (exact zero test): {pr.get('statement')}; GF(p) evaluation, p of "
+                    f"{_num(ex.get('prime_bits'), 'd')} bits, {plural(ex.get('points'), 'point')}, "
+                    f"{plural(ex.get('choices', 0), 'branch choice')}; probability that it is wrong <= "
+                    f"2^{_fmt(ex.get('log2_error_bound'), 4)}.")
+        if method == "composition":
+            links = pr.get("chain") or []
+            return "Composed: every link proved (" + ", ".join(f"{lk['id']} ({lk['variant']})" for lk in links) + ")."
+        if method == "ball arithmetic":
+            return (f"Certificate (ball arithmetic, exact): {pr.get('statement')}; {plural(bb.get('boxes'), 'box', 'boxes')}, "
+                    f"{_num(bb.get('work'), ',')} instruction evaluations, sup(lhs - rhs) <= 0 on every box.")
+        return f"Certificate ({method}, exact rational arithmetic): {pr.get('statement')}."
+    return f"No certificate: {pr.get('reason')}."
 
 
 def claims_title(files) -> str:
@@ -89,9 +91,12 @@ def _header(payload: dict, title: str) -> list:
         f"`sblf verify` -- sblf_tools {v.get('sblf_tools')} (source hash {src}), CasADi {v.get('casadi')}, numpy "
         f"{v.get('numpy')}, scipy {v.get('scipy')}, python-flint {v.get('python-flint')}. Wall times: `timings.json`.",
         "",
-        "Verdicts: **proved** = a certificate covers the whole stated domain (the residual lhs - rhs is exactly zero "
-        "as a rational function, by evaluation in GF(p) at random points with a Schwartz-Zippel bound; or an "
-        "inequality certified on every box of the domain in ball arithmetic, python-flint arb); **refuted** = a "
+        "Verdicts: **proved** = an exact certificate covers the whole stated domain, sup(lhs - rhs) <= 0 with no "
+        "tolerance (the residual is zero as a rational function, by evaluation in GF(p) at random points with a "
+        "Schwartz-Zippel bound; a sign-evident normal form, a Handelman (LP) or sum-of-squares certificate of the "
+        "exact rational residual, checked in rational arithmetic; ball-arithmetic branch and bound with "
+        "sup(lhs - rhs) <= 0 on every box; or a chain whose links are all proved); a certificate that needs the "
+        "tolerance is evidence, never a proof; **definition** = checked exactly, not counted as proved; **refuted** = a "
         "counterexample that survives re-evaluation of the claim's graph in >= 128-bit ball arithmetic; "
         "**not-refuted** = sampling (Sobol, shells, pinned points, barrier-near points in gap coordinates down to "
         "1e-300 evaluated in ball arithmetic), IPOPT search and trajectories found no counterexample, and no "
@@ -121,6 +126,11 @@ def _table(claims: list) -> list:
         lines.append(f"| {c.get('id')} | {c.get('variant')} | {c.get('kind')} | {verdict} | "
                      f"{_fmt(c.get('worst_violation'))} | {_fmt(rel)} | {c.get('decided_by')} | {c.get('samples')} | "
                      f"{c.get('optimizer_starts')} |")
+    open_ = [c for c in claims if c.get("verdict") == "not-refuted"]
+    if open_:
+        lines += ["", "## Why the not-refuted claims are not proved", "",
+                  "One line per claim: which prover got how far, and the named obstacle.", ""]
+        lines += [f"- {c.get('id')} ({c.get('variant')}): {c.get('reason') or 'no reason recorded'}" for c in open_]
     return lines
 
 

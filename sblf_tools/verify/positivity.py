@@ -21,6 +21,8 @@ import time
 
 import flint
 import numpy as np
+from scipy.optimize import linprog
+from scipy.sparse import coo_matrix
 
 __all__ = ["prove_nonnegative", "check", "poly_to_json", "poly_from_json"]
 
@@ -122,9 +124,6 @@ def _exact_solve(columns: list, target, support: list):
 
 def _lp(columns: list, free: list, target) -> list | None:
     """The LP's proposal: indices of the support of a solution of sum c columns = target, c >= 0 off ``free``."""
-    from scipy.optimize import linprog  # lazy: scipy.optimize costs ~0.3 s at import
-    from scipy.sparse import coo_matrix
-
     monos = sorted({m for col in columns for m in col.to_dict()} | set(target.to_dict()))
     index = {m: i for i, m in enumerate(monos)}
     rows, cols, vals, norms = [], [], [], []

@@ -20,11 +20,12 @@ from __future__ import annotations
 
 import time
 from fractions import Fraction
+from math import comb
 
 import flint
 
 from ..util.errors import NotExact, UnsupportedOp
-from . import normal_form, positivity, quadratic
+from . import normal_form, positivity, quadratic, sos  # sos imports cvxpy lazily, on the first SDP
 from .precise import flat_names
 from .rational import branches, residual_tape
 
@@ -131,7 +132,6 @@ MAX_SOS_BASIS = 120  # monomials of half degree: larger SDPs cost minutes and gi
 
 
 def _sos_size(target) -> int:
-    from math import comb
     n = sum(1 for d in target.degrees() if d > 0)
     return comb(n + (target.total_degree() + 1) // 2, n)
 
@@ -256,7 +256,6 @@ def _certify(target, facts, eqs, bounds, names, seconds: float, use_sos: bool, *
         elif _sos_size(target) > MAX_SOS_BASIS:
             tried[SOS] = f"not attempted: a half-degree basis of {_sos_size(target)} monomials (limit {MAX_SOS_BASIS})"
         else:
-            from . import sos  # cvxpy is imported lazily inside it
             sos_polys = (facts_obj.sos_facts(_vars_of(target) | {j for h in eqs for j in _vars_of(h)})
                          if facts_obj is not None else polys)
             sos_polys = [p for p in sos_polys if p.total_degree() <= target.total_degree()]
