@@ -132,3 +132,23 @@ def test_proved_means_exact_not_within_tolerance(ctx):
     r = V.verify_claim(c, ctx)
     assert r.verdict != "proved"
     assert np.isfinite(r.samples)
+
+
+def test_stored_sos_certificates_are_rechecked_exactly_and_a_tampered_one_fails(ctx):
+    """`sblf verify --recheck`: the certificates in the record are checked against the claim's residual rebuilt
+    from its graph, without solving an SDP; one changed Gram entry fails."""
+    import copy
+
+    from sblf_tools.verify.symbolic import stored_certificates
+
+    x, y = ca.SX.sym("x", 2), ca.SX.sym("y", 2)
+    c = _claim("cs2r", ca.dot(x, y) ** 2, ca.dot(x, x) * ca.dot(y, y),
+               [V.Var.of(x, -2.0, 2.0, name="x"), V.Var.of(y, -3.0, 3.0, name="y")])
+    first = prove_symbolic(c)
+    stored = stored_certificates(first)
+    assert first["proved"] and len(stored) == 1
+    assert prove_symbolic(c, stored=stored)["proved"]
+    bad = copy.deepcopy(stored)
+    g = bad[0]["blocks"][0]["gram"]
+    g[0][0] = str(Fraction(g[0][0]) + 1)
+    assert not prove_symbolic(c, stored=bad)["proved"]

@@ -12,6 +12,7 @@ from .claims import Claim
 from .context import Context
 from .loading import default_claim_files, find_claims_file, load_claims_file
 from .precise import BallClaim, PrecisePoint, recheck
+from .symbolic import prove_symbolic, stored_certificates
 
 __all__ = ["recheck_dir"]
 
@@ -29,8 +30,31 @@ def _load(dir_: Path):
     return payload, data
 
 
+def _certificate_rows(payload: dict, claims: dict, ctx) -> list[dict]:
+    """One row per claim proved with sum-of-squares certificates: the stored certificates checked exactly
+    against the claim's residual rebuilt from its graph (no SDP is solved)."""
+    rows = []
+    for rec in payload.get("claims", []):
+        pr = rec.get("proof") or {}
+        stored = stored_certificates(pr.get("symbolic") or {})
+        if rec.get("verdict") != "proved" or not stored:
+            continue
+        c = claims.get((rec["id"], rec["variant"]))
+        if not isinstance(c, Claim):
+            rows.append({"id": rec["id"], "variant": rec["variant"], "double": "-", "ball": "-",
+                         "outcome": "claim not found"})
+            continue
+        res = prove_symbolic(c, ctx.exact_constants(), stored=stored)
+        rows.append({"id": rec["id"], "variant": rec["variant"], "double": "-",
+                     "ball": f"{len(stored)} SOS certificate{'s' * (len(stored) != 1)}",
+                     "outcome": "certificate checks (exact)" if res.get("proved") else
+                     f"certificate fails: {res.get('reason', '')[:120]}"})
+    return rows
+
+
 def recheck_dir(dir_, config_file=None, claims_files=None) -> list[dict]:
-    """One row per saved counterexample: the double-precision violation/tolerance and the ball outcome."""
+    """One row per saved counterexample (the double-precision violation/tolerance and the ball outcome), then
+    one per claim proved by sum of squares (its stored certificates checked exactly)."""
     dir_ = Path(dir_)
     payload, data = _load(dir_)
     ctx = Context(payload.get("config", {}).get("scenario"))
@@ -59,4 +83,4 @@ def recheck_dir(dir_, config_file=None, claims_files=None) -> list[dict]:
         thr = "0" if gaps else (f"{t[1]:.4g}" if t and t[1] is not None else "?")
         ball = f"{v[0]:.4g}/{thr} @{res.get('bits')}b" if v and v[0] is not None else "-"
         rows.append({"id": cid, "variant": variant, "double": dbl, "ball": ball, "outcome": res["outcome"]})
-    return rows
+    return rows + _certificate_rows(payload, claims, ctx)

@@ -126,7 +126,10 @@ class _Facts:
         return facts, eqs
 
 
-_SOLVER = ["CLARABEL"]  # the SOS solver of the claim being proved (one claim at a time per process)
+# The SOS policy of the claim being proved (one claim at a time per process, set by prove_symbolic): the solver,
+# and for `sblf verify --recheck` the stored certificates, checked exactly in the order they were found instead
+# of solving SDPs again
+_SOS_POLICY = {"solver": "CLARABEL", "stored": None}
 MAX_SOS_VARS = 14  # each fact adds a Gram block over these variables: 32 variables exhausted 24 GiB
 MAX_SOS_BASIS = 120  # monomials of half degree: larger SDPs cost minutes and gigabytes
 
@@ -261,7 +264,7 @@ def _certify(target, facts, eqs, bounds, names, seconds: float, use_sos: bool, *
             sos_polys = [p for p in sos_polys if p.total_degree() <= target.total_degree()]
             small = _compact([target] + sos_polys + list(eqs), names)
             n_f = 1 + len(sos_polys)
-            sres = sos.prove_nonnegative(small[0], small[1:n_f], small[n_f:], seconds=seconds, solver=_SOLVER[0])
+            sres = _sos_call(small[0], small[1:n_f], small[n_f:], seconds)
             if sres["certified"]:
                 return {**sres, "method": SOS, "tried": tried}
             tried[SOS] = sres.get("reason")
@@ -277,6 +280,38 @@ def _compact(polys: list, names: list) -> list:
     for p in polys:
         d = {tuple(e[j] for j in used) if used else (0,): c for e, c in p.to_dict().items()}
         out.append(ctx.from_dict(d))
+    return out
+
+
+def _sos_call(p, nonneg, zero, seconds: float) -> dict:
+    stored = _SOS_POLICY["stored"]
+    if stored is None:
+        return sos.prove_nonnegative(p, nonneg, zero, seconds=seconds, solver=_SOS_POLICY["solver"])
+    if not stored:
+        return {"certified": False, "reason": "recheck: no stored certificate left for this SOS step"}
+    cert = stored.pop(0)
+    ok = sos.check_certificate(cert, p, nonneg, zero)
+    return {"certified": ok, "certificate": cert, "rechecked": True,
+            **({} if ok else {"reason": "recheck: the stored certificate does not check exactly"})}
+
+
+def stored_certificates(record: dict) -> list:
+    """The SOS certificates of a proved claim's record, in the order the prover found them."""
+    out = []
+
+    def walk(x):
+        if isinstance(x, dict):
+            if x.get("method") == SOS and isinstance(x.get("certificate"), dict) \
+                    and "equality_multipliers" in x["certificate"]:
+                out.append(x["certificate"])
+            for k, v in x.items():
+                if k != "certificate":
+                    walk(v)
+        elif isinstance(x, list):
+            for v in x:
+                walk(v)
+
+    walk(record)
     return out
 
 
@@ -384,15 +419,19 @@ def _jsonable(x):
 
 
 def prove_symbolic(claim, constants=None, *, seconds: float = 30.0, use_sos: bool = True,
-                   max_instructions: int = MAX_INSTRUCTIONS, solver: str = "CLARABEL") -> dict:
+                   max_instructions: int = MAX_INSTRUCTIONS, solver: str = "CLARABEL", stored: list | None = None) -> dict:
     """The exact proof attempt of an inequality claim (module doc): ``proved`` True only if every component
-    of every branch is certified exactly; ``method`` names the strongest prover used."""
-    return _jsonable(_prove_symbolic(claim, constants, seconds, use_sos, max_instructions, solver))
+    of every branch is certified exactly; ``method`` names the strongest prover used. ``stored``: SOS
+    certificates of an earlier run (:func:`stored_certificates`), checked instead of solved (``--recheck``)."""
+    _SOS_POLICY.update(solver=solver, stored=None if stored is None else list(stored))
+    try:
+        return _jsonable(_prove_symbolic(claim, constants, seconds, use_sos, max_instructions, solver))
+    finally:
+        _SOS_POLICY.update(solver="CLARABEL", stored=None)
 
 
 def _prove_symbolic(claim, constants, seconds: float, use_sos: bool, max_instructions: int, solver: str) -> dict:
     t0 = time.perf_counter()
-    _SOLVER[0] = solver
     out = {"proved": False, "method": SIGN_EVIDENT}
     n_instr = claim.function().n_instructions()
     if n_instr > max_instructions:
