@@ -61,7 +61,7 @@ def _z1_points(rng, N, max_frac=1 - 1e-6):
 
 def test_the_claims_use_the_scenarios_delta(ctx, claims):
     assert ctx.scenario.pinv_mode == "regularised" and ctx.scenario.pinv_delta == DELTA
-    for key in (("eq25-impl-s", "printed"), ("eq24-impl-cost", "corrected"), ("eq34-impl-cost", "corrected")):
+    for key in (("eq25-impl-s", "printed"), ("eq24-impl-cost", "corrected"), ("eq34-impl-far-z1", "corrected")):
         assert "pinv.delta = 1e-06" in claims[key].notes
 
 
