@@ -311,19 +311,65 @@ def residual_tape(claim) -> Tape:
     return tape_of(f)
 
 
+def _share(first: "RationalFunction", ar: "RationalFunction") -> None:
+    """Let ``ar`` continue in ``first``'s polynomial context, atoms and denominator factors (the cached values
+    refer to them); its own choices and conditions stay its own."""
+    ar.ctx, ar.gens, ar.zero, ar.one = first.ctx, first.gens, first.zero, first.one
+    ar.atoms, ar._atom_of = first.atoms, first._atom_of
+    ar._factors, ar._factor_ids = first._factors, first._factor_ids
+
+
+_BINARY = frozenset({"add", "sub", "mul", "div", "pow", "constpow", "fmin", "fmax", "lt", "le", "eq", "ne", "and_",
+                     "or_", "if_else_zero", "atan2", "hypot"})
+_SITES = frozenset({"lt", "le", "eq", "ne", "fabs", "fmin", "fmax"})
+
+
+def _replay(tape: Tape, inputs: list, ar, cache: list | None):
+    """``tape.run`` that reuses, from ``cache`` (the values of an earlier branch, per instruction), every value
+    that no choice site reaches: only the instructions downstream of a piecewise operation are recomputed.
+    Returns (outputs, values per instruction, which instructions a site reaches)."""
+    w: list = [None] * max(tape.n_work, 1)
+    taint = [False] * max(tape.n_work, 1)
+    values, tainted = [None] * len(tape.code), [False] * len(tape.code)
+    outs = [[None] * n for n in tape.out_sizes]
+    for k, (name, o, a, b, extra) in enumerate(tape.code):
+        if name == "input":
+            w[o], taint[o] = inputs[extra[0]][extra[1]], False
+            continue
+        if name == "output":
+            outs[extra[0]][extra[1]] = w[a]
+            continue
+        t = name in _SITES or (name != "const" and (taint[a] or (name in _BINARY and taint[b])))
+        if cache is not None and not t:
+            v = cache[k]
+        elif name == "const":
+            v = ar.const(extra)
+        elif name in _BINARY:
+            v = getattr(ar, name)(w[a], w[b])
+        else:
+            v = getattr(ar, name)(w[a])
+        w[o], taint[o], values[k], tainted[k] = v, t, v, t
+    for lst in outs:
+        for i, v in enumerate(lst):
+            if v is None:
+                lst[i] = ar.const(0.0)
+    return outs, values, tainted
+
+
 def branches(tape: Tape, names: list[str], constants=None):
     """Every branch of the choice tree: (RationalFunction of the branch, Branch). A branch whose conditions
     contradict at the level of one site is skipped by the enumeration (each site has one bit)."""
     first = RationalFunction(names, constants)
     inputs = [[first.variable(j) for j in range(len(names))]]
-    outs = run(tape, inputs, first)
+    outs, cache, _ = _replay(tape, inputs, first, None)
     n_sites = len(first.sites)
     if n_sites == 0:
         yield first, Branch(outputs=[[first.expand(v) for v in o] for o in outs], conditions=[], choices=())
         return
     for bits in itertools.product((0, 1), repeat=n_sites):
         ar = RationalFunction(names, constants, choices=bits)
-        outs = run(tape, [[ar.variable(j) for j in range(len(names))]], ar)
+        _share(first, ar)  # the cached values live in the first run's context, atoms and factors
+        outs, _, _ = _replay(tape, [[ar.variable(j) for j in range(len(names))]], ar, cache)
         if len(ar.sites) != n_sites:  # a choice changed which sites exist: not expected of a straight-line tape
             raise UnsupportedOp("the piecewise sites depend on the branch")
         conds = list({k: c for k, c in ar.conditions}.values())

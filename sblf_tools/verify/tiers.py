@@ -61,7 +61,7 @@ def _residual_function(claim) -> ca.Function:
     return ca.Function("residual_" + claim.function().name(), [claim.domain.x], [ca.densify(r)])
 
 
-SYMBOLIC_SECONDS = 60.0  # per claim: the normal form and its certificates; the default claims need < 40 s
+SYMBOLIC_SECONDS = 120.0  # per claim, a wall-clock safety cap: the default claims need < 20 s on 2 idle cores
 PROVERS = ("exact zero test", "sign-evident normal form", "Handelman representation (LP, exact)", "sum of squares",
            "ball arithmetic")
 
