@@ -216,7 +216,7 @@ def test_cli_writes_the_verification_json_schema_and_markdown(tmp_path):
     assert main(["verify", "--claims-file", str(f), "--out", str(out), "--quiet", "--samples-log2", "8"]) == 0
     payload = json.loads((out / "verification.json").read_text())
     assert set(payload) == {"summary", "verdicts", "claims", "counterexamples_file", "versions", "config"}
-    assert set(payload["summary"]) == {"proved", "refuted", "not-refuted"}
+    assert set(payload["summary"]) == {"proved", "refuted", "not-refuted", "definition"}  # definitions: not proofs
     assert sum(payload["summary"].values()) == len(payload["claims"])
     assert {"casadi", "numpy", "scipy", "python-flint", "sblf_tools", "source_hash"} <= set(payload["versions"])
     assert payload["config"]["verify"]["samples_log2"] == 8

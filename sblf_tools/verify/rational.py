@@ -226,6 +226,22 @@ class RationalFunction:
             return (self.zero, ())
         return (self._atom("log", a), ())
 
+    def log1p(self, a):
+        return self.log(self.add(a, (self.one, ())))
+
+    def expm1(self, a):
+        return self.sub(self.exp(a), (self.one, ()))
+
+    def _exp_pm(self, a, sgn: int):
+        """(E + sgn/E)/2 of E = exp(a): cosh (sgn = 1), sinh (sgn = -1)."""
+        E = self.exp(a)
+        return self.mul(self.add(E, self.mul((self.one * sgn, ()), self.inv(E))), (self.one * flint.fmpq(1, 2), ()))
+
+    def sinh(self, a): return self._exp_pm(a, -1)
+    def cosh(self, a): return self._exp_pm(a, 1)
+    def tanh(self, a): return self.div(self.sinh(a), self.cosh(a))
+    def atan(self, a): return (self._atom("atan", a), ())
+
     def sqrt(self, a):
         return (self._atom("sqrt", a, relation=lambda s: s * s * self.den_poly(a[1]) - a[0], nonneg=True), ())
 
@@ -340,6 +356,8 @@ def _replay(tape: Tape, inputs: list, ar, cache: list | None):
             outs[extra[0]][extra[1]] = w[a]
             continue
         t = name in _SITES or (name != "const" and (taint[a] or (name in _BINARY and taint[b])))
+        if name != "const" and not hasattr(ar, name):
+            raise UnsupportedOp(f"{tape.name}: the rational normal form has no '{name}'")
         if cache is not None and not t:
             v = cache[k]
         elif name == "const":
