@@ -41,6 +41,7 @@ The engine is split by responsibility into the modules of this package; the publ
 from __future__ import annotations
 
 from ..util.errors import ClaimError, ClaimsFileError
+from .chains import Chain, Link
 from .claims import Along, Claim, TrajectoryClaim, barrier_measure
 from .context import (
     Context,
@@ -53,7 +54,6 @@ from .context import (
     weight_blocks,
 )
 from .domains import Band, Domain, Pin, Shell, Var, magnitude_band, near_bound, near_zero
-from .chains import Chain, Link
 from .engine import preflight, verify_claim, verify_claims
 from .loading import default_claim_files, default_claims_dir, load_claims_file, select_claims
 from .markdown import write_markdown

@@ -60,7 +60,9 @@ class Context:
         self.config, self.scenario = resolve(user_config)
         self.settings = settings or Settings()
         self._designs: dict = {}
-        self.trajectories: dict = {}
+        # the process-level memo of closed-loop simulations (verify.trajectory.memo_of creates it on first use: a
+        # run of the same content is simulated once for every claim and variant that needs it)
+        self.trajectories = None
 
     def exact_constants(self):
         """Double constants of the designs read as the exact rationals they were rounded from (see

@@ -29,7 +29,7 @@ import casadi as ca
 import flint
 
 from ..util.errors import NotExact, UnsupportedOp
-from .tape import Tape, run, tape_of
+from .tape import Tape, tape_of
 
 __all__ = ["Atom", "Branch", "RationalFunction", "branches", "residual_tape"]
 

@@ -7,6 +7,8 @@ is one line and exit 2, before the verification work starts.
 
 from __future__ import annotations
 
+import shutil
+import tempfile
 import time
 from pathlib import Path
 from typing import Callable, Sequence
@@ -24,6 +26,7 @@ from .loading import default_claim_files, display_path, load_claims_file, select
 from .markdown import claims_title, plural, write_markdown
 from .output import claim_timings, write_json
 from .tiers import VERDICTS
+from .trajectory import memo_of, shared_run_keys
 
 __all__ = ["run_verify", "declared_claims", "summary_counts", "MAX_WORKERS"]
 
@@ -66,7 +69,7 @@ def run_verify(out_dir, config_file: str | None = None, patterns: str | None = N
     n_workers = min(workers, len(selected)) if workers > 1 and len(selected) > 1 else 1
     if log:
         log(f"sblf verify: {plural(len(selected), 'claim')} from {', '.join(shown)} ({plural(n_workers, 'worker')})")
-    results = verify_claims(selected, ctx, log, workers=workers)
+    results, runs = _verify_sharing_runs(selected, ctx, log, workers, n_workers)
     if design_file is not None:
         results = compose_invariance(results, selected, log)
     display = {str(Path(f).resolve()): d for f, d in zip(files, shown)}
@@ -76,11 +79,37 @@ def run_verify(out_dir, config_file: str | None = None, patterns: str | None = N
     title = None if not (claims_files or design_file) else claims_title(shown)
     write_markdown(out.file("verification.md"), payload, title=title)
     total = time.perf_counter() - t_start
-    write_timings(out.path, "verify", {"total_seconds": round(total, 2), "workers": n_workers,
+    write_timings(out.path, "verify", {"total_seconds": round(total, 2), "workers": n_workers, "closed_loop_runs": runs,
                                        "claims": claim_timings([r.asdict() for r in results])})
     out.record(TIMINGS_FILE)
     out.finish()
     return payload, results
+
+
+def _verify_sharing_runs(selected: list, ctx: Context, log, workers: int, n_workers: int) -> tuple[list, dict]:
+    """``verify_claims`` with every closed-loop simulation run once for all the claims that need it.
+
+    Before the fork, the simulations each claim starts with are planned by content key (design, scenario, initial
+    condition, horizon, integrator; :func:`trajectory.shared_run_keys`): the memo keeps in memory only the runs
+    more than one claim needs, and with several workers those runs are exchanged through a temporary directory
+    (the first worker to need one simulates it, the others load it). The closed loops and their fingerprints
+    planned here are inherited by the forked workers. Returns (results, the plan's counts for timings.json).
+    """
+    memo = memo_of(ctx)
+    demand, shared = shared_run_keys(selected, ctx)
+    memo.demand = demand
+    runs = {"planned": sum(demand.values()), "distinct": len(demand), "needed_by_several_claims": len(shared)}
+    if n_workers <= 1 or not shared:
+        return verify_claims(selected, ctx, log, workers=workers), runs
+    tmp = Path(tempfile.mkdtemp(prefix="sblf-verify-runs-"))
+    memo.share(tmp, shared)
+    try:
+        results = verify_claims(selected, ctx, log, workers=workers)
+        runs["shared_runs_simulated"] = len(list(tmp.glob("*.pkl")))
+        return results, runs
+    finally:
+        memo.unshare()
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def declared_claims(design_file, options: dict, settings: Settings) -> list:

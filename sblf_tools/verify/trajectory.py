@@ -3,13 +3,22 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
+import os
+import pickle
 import time
+from pathlib import Path
+
+try:  # POSIX; elsewhere runs are not exchanged between worker processes
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None  # type: ignore[assignment]
 
 import casadi as ca
 import numpy as np
 
-from ..codegen import compiler_available
+from ..codegen import build_library, compiler_available
 from ..design.closed_loop import build_closed_loop
 from ..design.prepared import Prepared
 from ..paper.config import Scenario
@@ -45,47 +54,285 @@ def _fast_backend() -> str:
     return "c" if compiler_available() else "casadi"
 
 
-def simulate_design(design, scenario: Scenario, horizon: float, eta0=None, v0=None, dt: float | None = None,
-                    config: dict | None = None, cache: dict | None = None, store_all: bool = True,
-                    integrator: str = "fixed"):
-    """Simulate ``design``'s closed loop with the package's simulator (``run.run``, CasADi backend).
+class _CompiledRhs:
+    """A loop's compiled library (build cache, loaded once per process) in the form ``run.make_evaluator`` takes:
+    an object with ``library`` (and no ``p_value``: the loop's own), exactly what the name "c" builds each time."""
 
-    Returns (result, prep, t, X) with every stored full state ``X`` (rows) at times ``t``.
+    name = "c"
+    p_value = None
+
+    def __init__(self, library):
+        self.library = library
+
+
+def _canonical(value) -> bytes:
+    """Bytes that tell two field values apart exactly (floats by their bits, arrays by dtype, shape and bits)."""
+    if isinstance(value, np.ndarray) or isinstance(value, np.generic):
+        a = np.ascontiguousarray(value)
+        return b"nd" + repr((a.dtype.str, a.shape)).encode() + a.tobytes()
+    if isinstance(value, float):
+        return b"f" + float(value).hex().encode()
+    if isinstance(value, (tuple, list)):
+        return b"(" + b",".join(_canonical(v) for v in value) + b")"
+    return b"r" + repr(value).encode()
+
+
+def _scenario_bytes(sc) -> bytes:
+    """Every field of a run's scenario (after the horizon, step and initial-condition replacements)."""
+    if dataclasses.is_dataclass(sc):
+        items = [(f.name, getattr(sc, f.name)) for f in dataclasses.fields(sc)]
+    else:  # not a dataclass: its attributes
+        items = sorted(vars(sc).items())
+    return b";".join(name.encode() + b"=" + _canonical(v) for name, v in items)
+
+
+def loop_fingerprint(loop) -> str:
+    """SHA-256 of what a closed loop computes: its CasADi Functions serialized (right-hand side, monitors, outputs,
+    barrier ratio, a sampled-data jump), its runtime parameters and the numbers the simulator reads from the design."""
+    h = hashlib.sha256()
+    fns = [loop.rhs, loop.monitor, loop.outputs, loop.z1_ratio]
+    if loop.jump_function is not None:
+        fns.append(loop.jump_function)
+    for f in fns:
+        data = f.serialize()
+        data = data.encode() if isinstance(data, str) else data
+        h.update(len(data).to_bytes(8, "little") + data)
+    d = loop.design
+    h.update(_canonical((loop.kind, bool(loop.is_parametric), loop.p_value if loop.is_parametric else None,
+                         bool(d.is_barrier), str(d.constraint_kind), None if d.Nb is None else np.asarray(d.Nb, float),
+                         tuple(loop.labels), tuple(loop.axis_names), int(d.W.shape[0]),
+                         tuple(d.rbf.nodes) if d.rbf is not None else ())))
+    return h.hexdigest()
+
+
+def memo_of(ctx) -> "RunMemo":
+    """The context's memo of closed-loop runs, created on first use."""
+    if ctx.trajectories is None:
+        ctx.trajectories = RunMemo()
+    return ctx.trajectories
+
+
+class RunMemo:
+    """Process-level memo of closed-loop simulations: one run per content, whichever claims and variants need it.
+
+    A run is keyed by :func:`run_key`, a SHA-256 over the closed loop's fingerprint (:func:`loop_fingerprint`),
+    every field of the scenario the run uses (horizon, step, initial condition, storage, method, limits), the
+    initial state and the integrator: two claims that simulate the same design from the same initial condition
+    over the same horizon (e.g. Theorem 3.2 from the paper's eta(0) and the Along checks of (24) and (34) of the
+    same law) get one simulation, the numbers bit-identical to each run's own. The memo also keeps one closed
+    loop per design and one compiled library per loop (the build cache's, loaded once).
+
+    Across forked workers (``sblf verify --workers``): :meth:`share` names a directory and the keys that more
+    than one claim needs (:func:`shared_run_keys`, computed before the fork); the first worker to need such a
+    run computes it under a file lock and leaves it there (pickle), the others wait for it and load it.
+    ``counts``: simulations run here, memo hits, runs loaded from another worker.
     """
+
+    def __init__(self):
+        self.runs: dict = {}
+        self._loops: dict = {}  # id(design) -> (design, loop)
+        self._fingerprints: dict = {}  # id(loop) -> (loop, hex)
+        self._compiled: dict = {}  # (id(loop), method) -> (loop, _CompiledRhs)
+        self.shared_dir: Path | None = None
+        self.shared_keys: frozenset = frozenset()
+        self.demand: dict | None = None  # key -> number of claims that need it (None: unknown, keep every run)
+        self.counts = {"simulated": 0, "memo": 0, "shared": 0}
+
+    # -- what a run is built from -----------------------------------------------------------------
+    def loop(self, design):
+        hit = self._loops.get(id(design))
+        if hit is None or hit[0] is not design:
+            hit = self._loops[id(design)] = (design, build_closed_loop(design))
+        return hit[1]
+
+    def fingerprint(self, loop) -> str:
+        """:func:`loop_fingerprint`, once per loop; a loop it cannot serialize gets a name of its own (its runs are
+        then shared only by this loop object, in this process and the workers forked from it)."""
+        hit = self._fingerprints.get(id(loop))
+        if hit is None or hit[0] is not loop:
+            try:
+                fp = loop_fingerprint(loop)
+            except Exception:  # noqa: BLE001 - not serializable: identity instead of content
+                fp = f"object:{os.getpid()}:{id(loop)}:{len(self._fingerprints)}"
+            hit = self._fingerprints[id(loop)] = (loop, fp)
+        return hit[1]
+
+    def compiled(self, loop, method: str):
+        """The reference integrator's right-hand side for ``loop``: its compiled library where a compiler exists
+        (built or found in the build cache once per process), else "casadi" (the VM)."""
+        if not compiler_available():
+            return "casadi"
+        hit = self._compiled.get((id(loop), method))
+        if hit is None or hit[0] is not loop:
+            hit = self._compiled[(id(loop), method)] = (loop, _CompiledRhs(build_library(loop, method)))
+        return hit[1]
+
+    # -- runs -------------------------------------------------------------------------------------
+    def share(self, directory, keys) -> None:
+        """Runs with these keys are exchanged with the other worker processes through ``directory``."""
+        if fcntl is None:
+            return
+        self.shared_dir = Path(directory)
+        self.shared_keys = frozenset(keys)
+
+    def unshare(self) -> None:
+        self.shared_dir, self.shared_keys = None, frozenset()
+
+    def get(self, key: str, compute):
+        """The run ``key``: from the memo, from another worker (shared keys), or ``compute()`` (counted)."""
+        if key in self.runs:
+            self.counts["memo"] += 1
+            return self.runs[key]
+        if self.shared_dir is not None and key in self.shared_keys:
+            out = self._shared(key, compute)
+        else:
+            out = compute()
+            self.counts["simulated"] += 1
+        if self.demand is None or self.demand.get(key, 0) > 1:
+            self.runs[key] = out
+        return out
+
+    def _shared(self, key: str, compute):
+        path = self.shared_dir / f"{key}.pkl"
+        with open(self.shared_dir / f"{key}.lock", "a+") as lock:
+            fcntl.flock(lock.fileno(), fcntl.LOCK_EX)  # one worker computes, the others wait and load
+            try:
+                if path.exists():
+                    with open(path, "rb") as fh:
+                        out = pickle.load(fh)
+                    self.counts["shared"] += 1
+                    return out
+                out = compute()
+                self.counts["simulated"] += 1
+                tmp = path.with_suffix(f".tmp{os.getpid()}")
+                with open(tmp, "wb") as fh:
+                    pickle.dump(out, fh, protocol=pickle.HIGHEST_PROTOCOL)
+                os.replace(tmp, path)
+                return out
+            finally:
+                fcntl.flock(lock.fileno(), fcntl.LOCK_UN)
+
+
+def _run_setup(design, scenario, horizon: float, eta0=None, v0=None, dt: float | None = None,
+               config: dict | None = None, integrator: str = "fixed", memo: RunMemo | None = None, keyed: bool = True):
+    """(key, prep) of one simulation: the scenario it runs, its closed loop and its content key (None unless keyed)."""
     dt = scenario.dt if dt is None else dt
-    key = (id(design), float(horizon), float(dt), None if eta0 is None else tuple(np.round(eta0, 15)),
-           None if v0 is None else tuple(np.round(v0, 15)), integrator)
-    if cache is not None and key in cache:
-        return cache[key]
     eta0 = scenario.eta0 if eta0 is None else np.asarray(eta0, float)
     v0 = scenario.v0 if v0 is None else np.asarray(v0, float)
     sc = dataclasses.replace(scenario, t_final=float(horizon), dt=float(dt), store_every=1, eta0=eta0, v0=v0)
-    loop = build_closed_loop(design)
-    prep = Prepared(config or {}, sc, design.law, design.variant, loop)
-    if integrator == "reference":  # error-controlled solution; rows on the store grid, no full record
+    if integrator == "reference":  # rows on the store grid
         sc = dataclasses.replace(sc, store_every=max(1, int(round(0.01 / sc.dt))))
-        prep = Prepared(config or {}, sc, design.law, design.variant, loop)
-        result, _ = run(prep, backend=_fast_backend(), integrator="reference")
-        out = (result, prep, result.arrays["t"], None)
-        if cache is not None:
-            cache[key] = out
-        return out
-    backend = _RecordingBackend(CasadiBackend(loop, sc.method))
-    result, _ = run(prep, backend=backend, recheck_backend=_fast_backend())
-    x0 = prep.x0()
-    ks = np.concatenate([np.array([0])] + [k for k in backend.k if len(k)])
-    X = np.vstack([x0[None, :]] + [x for x in backend.x if len(x)])
-    out = (result, prep, ks * sc.dt, X)
-    if cache is not None:
-        cache[key] = out
-    return out
+    loop = memo.loop(design) if memo is not None else build_closed_loop(design)
+    prep = Prepared(config or {}, sc, design.law, design.variant, loop)
+    if not keyed:
+        return None, prep
+    fingerprint = (memo if memo is not None else RunMemo()).fingerprint(loop)
+    return run_key(fingerprint, sc, prep.x0(), integrator), prep
+
+
+def run_key(fingerprint: str, scenario, x0, integrator: str) -> str:
+    """The content key of a simulation: loop fingerprint, scenario fields, initial state, integrator."""
+    h = hashlib.sha256()
+    for part in (fingerprint.encode(), _scenario_bytes(scenario), _canonical(np.asarray(x0, dtype=float)),
+                 integrator.encode()):
+        h.update(len(part).to_bytes(8, "little") + part)
+    return h.hexdigest()
+
+
+def simulate_design(design, scenario: Scenario, horizon: float, eta0=None, v0=None, dt: float | None = None,
+                    config: dict | None = None, cache: RunMemo | dict | None = None, store_all: bool = True,
+                    integrator: str = "fixed"):
+    """Simulate ``design``'s closed loop with the package's simulator (``run.run``, CasADi backend).
+
+    Returns (result, prep, t, X) with every stored full state ``X`` (rows) at times ``t``. ``cache``: a
+    :class:`RunMemo` (a run of the same content is simulated once; see there) or a plain dict (content keys).
+    """
+    memo = cache if isinstance(cache, RunMemo) else None
+    key, prep = _run_setup(design, scenario, horizon, eta0, v0, dt, config, integrator, memo, keyed=cache is not None)
+    loop, sc = prep.loop, prep.scenario
+
+    def compute():
+        rhs = memo.compiled(loop, sc.method) if memo is not None else _fast_backend()
+        if integrator == "reference":  # error-controlled solution; rows on the store grid, no full record
+            result, _ = run(prep, backend=rhs, integrator="reference")
+            return result, result.arrays["t"], None
+        backend = _RecordingBackend(CasadiBackend(loop, sc.method))
+        result, _ = run(prep, backend=backend, recheck_backend=rhs)
+        ks = np.concatenate([np.array([0])] + [k for k in backend.k if len(k)])
+        X = np.vstack([prep.x0()[None, :]] + [x for x in backend.x if len(x)])
+        return result, ks * sc.dt, X
+
+    if memo is not None:
+        result, t, X = memo.get(key, compute)
+    elif cache is not None:
+        if key not in cache:
+            cache[key] = compute()
+        result, t, X = cache[key]
+    else:
+        result, t, X = compute()
+    return result, prep, t, X
+
+
+def _initial_points(claim: TrajectoryClaim, settings: Settings) -> list:
+    """The initial conditions of a trajectory claim, (group, point): pins first, then Sobol and shell points,
+    without repeats."""
+    dom = claim.initial
+    m = max(0, int(math.ceil(math.log2(max(1, settings.ic_samples if claim.samples is None else claim.samples)))))
+    n_main = settings.ic_samples if claim.samples is None else claim.samples
+    groups = sample_domain(dom, dataclasses.replace(settings, shell_log2=m, pin_n=1), log2=m, seed_offset=17)
+    points: list[tuple[str, np.ndarray]] = []
+    for gname, X in groups.items():
+        take = X.shape[1] if gname.startswith("pin:") else (n_main if gname == "main" else max(1, n_main // 2))
+        for j in range(min(take, X.shape[1])):
+            points.append((gname, X[:, j]))
+    points.sort(key=lambda p: not p[0].startswith("pin:"))  # pinned (e.g. the paper's) first
+    uniq: list = []
+    for g, x in points:
+        if not any(np.array_equal(x, y) for _, y in uniq):
+            uniq.append((g, x))
+    return uniq
+
+
+def _point_values(dom, x) -> dict:
+    return {v.name: x[i : i + v.size] for v, i in zip(dom.variables, np.cumsum([0] + [v.size for v in dom.variables]))}
+
+
+def planned_run_keys(claim, ctx: Context, settings: Settings | None = None) -> list:
+    """The content keys of the simulations ``claim`` starts with (each initial condition of a trajectory claim; the
+    Along run of a claim checked along a trajectory); a refinement that depends on the outcome is not planned."""
+    settings = settings or ctx.settings
+    memo = memo_of(ctx)
+    if isinstance(claim, TrajectoryClaim):
+        keys = []
+        for _, x in _initial_points(claim, settings):
+            eta0, v0 = claim.initial_state(_point_values(claim.initial, x))
+            keys.append(_run_setup(claim.design, claim.scenario, claim.horizon, eta0=eta0, v0=v0, config=ctx.config,
+                                   integrator=claim.integrator, memo=memo)[0])
+        return keys
+    al = getattr(claim, "along", None)
+    if al is None or not settings.trajectory:
+        return []
+    return [_run_setup(al.design, al.scenario, al.horizon or settings.horizon, config=ctx.config, memo=memo)[0]]
+
+
+def shared_run_keys(claims, ctx: Context, settings: Settings | None = None) -> tuple[dict, set]:
+    """(demand, shared): how many of ``claims`` need each planned run, and the runs more than one needs."""
+    demand: dict = {}
+    for c in claims:
+        try:
+            keys = set(planned_run_keys(c, ctx, settings))
+        except Exception:  # noqa: BLE001 - the claim reports its own failure when it runs; nothing to plan
+            continue
+        for k in keys:
+            demand[k] = demand.get(k, 0) + 1
+    return demand, {k for k, n in demand.items() if n > 1}
 
 
 def trajectory_check(claim: Claim, ctx: Context, settings: Settings) -> dict:
     al = claim.along
     t0 = time.perf_counter()
     horizon = al.horizon or settings.horizon
-    result, prep, ts, X = simulate_design(al.design, al.scenario, horizon, config=ctx.config, cache=ctx.trajectories)
+    result, prep, ts, X = simulate_design(al.design, al.scenario, horizon, config=ctx.config, cache=memo_of(ctx))
     d = al.design
     state_syms = [d.t, ca.vertcat(d.eta, d.v, d.W)]
     coords = []
@@ -165,7 +412,7 @@ def trajectory_check(claim: Claim, ctx: Context, settings: Settings) -> dict:
             # the claim with the finite difference in place of the symbolic lhs (independent of AD)
             rhs = ev["rhs"][0][idx]
             rfd = (Dh - rhs) if claim.sense == "<=" else (rhs - Dh)
-            vfd = np.abs(rfd) if claim.kind == "identity" else rfd
+            vfd = np.abs(rfd) if claim.kind != "inequality" else rfd
             tfd = tol[0][idx] + fd_tol
             relfd = vfd / tfd
             if relfd.size:
@@ -179,28 +426,15 @@ def trajectory_check(claim: Claim, ctx: Context, settings: Settings) -> dict:
 def verify_trajectory_claim(claim: TrajectoryClaim, ctx: Context, settings: Settings, log) -> ClaimResult:
     t_start = time.perf_counter()
     dom = claim.initial
-    m = max(0, int(math.ceil(math.log2(max(1, settings.ic_samples if claim.samples is None else claim.samples)))))
-    n_main = settings.ic_samples if claim.samples is None else claim.samples
-    groups = sample_domain(dom, dataclasses.replace(settings, shell_log2=m, pin_n=1), log2=m, seed_offset=17)
-    points: list[tuple[str, np.ndarray]] = []
-    for gname, X in groups.items():
-        take = X.shape[1] if gname.startswith("pin:") else (n_main if gname == "main" else max(1, n_main // 2))
-        for j in range(min(take, X.shape[1])):
-            points.append((gname, X[:, j]))
-    points.sort(key=lambda p: not p[0].startswith("pin:"))  # pinned (e.g. the paper's) first
-    uniq: list = []
-    for g, x in points:
-        if not any(np.array_equal(x, y) for _, y in uniq):
-            uniq.append((g, x))
-    points = uniq
+    points = _initial_points(claim, settings)
     runs = []
     worst = None
     for gname, x in points:
-        pt = {v.name: x[i : i + v.size] for v, i in zip(dom.variables, np.cumsum([0] + [v.size for v in dom.variables]))}
+        pt = _point_values(dom, x)
         eta0, v0 = claim.initial_state(pt)
         t0 = time.perf_counter()
         result, prep, _, _ = simulate_design(claim.design, claim.scenario, claim.horizon, eta0=eta0, v0=v0,
-                                             config=ctx.config, cache=ctx.trajectories, integrator=claim.integrator)
+                                             config=ctx.config, cache=memo_of(ctx), integrator=claim.integrator)
         meas = claim.measure(result, prep)
         viol = meas["lhs"] - meas["rhs"]
         cls = meas.get("class")
@@ -225,7 +459,7 @@ def verify_trajectory_claim(claim: TrajectoryClaim, ctx: Context, settings: Sett
             t0 = time.perf_counter()
             result, prep, _, _ = simulate_design(claim.design, claim.scenario, min(claim.horizon, 1.05 * t_cross + 10 * claim.scenario.dt),
                                                  eta0=worst["eta0_arr"], v0=worst["v0_arr"], dt=dt, config=ctx.config,
-                                                 cache=ctx.trajectories)
+                                                 cache=memo_of(ctx))
             meas = claim.measure(result, prep)
             refine.append({"dt_s": dt, "lhs": finite_or_none(meas["lhs"]), "first_violation_t": meas["info"].get("first_violation_t"),
                            "info": meas.get("info", {}), "seconds": round(time.perf_counter() - t0, 3)})
