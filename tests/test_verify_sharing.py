@@ -109,13 +109,17 @@ def test_a_trajectory_claim_and_an_along_check_share_the_paper_run(counted):
 
 
 def _child(directory: str, key: str, conn) -> None:
-    ctx = V.Context()
-    d = ctx.design("sblf-ideal", "corrected")
-    memo = T.memo_of(ctx)
-    memo.share(directory, {key})
-    T.simulate_design(d, ctx.design_scenario(d), 0.3, config=ctx.config, cache=memo)
-    conn.send(dict(memo.counts))
-    conn.close()
+    try:
+        ctx = V.Context()
+        d = ctx.design("sblf-ideal", "corrected")
+        memo = T.memo_of(ctx)
+        memo.share(directory, {key})
+        T.simulate_design(d, ctx.design_scenario(d), 0.3, config=ctx.config, cache=memo)
+        conn.send(dict(memo.counts))
+    except BaseException as exc:  # noqa: BLE001 - reported to the test, never a hang
+        conn.send(f"{type(exc).__name__}: {exc}")
+    finally:
+        conn.close()
 
 
 def test_forked_workers_exchange_shared_runs(tmp_path, counted):
@@ -128,8 +132,14 @@ def test_forked_workers_exchange_shared_runs(tmp_path, counted):
     parent, child = fork.Pipe()
     p = fork.Process(target=_child, args=(str(tmp_path), key, child))
     p.start()
-    assert parent.recv() == {"simulated": 1, "memo": 0, "shared": 0}
-    p.join(30)
+    child.close()  # the child's end: a child that dies unheard ends recv() (EOFError) instead of a hang
+    try:
+        assert parent.poll(120), "the forked process sent nothing within 120 s"
+        assert parent.recv() == {"simulated": 1, "memo": 0, "shared": 0}
+    finally:
+        p.join(30)
+        if p.is_alive():
+            p.kill()
     assert (tmp_path / f"{key}.pkl").exists()
     memo = T.memo_of(ctx)
     memo.share(tmp_path, {key})
