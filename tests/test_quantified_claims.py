@@ -82,7 +82,7 @@ def test_ids_variants_and_quantified_gains(claims):
     assert set(claims) == {
         ("eq13-bound-diagonal-K1", "minimal"), ("eq13-bound-spd-K1", "printed"), ("eq19-bound", "printed"),
         ("eq19-bound", "minimal"), ("eq20-literal", "printed"), ("eq34-beta-constant", "printed"),
-        ("eq20-pinv-lipschitz", "printed"),
+        ("eq20-pinv-lipschitz", "printed"), ("eq13-spd-K1", "corrected"), ("eq19-spd-K1", "corrected"),
     }
     for key, gain in ((("eq13-bound-diagonal-K1", "minimal"), "k1"), (("eq13-bound-spd-K1", "printed"), "L"),
                       (("eq19-bound", "printed"), "L"), (("eq19-bound", "minimal"), "k1")):
@@ -210,3 +210,20 @@ def test_pinv_not_lipschitz_at_zero(claims, rng):
     ray = np.outer([0.6, 0.0, 0.8], rs)
     ev_ray = c.evaluate(_X(c, z2_a=ray, z2_b=np.zeros(3)))
     np.testing.assert_allclose(ev_ray["lhs"][0] * rs, 1.0, rtol=1e-12)
+
+
+@pytest.mark.parametrize("key", [("eq13-spd-K1", "corrected"), ("eq19-spd-K1", "corrected")])
+def test_corrected_spd_identities_hold_where_the_printed_bound_fails(claims, rng, key):
+    """At the issue's non-diagonal K1 (where the printed bounds fail, test above) the corrected (13)/(19) are
+    identities: lhs - rhs vanishes to rounding at random points, and with a random SPD K1 too."""
+    c = claims[key]
+    N = 200
+    z1 = _z1_points(rng, N)
+    Ls = np.column_stack([_spd_factor(K1_ISSUE)] * (N // 2)
+                         + [_spd_factor(A @ A.T + 0.5 * np.eye(3)) for A in rng.uniform(-1, 1, size=(N // 2, 3, 3))])
+    X = _X(c, z1=z1, z2=rng.uniform(-5, 5, size=(3, N)), t=rng.uniform(0, 60, size=(1, N)), L=Ls)
+    ev = c.evaluate(X)
+    r, viol, tol = c.residual(ev)
+    np.testing.assert_array_less(np.abs(r[0]), REL * ev["scale"][0] + 1e-12)
+    # the identity is not vacuous: the two sides themselves are far from zero at most points
+    assert np.median(np.abs(ev["scale"][0])) > 1e-2
