@@ -118,9 +118,12 @@ def claims(ctx):
             cid,
             r"\eta(t) \to \eta_d(t)\ (t \to \infty)\ \text{under " + ("(20)-(21)" if law == "sblf-nn" else "(18)") + "}",
             d, ctx.design_scenario(d), paper_only, initial_state, variant=variant, horizon=TRACKING_HORIZON,
-            measure=tracking_measure, refine=(), integrator="reference", samples=1,
+            # one sampled z1(0) besides the paper's; the high-gain row is refuted by the paper's eta(0) alone
+            # (a plateau there is the counterexample), and its sampled run cost ~130 s of stiff integration
+            measure=tracking_measure, refine=(), integrator="reference", samples=0 if changes else 1,
             title="Theorem 3.2: asymptotic tracking (reference integrator, windowed rms of z1)",
-            notes=f"decided over {TRACKING_HORIZON:g} s from the paper's eta(0) and sampled ones: decay vs plateau of the "
-                  f"10-s windowed rms of z1" + (" (scenario paper-high-gain: Gamma_i = 10 I, K2 x 3)" if changes else ""),
+            notes=f"decided over {TRACKING_HORIZON:g} s from the paper's eta(0)" + ("" if changes else " and one sampled z1(0)")
+                  + ": decay vs plateau of the 10-s windowed rms of z1"
+                  + (" (scenario paper-high-gain: Gamma_i = 10 I, K2 x 3)" if changes else ""),
         ))
     return out

@@ -114,6 +114,13 @@ class ClosedLoop:
         return self.function("sblf_closed_loop_rhs", [self.design.t, self.x], [self.x_dot], ["t", "x"], ["x_dot"])
 
     @cached_property
+    def jacobian_x(self) -> ca.Function:
+        """d(x_dot)/dx by AD, built once per loop: the implicit reference methods ask for it at every switch,
+        and on the 1542-state adaptive loop building it takes ~3.6 s."""
+        jac = ca.jacobian(self.x_dot, self.x)
+        return self.function("sblf_closed_loop_jac_x", [self.design.t, self.x], [jac], ["t", "x"], ["jac_x"])
+
+    @cached_property
     def outputs(self) -> ca.Function:
         d = self.design
         exprs = [d.reference.eta_d, d.z1, d.z2, d.alpha1, d.alpha1_dot, d.tau, d.V1, d.V2, d.nn_out, d.f_model,

@@ -96,11 +96,9 @@ def casadi_evaluator(loop: ClosedLoop, p_value=None) -> RhsEvaluator:
 
 def jacobian_evaluator(loop: ClosedLoop, p_value, dense: bool) -> Callable:
     """The exact d(x_dot)/dx by CasADi AD, sparse (CSC) or dense, for the implicit methods."""
-    jac_expr = ca.jacobian(loop.x_dot, loop.x)
-    inputs = [loop.design.t, loop.x] + ([loop.design.p] if loop.is_parametric else [])
-    fn = ca.Function("sblf_closed_loop_jac_x", inputs, [jac_expr])
+    fn = loop.jacobian_x  # built once per loop
     extra = [p_value] if loop.is_parametric else []
-    rows, cols = (np.asarray(v) for v in jac_expr.sparsity().get_triplet())
+    rows, cols = (np.asarray(v) for v in fn.sparsity_out(0).get_triplet())
     n = loop.n_states
 
     def jac(t, x):
