@@ -21,7 +21,7 @@ import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "sblf_tools"
 LAYERS = (("version", "util"), ("model",), ("design",), ("paper",), ("sim",), ("codegen",), ("run",), ("plots",),
-          ("studies",), ("verify",), ("report",), ("cli",), ("", "__main__"))
+          ("studies",), ("verify",), ("certify",), ("report",), ("cli",), ("", "__main__"))
 LAZY_IMPORTS = ("matplotlib", "distributed", "dask", "flint", "cvxpy")  # optional or heavy: imported where used
 TOP_LEVEL_FILES = {"__init__.py", "__main__.py", "run.py", "version.py"}
 MAX_FUNCTION_LINES = 125  # the five long functions of issue 18 are split well below; a guard against regrowth
@@ -189,7 +189,7 @@ def test_the_top_level_holds_a_handful_of_files():
 
 
 @pytest.mark.parametrize("layer", ["util", "model", "design", "paper", "sim", "codegen", "plots", "studies", "verify",
-                                   "report", "cli"])
+                                   "certify", "report", "cli"])
 def test_every_subpackage_has_a_short_public_face(layer):
     """Its __init__ re-exports explicitly (``__all__``) and holds no definitions of its own."""
     path = PKG / layer / "__init__.py"

@@ -22,6 +22,7 @@ from ..util.errors import ConfigError
 from ..util.outdir import claim
 from ..util.toml import dump_toml
 from ..version import __version__
+from . import certify as certify_cli
 from . import codegen as codegen_cli
 from . import montecarlo as montecarlo_cli
 from . import new_design as new_design_cli
@@ -176,7 +177,7 @@ def _extensions():
     """Subcommands defined beside this module (codegen and cache, verify, report and reproduce, sweep, montecarlo,
     new-design)."""
     return [codegen_cli.register_cli, verify_cli.register_cli, report_cli.register_cli, sweep_cli.register_cli,
-            montecarlo_cli.register_cli, new_design_cli.register_cli]
+            montecarlo_cli.register_cli, new_design_cli.register_cli, certify_cli.register_cli]
 
 
 def _sigterm_as_interrupt(signum, frame):  # noqa: ARG001

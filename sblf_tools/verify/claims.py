@@ -376,8 +376,9 @@ class TrajectoryClaim:
         self.initial_state, self.measure = initial_state, measure
         if not (np.isfinite(float(horizon)) and float(horizon) > 0):
             raise ClaimError(f"{label}: horizon = {horizon!r} is out of range; valid: a finite number of seconds > 0")
-        if int(samples) < 1:
-            raise ClaimError(f"{label}: samples = {samples!r} is out of range; valid: >= 1")
+        if int(samples) < (0 if initial.pins else 1):
+            raise ClaimError(f"{label}: samples = {samples!r} is out of range; valid: >= 1 (>= 0 when the domain "
+                             "pins initial conditions: the pins alone)")
         self.horizon, self.samples, self.refine = float(horizon), int(samples), tuple(refine)
         self.title, self.notes, self.source, self.strict = title, notes, source, strict
         self.shape = (1, 1)

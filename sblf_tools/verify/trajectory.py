@@ -23,6 +23,7 @@ from ..design.closed_loop import build_closed_loop
 from ..design.prepared import Prepared
 from ..paper.config import Scenario
 from ..run import run
+from ..sim.reference_integrator import ReferenceOptions
 from ..sim.simulate import CasadiBackend
 from .claims import Claim, TrajectoryClaim
 from .context import Context, Settings
@@ -31,6 +32,12 @@ from .results import ClaimResult, Worst, finite_or_none, result_line
 from .sampling import sample_domain
 
 __all__ = []
+
+
+# The claims read the integrator's own records (closest approach, torque peaks, events) and the rows on the store
+# grid; the extra rows at every accepted step next to a barrier serve plots, and evaluating their outputs in the VM
+# cost ~9 s of a 40-s thm3.2 claim.
+VERIFY_REFERENCE = ReferenceOptions(max_near_rows=1)
 
 
 class _RecordingBackend:
@@ -254,10 +261,10 @@ def simulate_design(design, scenario: Scenario, horizon: float, eta0=None, v0=No
     def compute():
         rhs = memo.compiled(loop, sc.method) if memo is not None else _fast_backend()
         if integrator == "reference":  # error-controlled solution; rows on the store grid, no full record
-            result, _ = run(prep, backend=rhs, integrator="reference")
+            result, _ = run(prep, backend=rhs, integrator="reference", reference_options=VERIFY_REFERENCE)
             return result, result.arrays["t"], None
         backend = _RecordingBackend(CasadiBackend(loop, sc.method))
-        result, _ = run(prep, backend=backend, recheck_backend=rhs)
+        result, _ = run(prep, backend=backend, recheck_backend=rhs, reference_options=VERIFY_REFERENCE)
         ks = np.concatenate([np.array([0])] + [k for k in backend.k if len(k)])
         X = np.vstack([prep.x0()[None, :]] + [x for x in backend.x if len(x)])
         return result, ks * sc.dt, X

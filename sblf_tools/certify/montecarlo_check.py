@@ -1,0 +1,191 @@
+"""The second method behind a certificate: closed-loop runs from the certified set under admissible disturbances.
+
+Every run starts in the initial set (Sobol points, plus the point where V(0) is largest) and is driven by a
+disturbance with |d_c,i(t)| <= d_max_i: a quarter of the runs by the worst case for the certificate's argument,
+d_c = d_max sign(dV/dd) (the disturbance that maximises dV/dt at every instant), the rest by
+d_c,i = b_i + a_i sin(w_i t + phi_i) with |b_i| + |a_i| <= d_max_i. All runs advance in lockstep with the
+classical RK4 at a fixed step (one mapped CasADi call per stage). Each step checks, against the certificate:
+V <= V_bar, |z1_i| < Nb_i and |tau_i| <= tau_bound_i. A run that breaks one of them is integrated again by
+scipy's DOP853 (rtol 1e-10) with the same disturbance; the record says whether the reference run confirms it.
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.stats import qmc
+
+from ..design.closed_loop import saturate
+from ..design.derive import Design
+from .sets import CertifySet
+
+__all__ = ["montecarlo_check", "loop_functions"]
+
+ADVERSARIAL_SHARE = 0.25
+V_SLACK = 1e-9  # relative: rounding of V itself along a run
+REFERENCE_RTOL = 1e-10
+
+
+def loop_functions(design: Design) -> dict:
+    """(t, x, d) Functions of the closed loop with the added disturbance, x = [eta; v]."""
+    plant = design.plant
+    x = ca.vertcat(design.eta, design.v)
+    d = ca.SX.sym("d_c", design.n_axes)
+    tau_applied = saturate(design.tau, design.tau_max)
+    Minv_d = ca.DM(np.linalg.inv(plant.M)) @ d if plant.M_is_constant else ca.solve(plant.M_expr, d)
+    x_dot = ca.vertcat(plant.eta_dot(), plant.v_dot(tau_applied) + Minv_d)
+    V = design.V2
+    g = ca.jacobian(V, design.v) @ (ca.DM(np.linalg.inv(plant.M)) if plant.M_is_constant else ca.inv(plant.M_expr))
+    t = design.t
+    return {
+        "x_dot": ca.Function("mc_x_dot", [t, x, d], [x_dot], {"cse": True}),
+        "worst": ca.Function("mc_dV_dd", [t, x], [g.T], {"cse": True}),
+        "monitor": ca.Function("mc_monitor", [t, x], [V, ca.fabs(design.z1) / ca.DM(design.Nb), design.tau],
+                               {"cse": True}),
+        "start": ca.Function("mc_start", [t, design.eta], [design.alpha1]),
+        "eta_d": ca.Function("mc_eta_d", [t], [ca.substitute(design.reference.eta_d, design.reference.t, t)]),
+    }
+
+
+def _initial_points(cset: CertifySet, runs: int, seed: int, worst_point) -> np.ndarray:
+    lo = np.concatenate([cset.z1_lo, cset.z2_lo])
+    hi = np.concatenate([cset.z1_hi, cset.z2_hi])
+    m = max(0, runs - 1)
+    pts = np.empty((0, lo.size))
+    if m:
+        sob = qmc.Sobol(d=lo.size, scramble=True, seed=seed).random(m)
+        pts = lo + (hi - lo) * sob
+    if worst_point is not None:
+        pts = np.vstack([np.asarray(worst_point, dtype=float)[None, :], pts])
+    return pts[:runs]
+
+
+def _disturbances(runs: int, d_max: np.ndarray, seed: int) -> dict:
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7,)))
+    n = d_max.size
+    n_adv = int(round(ADVERSARIAL_SHARE * runs)) if np.any(d_max > 0) else 0
+    share = rng.uniform(-1, 1, size=(runs, n))
+    bias = share * d_max
+    amp = (1 - np.abs(share)) * d_max * rng.uniform(0, 1, size=(runs, n))
+    return {"adversarial": np.arange(runs) < n_adv, "bias": bias, "amplitude": amp,
+            "frequency": rng.uniform(0.1, 5.0, size=(runs, n)), "phase": rng.uniform(0, 2 * np.pi, size=(runs, n))}
+
+
+def _d_at(t: float, X: np.ndarray, dist: dict, d_max: np.ndarray, worst_fn) -> np.ndarray:
+    d = dist["bias"] + dist["amplitude"] * np.sin(dist["frequency"] * t + dist["phase"])
+    adv = dist["adversarial"]
+    if adv.any():
+        g = np.asarray(worst_fn(t, X[:, adv]), dtype=float)
+        d[adv] = (d_max[:, None] * np.sign(g)).T
+    return d.T  # (n, runs)
+
+
+def montecarlo_check(design: Design, cset: CertifySet, level: float, tau_bound: np.ndarray, horizon: float,
+                     dt: float, worst_point=None) -> dict:
+    """Runs from the set; the record of what each check found (see the module docstring)."""
+    t0 = time.perf_counter()
+    runs = int(cset.montecarlo_runs)
+    if runs == 0:
+        return {"n": 0, "note": "montecarlo_runs = 0: no second method"}
+    fns = loop_functions(design)
+    n = design.n_axes
+    d_max = np.asarray(cset.d_max, dtype=float)
+    pts = _initial_points(cset, runs, cset.seed, worst_point)
+    runs = pts.shape[0]
+    dist = _disturbances(runs, d_max, cset.seed)
+    eta_d0 = np.asarray(fns["eta_d"](0.0), dtype=float).ravel()
+    eta0 = eta_d0[:, None] + pts[:, :n].T
+    alpha0 = np.asarray(fns["start"].map(runs)(0.0, eta0), dtype=float)
+    X = np.vstack([eta0, alpha0 + pts[:, n:].T])
+    X_init = X.copy()
+    f = fns["x_dot"].map(runs)
+    worst = fns["worst"].map(int(dist["adversarial"].sum())) if dist["adversarial"].any() else None
+    mon = fns["monitor"].map(runs)
+    steps = int(np.ceil(horizon / dt))
+    max_V = np.zeros(runs)
+    max_ratio = np.zeros((n, runs))
+    max_tau = np.zeros((n, runs))
+    first_break = np.full(runs, -1.0)
+    alive = np.ones(runs, dtype=bool)
+
+    def rhs(t, X):
+        return np.asarray(f(t, X, _d_at(t, X, dist, d_max, worst)), dtype=float)
+
+    def monitor(t, X):
+        V, ratio, tau = (np.asarray(v, dtype=float) for v in mon(t, X))
+        return V.ravel(), ratio, tau
+
+    V, ratio, tau = monitor(0.0, X)
+    for k in range(steps + 1):
+        t = k * dt
+        if k:
+            k1 = rhs(t - dt, X)
+            k2 = rhs(t - dt / 2, X + dt / 2 * k1)
+            k3 = rhs(t - dt / 2, X + dt / 2 * k2)
+            k4 = rhs(t, X + dt * k3)
+            X = X + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            V, ratio, tau = monitor(t, X)
+        ok = np.isfinite(V) & (ratio < 1).all(axis=0)
+        max_V = np.where(alive, np.fmax(max_V, np.where(np.isfinite(V), V, np.inf)), max_V)
+        max_ratio = np.where(alive, np.fmax(max_ratio, ratio), max_ratio)
+        max_tau = np.where(alive, np.fmax(max_tau, np.abs(tau)), max_tau)
+        broke = alive & (~ok | (V > level * (1 + V_SLACK)) | (np.abs(tau) > tau_bound[:, None]).any(axis=0))
+        first_break[broke & (first_break < 0)] = t
+        alive &= ok
+        if not alive.any():
+            break
+    breaks = np.flatnonzero(first_break >= 0)
+    rechecks = [_recheck(fns, X_init[:, j], dist, int(j), d_max, level, tau_bound, horizon) for j in breaks[:5]]
+    return {
+        "n": runs,
+        "kept": int(((max_ratio < 1).all(axis=0) & np.isfinite(max_V)).sum()),
+        "inside_level": int((max_V <= level * (1 + V_SLACK)).sum()),
+        "max_V_over_level": float(np.max(max_V) / level),
+        "max_tau_over_bound": float(np.max(max_tau / tau_bound[:, None])),
+        "max_tau_over_bound_per_axis": [float(v) for v in (max_tau / tau_bound[:, None]).max(axis=1)],
+        "peak_abs_tau": [float(v) for v in max_tau.max(axis=1)],
+        "max_z1_over_Nb": [float(v) for v in max_ratio.max(axis=1)],
+        "broken_runs": [int(j) for j in breaks],
+        "rechecks": rechecks,
+        "adversarial_runs": int(dist["adversarial"].sum()),
+        "integrator": f"RK4, fixed step dt = {dt:g} s, lockstep over the runs",
+        "horizon_s": float(horizon),
+        "disturbance": "a quarter of the runs d_c = d_max sign(dV/dd); the others d_c = b + a sin(w t + phi), "
+                       "|b| + |a| <= d_max, w in [0.1, 5] rad/s",
+        "seed": int(cset.seed),
+        "seconds": round(time.perf_counter() - t0, 3),
+    }
+
+
+def _recheck(fns, x0, dist, j, d_max, level, tau_bound, horizon) -> dict:
+    """Run j again with DOP853 (rtol 1e-10) and the same disturbance: does the break persist?"""
+    xdot, worst, mon = fns["x_dot"], fns["worst"], fns["monitor"]
+    adversarial = bool(dist["adversarial"][j])
+
+    def d_of(t, x):
+        if adversarial:
+            return d_max * np.sign(np.asarray(worst(t, x), dtype=float).ravel())
+        return dist["bias"][j] + dist["amplitude"][j] * np.sin(dist["frequency"][j] * t + dist["phase"][j])
+
+    def fun(t, x):
+        return np.asarray(xdot(t, x, d_of(t, x)), dtype=float).ravel()
+
+    def level_event(t, x):
+        return float(mon(t, x)[0]) - level * (1 + V_SLACK)
+
+    def barrier_event(t, x):
+        return 1.0 - float(np.max(np.asarray(mon(t, x)[1], dtype=float)))
+
+    level_event.terminal = barrier_event.terminal = True
+    sol = solve_ivp(fun, (0.0, horizon), np.asarray(x0, dtype=float), method="DOP853", rtol=REFERENCE_RTOL,
+                    atol=1e-12, events=[level_event, barrier_event], max_step=0.05)
+    tau_peak = max((float(np.max(np.abs(np.asarray(mon(t, x)[2], dtype=float)) / tau_bound))
+                    for t, x in zip(sol.t, sol.y.T)), default=0.0)
+    return {"run": int(j), "method": f"DOP853 rtol {REFERENCE_RTOL:g}", "status": sol.message,
+            "left_level_at": float(sol.t_events[0][0]) if len(sol.t_events[0]) else None,
+            "reached_barrier_at": float(sol.t_events[1][0]) if len(sol.t_events[1]) else None,
+            "max_tau_over_bound": tau_peak, "adversarial": adversarial,
+            "confirmed": bool(len(sol.t_events[0]) or len(sol.t_events[1]) or tau_peak > 1.0)}

@@ -1,0 +1,149 @@
+"""The functions a sublevel-set certificate evaluates, in the error coordinates of a model-based design.
+
+Coordinates y = [z1 (n); z2 (n); t; d_c (n)]: the tracking error z1 = eta - eta_d(t), the second error
+z2 = v - alpha1, the time t over the certified range, and an unknown disturbance d_c added to the plant,
+M(eta) v_dot + n(eta, v) = tau + d(t) + d_c (any time dependence, |d_c,i| <= d_max,i). A point y gives the state
+
+    eta = eta_d(t) + z1,   v = alpha1(t, eta) + z2,
+
+so the box of y covers every state of the set, at every time of the range. On it the certificate evaluates
+the design's own V = V2 (V1 + 1/2 z2^T M z2, eq. (14)) and its true derivative along the closed loop as built,
+
+    dV/dt = dV/dt|_x + dV/deta J(eta) v + dV/dv M(eta)^-1 (sat(tau) + d - n + d_c),
+
+with tau the law's expression and sat the declared actuator limit: the derivative of the function, by AD
+through every expression, never the identity the derivation claims (the printed (19) is refuted, and a
+certificate of the printed law must be of that law). d_c enters linearly, so its box costs no splitting.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from ..design.closed_loop import saturate
+from ..design.derive import Design
+from ..util.errors import UsageError
+from ..verify.tape import Tape, tape_of
+
+__all__ = ["Layout", "CertificateFunctions", "certificate_functions"]
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where each coordinate sits in y."""
+
+    n: int
+
+    @property
+    def z1(self) -> slice:
+        return slice(0, self.n)
+
+    @property
+    def z2(self) -> slice:
+        return slice(self.n, 2 * self.n)
+
+    @property
+    def t(self) -> int:
+        return 2 * self.n
+
+    @property
+    def d(self) -> slice:
+        return slice(2 * self.n + 1, 3 * self.n + 1)
+
+    @property
+    def size(self) -> int:
+        return 3 * self.n + 1
+
+    @property
+    def split(self) -> list[int]:
+        """The coordinates the branch and bound splits (d_c enters linearly: never split)."""
+        return list(range(2 * self.n + 1))
+
+    def names(self, axes) -> list[str]:
+        return [f"z1_{a}" for a in axes] + [f"z2_{a}" for a in axes] + ["t"] + [f"d_{a}" for a in axes]
+
+
+@dataclass(frozen=True)
+class CertificateFunctions:
+    """SX Functions of y (one input, one stacked output each) and their tapes."""
+
+    layout: Layout
+    V: ca.Function  # [V]
+    V_grad: ca.Function  # [V; dV/dy]
+    Vdot: ca.Function  # [dV/dt]
+    Vdot_grad: ca.Function  # [dV/dt; d(dV/dt)/dy]
+    tau: ca.Function  # commanded tau (n)
+    tau_grad: ca.Function  # [tau (n); d tau/dy (n x size, column-major)]
+    eta: ca.Function  # eta (n)
+    eta_grad: ca.Function  # [eta (n); d eta/dy]
+    eta_d: ca.Function  # eta_d(t) of the scalar t
+    alpha1: ca.Function  # alpha1 (n): v = alpha1 + z2
+
+    @cached_property
+    def tapes(self) -> dict[str, Tape]:
+        return {name: tape_of(getattr(self, name)) for name in ("V", "V_grad", "Vdot", "Vdot_grad", "tau", "tau_grad",
+                                                                  "eta", "eta_grad")}
+
+
+def _with_gradient(name: str, y: ca.SX, expr: ca.SX) -> ca.Function:
+    jac = ca.jacobian(expr, y)  # dense: the tapes index outputs by their non-zeros
+    return ca.Function(name, [y], [ca.densify(ca.vertcat(expr, ca.reshape(jac, -1, 1)))], {"cse": True})
+
+
+def certificate_functions(design: Design) -> CertificateFunctions:
+    """The certificate's Functions for a model-based ``design`` (numeric, no weights)."""
+    if design.W.shape[0] != 0:
+        raise UsageError(f"design {design.name} ({design.law}/{design.variant}) has {design.W.shape[0]} network "
+                         "weights; valid here: a model-based law (the adaptive certificate bounds the weights "
+                         "analytically, sblf_tools.certify.adaptive)")
+    if design.is_parametric:
+        design = design.numeric()
+    plant = design.plant
+    n = design.n_axes
+    lay = Layout(n)
+    y = ca.SX.sym("y", lay.size)
+    z1, z2, t, dc = y[lay.z1], y[lay.z2], y[lay.t], y[lay.d]
+    M = plant.M_expr
+    tau_applied = saturate(design.tau, design.tau_max)
+    v_dot = plant.v_dot(tau_applied) + (ca.DM(np.linalg.inv(plant.M)) @ dc if plant.M_is_constant
+                                        else ca.solve(M, dc))
+    V = design.V2
+    Vdot = (ca.jacobian(V, design.t) + ca.jacobian(V, design.eta) @ plant.eta_dot()
+            + ca.jacobian(V, design.v) @ v_dot)
+    eta_d = ca.substitute(design.reference.eta_d, design.reference.t, t)
+    eta = eta_d + z1
+    alpha1 = ca.substitute(design.alpha1, ca.vertcat(design.t, design.eta), ca.vertcat(t, eta))
+    v = alpha1 + z2
+
+    old, new = [design.t, design.eta, design.v], [t, eta, v]
+    for s in (plant.t, design.reference.t):
+        if not any(ca.is_equal(s, o) for o in old):
+            old.append(s)
+            new.append(t)
+
+    def in_y(expr):
+        return ca.substitute(expr, ca.vertcat(*old), ca.vertcat(*new))
+
+    V_y, Vdot_y, tau_y = in_y(V), in_y(Vdot), in_y(design.tau)
+    for what, e in (("V", V_y), ("dV/dt", Vdot_y), ("tau", tau_y)):
+        free = [s.name() for s in ca.symvar(e) if not ca.depends_on(y, s)]
+        if free:
+            raise UsageError(f"the certificate's {what} depends on {', '.join(free)} besides the state and t; "
+                             "valid: a numeric design (no runtime parameters)")
+    return CertificateFunctions(
+        layout=lay,
+        V=ca.Function("cert_V", [y], [ca.densify(V_y)], {"cse": True}),
+        V_grad=_with_gradient("cert_V_grad", y, V_y),
+        Vdot=ca.Function("cert_Vdot", [y], [ca.densify(Vdot_y)], {"cse": True}),
+        Vdot_grad=_with_gradient("cert_Vdot_grad", y, Vdot_y),
+        tau=ca.Function("cert_tau", [y], [ca.densify(tau_y)], {"cse": True}),
+        tau_grad=_with_gradient("cert_tau_grad", y, tau_y),
+        eta=ca.Function("cert_eta", [y], [ca.densify(eta)], {"cse": True}),
+        eta_grad=_with_gradient("cert_eta_grad", y, eta),
+        eta_d=ca.Function("cert_eta_d", [t], [eta_d]),
+        alpha1=ca.Function("cert_alpha1", [y], [alpha1], {"cse": True}),
+    )

@@ -1,0 +1,134 @@
+"""A certificate of a prepared design end to end: the set, the certificate, the second method, the record.
+
+``certificate.json`` keys (the interface of issue 20): ``verdict``, ``set``, ``level``, ``ultimate_level``,
+``z1_bound``, ``eta_bound``, ``tau_bound`` (per axis, absolute units), ``margin``, ``work`` and ``montecarlo``;
+with the design, the argument, the arithmetic, the hypotheses, versions and the seed.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..design.prepared import Prepared
+from ..util.atomic import write_text_atomic
+from ..util.errors import UsageError
+from ..util.jsonio import dumps_strict
+from ..util.provenance import versions
+from .certificate import certify_model_based
+from .montecarlo_check import montecarlo_check
+from .sets import resolve_set
+
+__all__ = ["certify_prepared", "write_certificate", "initial_point"]
+
+
+def initial_point(prep: Prepared) -> tuple[np.ndarray, np.ndarray]:
+    """(z1(0), z2(0)) of the declared initial state."""
+    d = prep.loop.design
+    sc = prep.scenario
+    eta0 = np.asarray(sc.eta0, dtype=float)
+    v0 = np.asarray(sc.v0, dtype=float)
+    f = ca.Function("z_at", [d.t, d.eta, d.v], [d.z1, d.z2])
+    z1, z2 = (np.asarray(v, dtype=float).ravel() for v in f(0.0, eta0, v0))
+    return z1, z2
+
+
+def certify_prepared(prep: Prepared, table: dict | None, overrides: dict | None, progress=None) -> dict:
+    """The certificate record of ``prep`` on the set its table and overrides describe."""
+    design = prep.loop.design
+    if design.is_parametric:
+        design = design.numeric()
+    if design.W.shape[0]:
+        raise UsageError(f"law {design.law} ({design.variant}) is adaptive; valid: a model-based law (sblf-ideal, "
+                         "or a declared variant with law kind 'model-based'); the adaptive certificate is not built yet")
+    if design.Nb is None:
+        raise UsageError(f"law {design.law} ({design.variant}) has no constant symmetric barrier; valid: an SBLF design")
+    axes = tuple(design.axis_names)
+    Nb = np.asarray(design.Nb, dtype=float)
+    z1p, z2p = initial_point(prep)
+    cset = resolve_set(Nb, z1p, z2p, axes, table, overrides)
+    sc = prep.scenario
+    Nc1 = getattr(sc, "Nc1", None)
+    record = certify_model_based(design, cset, float(sc.t_final), None if Nc1 is None else np.asarray(Nc1, float),
+                                 progress)
+    if record["verdict"] == "proved":
+        horizon = cset.montecarlo_horizon or float(record["t_range"][1] - record["t_range"][0])
+        tau_bound = np.array([record["tau_bound"][a] for a in axes])
+        mc = montecarlo_check(design, cset, record["level"], tau_bound, horizon, float(sc.dt))
+        record["montecarlo"] = mc
+        if mc.get("n") and any(r.get("confirmed") for r in mc.get("rechecks", [])):
+            record["second_method_disagrees"] = True
+    else:
+        record["montecarlo"] = {"n": 0, "note": "no certificate to check (not-proved)"}
+    out = {
+        "verdict": record["verdict"],
+        "design": {"name": design.name, "law": design.law, "variant": design.variant, "axes": list(axes),
+                   "Nb": [float(v) for v in Nb], "K1": np.asarray(design.K1).tolist(),
+                   "K2": np.asarray(design.K2).tolist(),
+                   "tau_max": None if design.tau_max is None else [float(v) for v in design.tau_max]},
+        "set": cset.record(axes),
+    }
+    out.update({k: v for k, v in record.items() if k != "verdict"})
+    out["versions"] = versions()
+    out["seed"] = int(cset.seed)
+    out["summary"] = summary_line(out)
+    return out
+
+
+def summary_line(rec: dict) -> str:
+    v = rec["verdict"]
+    if v == "proved":
+        axes = rec["design"]["axes"]
+        z = ", ".join(f"{a} {rec['z1_bound_over_Nb'][a]:.3g}" for a in axes)
+        tau = ", ".join(f"{a} {rec['tau_bound'][a]:.4g}" for a in axes)
+        mc = rec.get("montecarlo", {})
+        mc_text = (f"; Monte Carlo {mc['inside_level']}/{mc['n']} runs inside the level, peak |tau|/bound "
+                   f"{mc['max_tau_over_bound']:.3g}" if mc.get("n") else "")
+        return (f"proved: {{V <= {rec['level']:.4g}}} is invariant for {rec['covers']}; |z1_i|/Nb_i <= {z}; "
+                f"|tau_i| <= {tau}; ultimate level {rec['ultimate_level']:.3g}{mc_text}")
+    m = rec.get("margin") or {}
+    return f"{v}: {m.get('text', m.get('condition', ''))}"
+
+
+def write_certificate(out, record: dict) -> None:
+    write_text_atomic(out.file("certificate.json"), dumps_strict(record) + "\n")
+    write_text_atomic(out.file("certificate.md"), certificate_markdown(record))
+
+
+def certificate_markdown(rec: dict) -> str:
+    d = rec["design"]
+    lines = [f"# Certificate: {d['name']} {d['law']} ({d['variant']})", "", f"**Verdict: {rec['verdict']}.** "
+             + rec["summary"], "", "## The set", ""]
+    s = rec["set"]
+    axes = d["axes"]
+    lines += ["| axis | z1(0) | z2(0) | d_max |", "|---|---|---|---|"]
+    for a in axes:
+        lines.append(f"| {a} | [{s['z1_0'][a][0]:.4g}, {s['z1_0'][a][1]:.4g}] | [{s['z2_0'][a][0]:.4g}, "
+                     f"{s['z2_0'][a][1]:.4g}] | {s['d_max'][a]:.4g} |")
+    lines += ["", f"Times covered: {rec['covers']} (t in [{rec['t_range'][0]:.6g}, {rec['t_range'][1]:.6g}] s). "
+              f"Argument: {rec['argument']}. Arithmetic: {rec['arithmetic']}. {rec['hypotheses']['text']}.", ""]
+    if rec["verdict"] == "proved":
+        lines += ["## Certified bounds", "", f"Level V_bar = {rec['level']:.6g} (initial level V_0 <= "
+                  f"{rec['initial_level']:.6g}); ultimate level {rec['ultimate_level']:.6g}, reached within "
+                  f"{rec['ultimate_time_bound']:.4g} s.", "",
+                  "| axis | Nb | max z1 / Nb | ultimate z1 | max z2 | max eta | max tau (certified) | max tau (attained) |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for a, nb in zip(axes, d["Nb"]):
+            lines.append(f"| {a} | {nb:.4g} | {rec['z1_bound_over_Nb'][a]:.4g} | {rec['z1_ultimate_bound'][a]:.4g} | "
+                         f"{rec['z2_bound'][a]:.4g} | {rec['eta_bound'][a]:.4g} | {rec['tau_bound'][a]:.4g} | "
+                         f"{rec['tau_attained'][a]:.4g} |")
+        mc = rec.get("montecarlo", {})
+        if mc.get("n"):
+            lines += ["", "## Second method", "", f"{mc['n']} runs ({mc['adversarial_runs']} with the worst-case "
+                      f"disturbance), {mc['integrator']}, {mc['horizon_s']:.4g} s: {mc['kept']} kept the constraints, "
+                      f"{mc['inside_level']} stayed in {{V <= V_bar}} (max V/V_bar {mc['max_V_over_level']:.4g}), peak "
+                      f"|tau|/certified bound {mc['max_tau_over_bound']:.4g}."]
+    else:
+        m = rec.get("margin") or {}
+        lines += ["## Why it is not proved", "", m.get("text", m.get("condition", "")), ""]
+    w = rec["work"]
+    lines += ["", "## Work", "", f"{w['boxes']} boxes, {w['seconds']:.1f} s.", "",
+              "| condition | status | boxes | s |", "|---|---|---|---|"]
+    for c in w["conditions"]:
+        lines.append(f"| {c['condition']} | {c['status']} | {c['boxes']} | {c['seconds']:.2f} |")
+    return "\n".join(lines) + "\n"
