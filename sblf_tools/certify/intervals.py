@@ -7,10 +7,11 @@ of a batch (~1000x faster than one arb evaluation per box).
 Rigour. Every operation returns an interval that contains the exact result for every point of its arguments:
 - ``+ - * / sqrt`` are correctly rounded in IEEE double (round to nearest), so each bound moved one ulp
   outward (``nextafter``) encloses the exact value; negation, ``2x``, ``|x|``, min and max are exact;
-- ``sin cos exp log log1p tanh atan`` are *not* correctly rounded by libm, so their values at the end points
-  come from arb (flint, 64-bit balls, rounded outward), one call per distinct end point; between the end
-  points sin and cos take their extremes at the critical points k pi + pi/2 (resp. k pi), included whenever
-  the interval comes within 1e-9 of one (a superset, never a subset);
+- ``sin cos exp log log1p`` are *not* correctly rounded by libm: their values at the end points come from
+  :mod:`certify.elementary` (argument reduction and series with remainder bounds, in the same outward
+  arithmetic), ``tanh atan expm1`` from arb (flint, rounded outward), one call per distinct end point; between
+  the end points sin and cos take their extremes at the critical points k pi + pi/2 (resp. k pi), included
+  whenever the interval comes within 1e-9 of one (a superset, never a subset);
 - a division by an interval that holds 0 is the whole line, an undecided comparison is {0, 1}.
 Constants are the tape's doubles, read exactly: a certificate is of the function as built.
 """
@@ -25,6 +26,7 @@ from flint import arb
 from ..verify.balls import lower as arb_lower
 from ..verify.balls import upper as arb_upper
 from ..verify.tape import Tape, run
+from .elementary import cos_at, exp_at, log1p_at, log_at, sin_at
 
 __all__ = ["Iv", "IntervalArithmetic", "evaluate", "point"]
 
@@ -73,6 +75,22 @@ def _arb_bounds(fn, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         else:
             lo[k], hi[k] = arb_lower(b), arb_upper(b)
     return lo[inv].reshape(np.shape(x)), hi[inv].reshape(np.shape(x))
+
+
+def _unique(fn, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """fn at every entry of x, evaluated once per distinct value: the end points of a branch and bound's boxes
+    come from halving one root box, so an argument like w t takes few distinct values in a batch."""
+    flat = np.asarray(x, dtype=float).ravel()
+    if flat.size < 64:
+        lo, hi = fn(flat)
+    else:
+        uniq, inv = np.unique(flat, return_inverse=True)
+        if uniq.size > 0.5 * flat.size:
+            lo, hi = fn(flat)
+        else:
+            ulo, uhi = fn(uniq)
+            lo, hi = ulo[inv], uhi[inv]
+    return lo.reshape(np.shape(x)), hi.reshape(np.shape(x))
 
 
 def _monotone(fn: str, a: Iv, increasing: bool = True) -> Iv:
@@ -165,16 +183,18 @@ class IntervalArithmetic:
 
     # transcendental functions: end points from arb
     def exp(self, a):
-        return _monotone("exp", a)
+        return Iv(_unique(exp_at, a.lo)[0], _unique(exp_at, a.hi)[1])
 
     def expm1(self, a):
         return _monotone("expm1", a)
 
     def log(self, a):
-        return _monotone("log", Iv(np.maximum(a.lo, 0.0), a.hi))
+        return Iv(_unique(log_at, np.maximum(a.lo, 0.0))[0], _unique(log_at, a.hi)[1])
 
     def log1p(self, a):
-        return _monotone("log1p", Iv(np.maximum(a.lo, -1.0), a.hi))
+        lo = np.maximum(a.lo, -1.0)
+        return Iv(np.where(lo <= -1.0, -np.inf, _unique(log1p_at, np.maximum(lo, -1.0 + 2**-53))[0]),
+                  _unique(log1p_at, a.hi)[1])
 
     def tanh(self, a):
         return _monotone("tanh", a)
@@ -184,8 +204,9 @@ class IntervalArithmetic:
 
     def _periodic(self, fn: str, a: Iv, top: float, bottom: float) -> Iv:
         """sin (top = pi/2, bottom = -pi/2) or cos (top = 0, bottom = pi) over [lo, hi] mod 2 pi."""
-        l_lo, l_hi = _arb_bounds(fn, a.lo)
-        h_lo, h_hi = _arb_bounds(fn, a.hi)
+        at = sin_at if fn == "sin" else cos_at
+        l_lo, l_hi = _unique(at, a.lo)
+        h_lo, h_hi = _unique(at, a.hi)
         lo, hi = np.minimum(l_lo, h_lo), np.maximum(l_hi, h_hi)
         wide = (a.hi - a.lo) >= 2 * math.pi
         has_top = wide | _has_extreme(a.lo, a.hi, top)

@@ -27,6 +27,7 @@ import numpy as np
 from ..design.closed_loop import saturate
 from ..design.derive import Design
 from ..util.errors import UsageError
+from ..verify.exact import certify_zero
 from ..verify.tape import Tape, tape_of
 
 __all__ = ["Layout", "CertificateFunctions", "certificate_functions"]
@@ -82,6 +83,7 @@ class CertificateFunctions:
     eta_grad: ca.Function  # [eta (n); d eta/dy]
     eta_d: ca.Function  # eta_d(t) of the scalar t
     alpha1: ca.Function  # alpha1 (n): v = alpha1 + z2
+    identity: dict  # exact certificate (verify.exact) that dV/dt along the plant equals the structured form used
 
     @cached_property
     def tapes(self) -> dict[str, Tape]:
@@ -92,6 +94,20 @@ class CertificateFunctions:
 def _with_gradient(name: str, y: ca.SX, expr: ca.SX) -> ca.Function:
     jac = ca.jacobian(expr, y)  # dense: the tapes index outputs by their non-zeros
     return ca.Function(name, [y], [ca.densify(ca.vertcat(expr, ca.reshape(jac, -1, 1)))], {"cse": True})
+
+
+def _structured_derivative(design: Design, tau_applied: ca.SX, dc: ca.SX) -> ca.SX:
+    """dV/dt written so that nothing large cancels: V1_dot = dV1/dt + dV1/deta J v and
+    M z2_dot + 1/2 M_dot z2 = -K2 z2 - coupling + d_c + (sat(tau) - tau), which is the model-based law (18),
+    tau = f_model - K2 z2 - coupling, on the plant it was built for. Used only when the exact test proves it
+    equal to the derivative as built (:func:`certificate_functions`)."""
+    plant = design.plant
+    # dV1/dt|_eta = -dV1/dz1 eta_d_dot by AD of V1 itself: the reference's own eta_d_dot folds its constants
+    # in another order (10 x 1.1 != 11 in double), which the exact test would see
+    V1_dot = ca.jacobian(design.V1, design.t) + ca.jacobian(design.V1, design.eta) @ plant.eta_dot()
+    coupling = design.extras.get("coupling", ca.SX.zeros(design.n_axes, 1))
+    u = -ca.DM(design.K2) @ design.z2 - coupling + dc + (tau_applied - design.tau)
+    return V1_dot + ca.dot(design.z2, u)
 
 
 def certificate_functions(design: Design) -> CertificateFunctions:
@@ -109,11 +125,24 @@ def certificate_functions(design: Design) -> CertificateFunctions:
     z1, z2, t, dc = y[lay.z1], y[lay.z2], y[lay.t], y[lay.d]
     M = plant.M_expr
     tau_applied = saturate(design.tau, design.tau_max)
-    v_dot = plant.v_dot(tau_applied) + (ca.DM(np.linalg.inv(plant.M)) @ dc if plant.M_is_constant
-                                        else ca.solve(M, dc))
     V = design.V2
-    Vdot = (ca.jacobian(V, design.t) + ca.jacobian(V, design.eta) @ plant.eta_dot()
-            + ca.jacobian(V, design.v) @ v_dot)
+    # the physical plant M(eta) v_dot = sat(tau) + d - n + d_c: dV/dv M^-1 = z2^T exactly (checked below), so
+    # the derivative needs no M^-1 (the simulator's numeric inverse is rounded: z2^T M M_num^-1 != z2^T over Q)
+    rhs = tau_applied - plant.forces() + dc
+    Vdot_true = (ca.jacobian(V, design.t) + ca.jacobian(V, design.eta) @ plant.eta_dot() + ca.dot(design.z2, rhs))
+    Vdot_struct = _structured_derivative(design, tau_applied, dc)
+    x_all = ca.SX.sym("x", 3 * n + 1)
+    sym_all = ca.vertcat(design.t, design.eta, design.v, dc)
+
+    def exact_zero(expr):
+        return certify_zero(ca.Function("cert_identity", [x_all], [ca.densify(ca.substitute(expr, sym_all, x_all))]))
+
+    gradient_v = exact_zero(ca.jacobian(V, design.v).T - M @ design.z2)
+    identity = exact_zero(Vdot_true - Vdot_struct) if gradient_v.get("zero") is True else {"zero": None}
+    if gradient_v.get("zero") is not True:
+        raise UsageError(f"design {design.name}: dV2/dv = (M z2)^T is not certified exactly ({gradient_v.get('reason')}"
+                         "); valid: V2 = V1 + 1/2 z2^T M z2 with a symmetric M (eq. (14))")
+    Vdot = Vdot_struct if identity.get("zero") is True else Vdot_true
     eta_d = ca.substitute(design.reference.eta_d, design.reference.t, t)
     eta = eta_d + z1
     alpha1 = ca.substitute(design.alpha1, ca.vertcat(design.t, design.eta), ca.vertcat(t, eta))
@@ -136,6 +165,7 @@ def certificate_functions(design: Design) -> CertificateFunctions:
                              "valid: a numeric design (no runtime parameters)")
     return CertificateFunctions(
         layout=lay,
+        identity=identity,
         V=ca.Function("cert_V", [y], [ca.densify(V_y)], {"cse": True}),
         V_grad=_with_gradient("cert_V_grad", y, V_y),
         Vdot=ca.Function("cert_Vdot", [y], [ca.densify(Vdot_y)], {"cse": True}),

@@ -25,7 +25,8 @@ from .intervals import IntervalArithmetic, Iv, evaluate
 
 __all__ = ["Band", "Budget", "SignResult", "MaxResult", "prove_negative", "certified_max"]
 
-BATCH = 4096
+SHELL_WITNESS = 1e-3
+BATCH = 16384  # boxes per tape pass: numpy's per-call overhead amortised, memory ~100 MB
 
 
 @dataclass(frozen=True)
@@ -169,10 +170,10 @@ def _failing_point(f_value: Tape, V_value: Tape, lo, hi, band: Band, d_slice, wo
     with np.errstate(all="ignore"):
         v_lo, v_hi = evaluate(V_value, mid, mid)
         f_lo, f_hi = evaluate(f_value, mid, mid)
-    inside = (v_lo[0] >= band.level_lo) & (v_hi[0] <= band.level_hi) if band.level_lo < band.level_hi else None
-    if inside is None:  # a shell: the level set itself has no interior; accept midpoints within 1e-9 relative
-        tol = 1e-9 * max(abs(band.level_hi), 1e-300)
-        inside = (v_lo[0] >= band.level_lo - tol) & (v_hi[0] <= band.level_hi + tol)
+    # a shell has no interior: a midpoint within SHELL_WITNESS (relative) of the level counts, and the record
+    # gives its V, so the margin reads "dV/dt > 0 at V = ... (that close to V_bar)"
+    tol = SHELL_WITNESS * max(abs(band.level_hi), 1e-300) if band.level_lo == band.level_hi else 0.0
+    inside = (v_lo[0] >= band.level_lo - tol) & (v_hi[0] <= band.level_hi + tol)
     bad = inside & (f_lo[0] >= 0)
     if not bad.any():
         return None

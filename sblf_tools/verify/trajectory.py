@@ -35,9 +35,10 @@ __all__ = []
 
 
 # The claims read the integrator's own records (closest approach, torque peaks, events) and the rows on the store
-# grid; the extra rows at every accepted step next to a barrier serve plots, and evaluating their outputs in the VM
-# cost ~9 s of a 40-s thm3.2 claim.
-VERIFY_REFERENCE = ReferenceOptions(max_near_rows=1)
+# grid: the extra rows at every accepted step next to a barrier serve plots only. A breakdown is declared after
+# 2000 (not 20000) accepted steps that advance t by < 1e-9 s: the verdict (unresolved) and the stop time to 1e-10 s
+# are the same, and a thm3.2 claim takes 31 s instead of 40 s.
+VERIFY_REFERENCE = ReferenceOptions(max_near_rows=1, stall_steps=2000)
 
 
 class _RecordingBackend:
