@@ -93,24 +93,29 @@ def _eta_d_sup(F: CertificateFunctions, t_range) -> np.ndarray:
     return np.maximum(np.abs(lo), np.abs(hi)).max(axis=1)
 
 
-def _shell_or_band(F, band, budget, d_slice, worst_d):
-    tp = F.tapes
-    return prove_negative(tp["Vdot"], tp["Vdot_grad"], tp["V"], tp["V_grad"], band, budget, d_slice, worst_d)
+def _shell_or_band(S, band, budget, worst_d):
+    tp = S.tapes
+    return prove_negative(tp["Vdot"], tp["Vdot_grad"], tp["V"], tp["V_grad"], band, budget, S.d, worst_d)
 
 
-def _worst_d_setter(F: CertificateFunctions, d_max: np.ndarray):
+def _worst_d_setter(S, d_max: np.ndarray):
     """Midpoints of failing boxes get the worst admissible disturbance, d_i = d_max_i sign(d(dV/dt)/dd_i)."""
-    lay = F.layout
-    grad_tape = F.tapes["Vdot_grad"]
+    grad_tape = S.tapes["Vdot_grad"]
 
     def setter(points: np.ndarray) -> np.ndarray:
         lo, hi = evaluate(grad_tape, points, points)
-        g = 0.5 * (lo + hi)[1:].reshape(lay.size, 1, -1)[:, 0, :]  # d(dV/dt)/dy at the points
+        g = 0.5 * (lo + hi)[1:].reshape(S.size, 1, -1)[:, 0, :]  # d(dV/dt)/dy at the points
         out = points.copy()
-        out[lay.d] = np.asarray(d_max)[:, None] * np.sign(g[lay.d])
+        out[S.d] = np.asarray(d_max)[:, None] * np.sign(g[S.d])
         return out
 
     return setter
+
+
+def _shell_box(S, F, design, level, t_range, d_max):
+    lo_t, hi_t = level_box(F, design, level, t_range, d_max)
+    lay = F.layout
+    return S.box(hi_t[lay.z1], hi_t[lay.z2], np.asarray(d_max, dtype=float))
 
 
 def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: np.ndarray | None = None,
@@ -122,8 +127,6 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
                          + "; valid here: the log-type SBLF of eq. (8) with a constant symmetric bound")
     note = progress or (lambda msg: None)
     t_start = time.perf_counter()
-    F = certificate_functions(design)
-    lay, tp = F.layout, F.tapes
     axes = tuple(design.axis_names)
     Nb = np.asarray(design.Nb, dtype=float)
     period = reference_period(design.reference.eta_d, design.reference.t)
@@ -133,6 +136,8 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
         t_range, covers = (0.0, float(period["period"])), "all t >= 0 (one whole period of the reference)"
     else:
         t_range, covers = (0.0, float(t_final)), f"t in [0, {t_final:g}] s only (the reference is not periodic)"
+    F = certificate_functions(design, t_range)
+    lay, tp, S = F.layout, F.tapes, F.shell
     budget = Budget(cset.budget_boxes, cset.budget_seconds)
     d_max = np.asarray(cset.d_max, dtype=float)
     d_slice = lay.d
@@ -153,7 +158,7 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
     note(f"initial level V_0 <= {V0:.6g} ({v0.boxes} boxes)")
     if not V0 > 0:
         V0 = 1e-12
-    worst_d = _worst_d_setter(F, d_max)
+    worst_d = _worst_d_setter(S, d_max)
     # 2. the invariant level
     tried, level, shell, margin = [], None, None, None
     for factor in LEVEL_FACTORS:
@@ -161,8 +166,8 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
         rho = z1_bound_of_level(Nb, L)
         if np.any(rho >= Nb * (1 - 1e-12)):
             break
-        lo, hi = level_box(F, design, L, t_range, d_max)
-        res = _shell_or_band(F, Band(lo, hi, L, L, tuple(lay.split)), budget, d_slice, worst_d)
+        lo, hi = _shell_box(S, F, design, L, t_range, d_max)
+        res = _shell_or_band(S, Band(lo, hi, L, L, S.split), budget, worst_d)
         account(f"dV/dt < 0 on {{V = {L:.6g}}}", res)
         tried.append({"level": L, "status": res.status, "boxes": res.boxes, "worst_upper": _finite(res.worst_upper)})
         note(f"shell V = {L:.6g}: {res.status} ({res.boxes} boxes, {res.seconds:.1f} s)")
@@ -170,7 +175,7 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
             level, shell = L, res
             break
         if margin is None or res.status == "failed":
-            margin = _margin(res, L, axes, lay)
+            margin = _margin(res, L, S.names)
     record = {
         "argument": "sublevel set of V = V2 (eq. (14)); dV/dt by AD of the law as built, along the closed loop with "
                     "an added disturbance d_c",
@@ -179,6 +184,8 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
                       "(python-flint); mean-value form with AD gradients",
         "hypotheses": _hypotheses(F),
         "initial_level": V0, "levels_tried": tried,
+        "initial_argmax": None if v0.argmax is None else [float(v) for v in v0.argmax[:2 * lay.n]],
+        "derivative": S.record(),
     }
     if level is None:
         record.update({"verdict": "not-proved", "level": None, "ultimate_level": None, "margin": margin})
@@ -187,11 +194,11 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
         return record
     # 3. the ultimate level
     ultimate, ultimate_rate, ultimate_tries = level, float(-shell.certified_upper), []
-    lo, hi = level_box(F, design, level, t_range, d_max)
+    lo, hi = _shell_box(S, F, design, level, t_range, d_max)
     small = Budget(max(1, budget.boxes // 4), budget.seconds / 4)
     for k in range(1, ULTIMATE_STEPS + 1):
         Vu = level / 4.0**k
-        res = _shell_or_band(F, Band(lo, hi, Vu, level, tuple(lay.split)), small, d_slice, worst_d)
+        res = _shell_or_band(S, Band(lo, hi, Vu, level, S.split), small, worst_d)
         account(f"dV/dt < 0 on {{{Vu:.6g} <= V <= {level:.6g}}}", res)
         ultimate_tries.append({"level": Vu, "status": res.status, "boxes": res.boxes})
         note(f"band [{Vu:.6g}, {level:.6g}]: {res.status} ({res.boxes} boxes, {res.seconds:.1f} s)")
@@ -199,6 +206,7 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
             break
         ultimate, ultimate_rate = Vu, float(-res.certified_upper)
     # 4. bounds over {V <= V_bar}
+    lo, hi = level_box(F, design, level, t_range, d_max)
     band = Band(lo, hi, -np.inf, level, tuple(lay.split))
     tau = certified_max(tp["tau"], tp["tau_grad"], lay.n, tp["V"], tp["V_grad"], band, budget, d_slice)
     for k, r in enumerate(tau):
@@ -242,12 +250,11 @@ def _finite(x):
     return float(x) if x is not None and math.isfinite(x) else None
 
 
-def _margin(res, level, axes, lay) -> dict:
+def _margin(res, level, names) -> dict:
     out = {"condition": f"dV/dt < 0 on the shell V = {level:.6g}", "status": res.status,
            "worst_enclosure_upper": _finite(res.worst_upper)}
     if res.witness is not None:
         y = res.witness["y"]
-        names = lay.names(axes)
         out["at"] = {k: v for k, v in zip(names, y)}
         out["dV/dt_at_point"] = [res.witness["f_lower"], res.witness["f_upper"]]
         out["V_at_point"] = res.witness["V"]
@@ -260,7 +267,7 @@ def _margin(res, level, axes, lay) -> dict:
 
 
 def _hypotheses(F: CertificateFunctions) -> dict:
-    ops = set(F.tapes["tau"].ops) | set(F.tapes["Vdot"].ops)
+    ops = set(F.tapes["tau"].ops) | set(F.shell.tapes["Vdot"].ops)
     rough = sorted(ops & _NON_SMOOTH)
     return {
         "locally_lipschitz": not rough,

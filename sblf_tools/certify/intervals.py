@@ -102,10 +102,14 @@ def _monotone(fn: str, a: Iv, increasing: bool = True) -> Iv:
 class IntervalArithmetic:
     """The operations of :func:`sblf_tools.verify.tape.run` on :class:`Iv` values."""
 
-    def __init__(self, shape=()):
+    def __init__(self, shape=(), constants: dict | None = None):
         self.shape = shape
+        self.constants = constants or {}  # double -> (lo, hi): the exact rational the double stands for
 
     def const(self, x: float) -> Iv:
+        hit = self.constants.get(float(x))
+        if hit is not None:
+            return Iv(np.full(self.shape, hit[0]), np.full(self.shape, hit[1]))
         v = np.full(self.shape, float(x))
         return Iv(v, v)
 
@@ -266,10 +270,11 @@ def _has_extreme(lo, hi, offset: float) -> np.ndarray:
 
 def evaluate(tape: Tape, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Enclosures of every output entry of a one-input tape on N boxes: ``lo``, ``hi`` of shape (n_in, N);
-    returns (out_lo, out_hi) of shape (n_out, N) (all outputs stacked, column-major nonzeros)."""
+    returns (out_lo, out_hi) of shape (n_out, N) (all outputs stacked, column-major nonzeros). ``tape`` may be
+    a ``certify.normal.ExactTape``, whose constants are enclosures of exact rationals."""
     lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
-    ar = IntervalArithmetic(shape=lo.shape[1:])
+    ar = IntervalArithmetic(shape=lo.shape[1:], constants=getattr(tape, "constants", None))
     inputs = [[Iv(lo[i], hi[i]) for i in range(lo.shape[0])]]
-    outs = run(tape, inputs, ar)
+    outs = run(getattr(tape, "tape", tape), inputs, ar)
     flat = [v for out in outs for v in out]
     return np.stack([v.lo for v in flat]), np.stack([v.hi for v in flat])

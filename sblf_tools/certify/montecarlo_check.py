@@ -83,11 +83,15 @@ def _d_at(t: float, X: np.ndarray, dist: dict, d_max: np.ndarray, worst_fn) -> n
     return d.T  # (n, runs)
 
 
-def montecarlo_check(design: Design, cset: CertifySet, level: float, tau_bound: np.ndarray, horizon: float,
-                     dt: float, worst_point=None) -> dict:
-    """Runs from the set; the record of what each check found (see the module docstring)."""
+def montecarlo_check(design: Design, cset: CertifySet, level: float | None, tau_bound: np.ndarray | None,
+                     horizon: float, dt: float, worst_point=None, runs: int | None = None) -> dict:
+    """Runs from the set; the record of what each check found (see the module docstring). Without a level and
+    a torque bound (no certificate) the runs only look for a barrier crossing."""
+    n_axes = design.n_axes
+    level = np.inf if level is None else float(level)
+    tau_bound = np.full(n_axes, np.inf) if tau_bound is None else np.asarray(tau_bound, dtype=float)
     t0 = time.perf_counter()
-    runs = int(cset.montecarlo_runs)
+    runs = int(cset.montecarlo_runs if runs is None else runs)
     if runs == 0:
         return {"n": 0, "note": "montecarlo_runs = 0: no second method"}
     fns = loop_functions(design)
@@ -143,12 +147,17 @@ def montecarlo_check(design: Design, cset: CertifySet, level: float, tau_bound: 
         "n": runs,
         "kept": int(((max_ratio < 1).all(axis=0) & np.isfinite(max_V)).sum()),
         "inside_level": int((max_V <= level * (1 + V_SLACK)).sum()),
-        "max_V_over_level": float(np.max(max_V) / level),
-        "max_tau_over_bound": float(np.max(max_tau / tau_bound[:, None])),
-        "max_tau_over_bound_per_axis": [float(v) for v in (max_tau / tau_bound[:, None]).max(axis=1)],
+        "max_V_over_level": float(np.max(max_V) / level) if np.isfinite(level) else None,
+        "max_tau_over_bound": float(np.max(max_tau / tau_bound[:, None])) if np.isfinite(tau_bound).all() else None,
+        "max_tau_over_bound_per_axis": ([float(v) for v in (max_tau / tau_bound[:, None]).max(axis=1)]
+                                        if np.isfinite(tau_bound).all() else None),
         "peak_abs_tau": [float(v) for v in max_tau.max(axis=1)],
         "max_z1_over_Nb": [float(v) for v in max_ratio.max(axis=1)],
         "broken_runs": [int(j) for j in breaks],
+        "crossed_runs": [int(j) for j in np.flatnonzero(~(max_ratio < 1).all(axis=0))],
+        "initial_states": {int(j): {"z1_0": [float(v) for v in pts[j, :n_axes]], "z2_0": [float(v) for v in pts[j, n_axes:]]}
+                           for j in breaks[:5]},
+        "disturbances": {int(j): _disturbance_record(dist, int(j)) for j in breaks[:5]},
         "rechecks": rechecks,
         "adversarial_runs": int(dist["adversarial"].sum()),
         "integrator": f"RK4, fixed step dt = {dt:g} s, lockstep over the runs",
@@ -158,6 +167,13 @@ def montecarlo_check(design: Design, cset: CertifySet, level: float, tau_bound: 
         "seed": int(cset.seed),
         "seconds": round(time.perf_counter() - t0, 3),
     }
+
+
+def _disturbance_record(dist: dict, j: int) -> dict:
+    if dist["adversarial"][j]:
+        return {"kind": "d_max sign(dV/dd)"}
+    return {"kind": "b + a sin(w t + phi)", **{k: [float(v) for v in dist[k][j]] for k in
+                                              ("bias", "amplitude", "frequency", "phase")}}
 
 
 def _recheck(fns, x0, dist, j, d_max, level, tau_bound, horizon) -> dict:
@@ -174,18 +190,21 @@ def _recheck(fns, x0, dist, j, d_max, level, tau_bound, horizon) -> dict:
         return np.asarray(xdot(t, x, d_of(t, x)), dtype=float).ravel()
 
     def level_event(t, x):
-        return float(mon(t, x)[0]) - level * (1 + V_SLACK)
+        v = float(mon(t, x)[0])
+        return v - level * (1 + V_SLACK) if np.isfinite(level) else -1.0
 
     def barrier_event(t, x):
         return 1.0 - float(np.max(np.asarray(mon(t, x)[1], dtype=float)))
 
-    level_event.terminal = barrier_event.terminal = True
+    level_event.terminal = bool(np.isfinite(level))
+    barrier_event.terminal = True
     sol = solve_ivp(fun, (0.0, horizon), np.asarray(x0, dtype=float), method="DOP853", rtol=REFERENCE_RTOL,
                     atol=1e-12, events=[level_event, barrier_event], max_step=0.05)
     tau_peak = max((float(np.max(np.abs(np.asarray(mon(t, x)[2], dtype=float)) / tau_bound))
-                    for t, x in zip(sol.t, sol.y.T)), default=0.0)
+                    for t, x in zip(sol.t, sol.y.T)), default=0.0) if np.isfinite(tau_bound).all() else 0.0
     return {"run": int(j), "method": f"DOP853 rtol {REFERENCE_RTOL:g}", "status": sol.message,
             "left_level_at": float(sol.t_events[0][0]) if len(sol.t_events[0]) else None,
             "reached_barrier_at": float(sol.t_events[1][0]) if len(sol.t_events[1]) else None,
             "max_tau_over_bound": tau_peak, "adversarial": adversarial,
-            "confirmed": bool(len(sol.t_events[0]) or len(sol.t_events[1]) or tau_peak > 1.0)}
+            "confirmed": bool(len(sol.t_events[0]) or len(sol.t_events[1]) or tau_peak > 1.0),
+            "trajectory": {"t": sol.t, "x": sol.y.T}}

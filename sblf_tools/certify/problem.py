@@ -27,8 +27,10 @@ import numpy as np
 from ..design.closed_loop import saturate
 from ..design.derive import Design
 from ..util.errors import UsageError
+from ..verify.constants import design_constants
 from ..verify.exact import certify_zero
 from ..verify.tape import Tape, tape_of
+from .signals import ShellProblem, shell_problem
 
 __all__ = ["Layout", "CertificateFunctions", "certificate_functions"]
 
@@ -84,6 +86,7 @@ class CertificateFunctions:
     eta_d: ca.Function  # eta_d(t) of the scalar t
     alpha1: ca.Function  # alpha1 (n): v = alpha1 + z2
     identity: dict  # exact certificate (verify.exact) that dV/dt along the plant equals the structured form used
+    shell: ShellProblem | None = None  # what the invariance conditions are decided on (signals.py)
 
     @cached_property
     def tapes(self) -> dict[str, Tape]:
@@ -102,16 +105,19 @@ def _structured_derivative(design: Design, tau_applied: ca.SX, dc: ca.SX) -> ca.
     tau = f_model - K2 z2 - coupling, on the plant it was built for. Used only when the exact test proves it
     equal to the derivative as built (:func:`certificate_functions`)."""
     plant = design.plant
-    # dV1/dt|_eta = -dV1/dz1 eta_d_dot by AD of V1 itself: the reference's own eta_d_dot folds its constants
-    # in another order (10 x 1.1 != 11 in double), which the exact test would see
-    V1_dot = ca.jacobian(design.V1, design.t) + ca.jacobian(design.V1, design.eta) @ plant.eta_dot()
+    # V1 depends on t only through z1 = eta - eta_d (constant bounds): V1_dot = dV1/deta (J v - eta_d_dot), with
+    # the very eta_d_dot node that alpha1 holds, so that in the error coordinates (J v - eta_d_dot) simplifies
+    # where alpha1 cancels it (CasADi folds (a + b) - b); equal to dV1/dt + dV1/deta J v by AD when the folded
+    # constants are read as the values they were rounded from (verify.constants)
+    V1_dot = ca.jacobian(design.V1, design.eta) @ (plant.eta_dot() - design.reference.eta_d_dot)
     coupling = design.extras.get("coupling", ca.SX.zeros(design.n_axes, 1))
     u = -ca.DM(design.K2) @ design.z2 - coupling + dc + (tau_applied - design.tau)
     return V1_dot + ca.dot(design.z2, u)
 
 
-def certificate_functions(design: Design) -> CertificateFunctions:
-    """The certificate's Functions for a model-based ``design`` (numeric, no weights)."""
+def certificate_functions(design: Design, t_range=None) -> CertificateFunctions:
+    """The certificate's Functions for a model-based ``design`` (numeric, no weights); with ``t_range`` also the
+    shell problem (signal coordinates where certified, else the time coordinate over t_range)."""
     if design.W.shape[0] != 0:
         raise UsageError(f"design {design.name} ({design.law}/{design.variant}) has {design.W.shape[0]} network "
                          "weights; valid here: a model-based law (the adaptive certificate bounds the weights "
@@ -134,8 +140,11 @@ def certificate_functions(design: Design) -> CertificateFunctions:
     x_all = ca.SX.sym("x", 3 * n + 1)
     sym_all = ca.vertcat(design.t, design.eta, design.v, dc)
 
+    constants = design_constants([design])
+
     def exact_zero(expr):
-        return certify_zero(ca.Function("cert_identity", [x_all], [ca.densify(ca.substitute(expr, sym_all, x_all))]))
+        return certify_zero(ca.Function("cert_identity", [x_all], [ca.densify(ca.substitute(expr, sym_all, x_all))]),
+                            constants=constants)
 
     gradient_v = exact_zero(ca.jacobian(V, design.v).T - M @ design.z2)
     identity = exact_zero(Vdot_true - Vdot_struct) if gradient_v.get("zero") is True else {"zero": None}
@@ -163,7 +172,7 @@ def certificate_functions(design: Design) -> CertificateFunctions:
         if free:
             raise UsageError(f"the certificate's {what} depends on {', '.join(free)} besides the state and t; "
                              "valid: a numeric design (no runtime parameters)")
-    return CertificateFunctions(
+    fns = dict(
         layout=lay,
         identity=identity,
         V=ca.Function("cert_V", [y], [ca.densify(V_y)], {"cse": True}),
@@ -177,3 +186,13 @@ def certificate_functions(design: Design) -> CertificateFunctions:
         eta_d=ca.Function("cert_eta_d", [t], [eta_d]),
         alpha1=ca.Function("cert_alpha1", [y], [alpha1], {"cse": True}),
     )
+    if t_range is None:
+        return CertificateFunctions(**fns)
+
+    def in_time(why: str) -> ShellProblem:
+        return ShellProblem(n=n, names=tuple(lay.names(design.axis_names)),
+                            extra=((lay.t, "t", float(t_range[0]), float(t_range[1])),),
+                            V=fns["V"], V_grad=fns["V_grad"], Vdot=fns["Vdot"], Vdot_grad=fns["Vdot_grad"],
+                            form=why, identity=identity)
+
+    return CertificateFunctions(**fns, shell=shell_problem(design, t_range, Vdot_true, dc, in_time))

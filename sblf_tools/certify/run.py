@@ -11,7 +11,7 @@ import casadi as ca
 import numpy as np
 
 from ..design.prepared import Prepared
-from ..util.atomic import write_text_atomic
+from ..util.atomic import save_npz_atomic, write_text_atomic
 from ..util.errors import UsageError
 from ..util.jsonio import dumps_strict
 from ..util.provenance import versions
@@ -51,15 +51,28 @@ def certify_prepared(prep: Prepared, table: dict | None, overrides: dict | None,
     Nc1 = getattr(sc, "Nc1", None)
     record = certify_model_based(design, cset, float(sc.t_final), None if Nc1 is None else np.asarray(Nc1, float),
                                  progress)
+    horizon = cset.montecarlo_horizon or float(record["t_range"][1] - record["t_range"][0])
+    worst = record.get("initial_argmax")
+    trajectories = {}
     if record["verdict"] == "proved":
-        horizon = cset.montecarlo_horizon or float(record["t_range"][1] - record["t_range"][0])
         tau_bound = np.array([record["tau_bound"][a] for a in axes])
-        mc = montecarlo_check(design, cset, record["level"], tau_bound, horizon, float(sc.dt))
-        record["montecarlo"] = mc
+        mc = montecarlo_check(design, cset, record["level"], tau_bound, horizon, float(sc.dt), worst)
         if mc.get("n") and any(r.get("confirmed") for r in mc.get("rechecks", [])):
-            record["second_method_disagrees"] = True
-    else:
-        record["montecarlo"] = {"n": 0, "note": "no certificate to check (not-proved)"}
+            record["second_method_disagrees"] = True  # a bug to find: the certificate and a reference run disagree
+    else:  # no certificate: look for a start that crosses the barrier (a refutation needs the reference run)
+        mc = montecarlo_check(design, cset, None, None, horizon, float(sc.dt), worst,
+                              runs=max(8, min(cset.montecarlo_runs, 32)))
+        crossing = [r for r in mc.get("rechecks", []) if r.get("reached_barrier_at") is not None]
+        if crossing:
+            r = crossing[0]
+            record["verdict"] = "refuted"
+            record["refutation"] = {"run": r["run"], "initial_state": mc["initial_states"][r["run"]],
+                                    "disturbance": mc["disturbances"][r["run"]], "reached_barrier_at": r["reached_barrier_at"],
+                                    "confirmed_by": r["method"], "file": "refutation.npz"}
+            trajectories["refutation.npz"] = r["trajectory"]
+    for r in mc.get("rechecks", []):
+        r.pop("trajectory", None)
+    record["montecarlo"] = mc
     out = {
         "verdict": record["verdict"],
         "design": {"name": design.name, "law": design.law, "variant": design.variant, "axes": list(axes),
@@ -72,6 +85,8 @@ def certify_prepared(prep: Prepared, table: dict | None, overrides: dict | None,
     out["versions"] = versions()
     out["seed"] = int(cset.seed)
     out["summary"] = summary_line(out)
+    if trajectories:
+        out["_arrays"] = trajectories  # written by write_certificate, not part of the JSON
     return out
 
 
@@ -86,13 +101,20 @@ def summary_line(rec: dict) -> str:
                    f"{mc['max_tau_over_bound']:.3g}" if mc.get("n") else "")
         return (f"proved: {{V <= {rec['level']:.4g}}} is invariant for {rec['covers']}; |z1_i|/Nb_i <= {z}; "
                 f"|tau_i| <= {tau}; ultimate level {rec['ultimate_level']:.3g}{mc_text}")
+    if v == "refuted":
+        r = rec["refutation"]
+        return (f"refuted: the run from z1(0) = {r['initial_state']['z1_0']}, z2(0) = {r['initial_state']['z2_0']} "
+                f"({r['disturbance']['kind']}) reaches the barrier at t = {r['reached_barrier_at']:.6g} s ({r['confirmed_by']})")
     m = rec.get("margin") or {}
     return f"{v}: {m.get('text', m.get('condition', ''))}"
 
 
 def write_certificate(out, record: dict) -> None:
+    arrays = record.pop("_arrays", {})
     write_text_atomic(out.file("certificate.json"), dumps_strict(record) + "\n")
     write_text_atomic(out.file("certificate.md"), certificate_markdown(record))
+    for name, traj in arrays.items():
+        save_npz_atomic(out.file(name), {"t": np.asarray(traj["t"]), "x": np.asarray(traj["x"])})
 
 
 def certificate_markdown(rec: dict) -> str:

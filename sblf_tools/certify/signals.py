@@ -1,0 +1,179 @@
+"""The shell problem in signal coordinates: dV/dt as a function of the errors and the reference's *values*.
+
+In the time coordinate the derivative holds the reference twice, in dV1/dt and in alpha1 (eta_d_dot), and
+J(psi) J(psi)^T in J alpha1: terms that cancel exactly but whose interval enclosures over a time box do not,
+so the branch and bound would have to cut t into ~10^5 pieces. Here the design is derived once more from its
+own declaration with a *symbolic* reference r0 = eta_d, r1 = eta_d_dot (``design.derive``), and the
+certificate's coordinates are
+
+    y = [z1 (n); z2 (n); the components of r0 and r1 the derivative depends on; d_c (n)],
+
+each reference component boxed by its range over the certified times (interval enclosures over 4096 pieces
+of the range). The mean-value form differentiates by AD, which gives d/dr1 of ``(a + r1) - r1`` as exactly 0.
+Covering every value of the signals in their ranges (not only the combinations the reference takes) is a
+superset: a proof here holds for every reference whose signals stay in the ranges.
+
+The derivative used, dV/dt = dV1/deta (J v - r1) + z2^T (-K2 z2 - coupling + d_c), is the model-based law on the
+plant it was built for; with r0, r1 replaced by eta_d(t), eta_d_dot(t) it must equal the derivative of V along
+the closed loop as built, which :func:`verify.exact.certify_zero` decides exactly (folded constants read as the
+values they were rounded from). When it does not, or the design saturates (sat(tau) - tau needs alpha1_dot,
+which a symbolic reference cannot give), the time coordinate is used instead.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from ..design.derive import Design, derive
+from ..model.reference import Reference
+from ..verify.constants import design_constants
+from ..verify.exact import certify_zero
+from ..verify.tape import Tape, tape_of
+from .intervals import evaluate
+from .normal import NormalForm, normal_form
+
+__all__ = ["ShellProblem", "shell_problem", "signal_ranges"]
+
+RANGE_PIECES = 4096
+
+
+@dataclass(frozen=True)
+class ShellProblem:
+    """V and dV/dt of y; ``fixed_boxes``: the box of every coordinate that is not z1, z2 or d_c."""
+
+    n: int
+    names: tuple
+    extra: tuple  # (index, name, lo, hi) of the signal (or t) coordinates
+    V: ca.Function
+    V_grad: ca.Function
+    Vdot: ca.Function
+    Vdot_grad: ca.Function
+    form: str
+    identity: dict = field(default_factory=dict)
+    normal: NormalForm | None = None  # dV/dt in exact normal form, when it has one (certify.normal)
+
+    @property
+    def size(self) -> int:
+        return len(self.names)
+
+    @property
+    def z1(self) -> slice:
+        return slice(0, self.n)
+
+    @property
+    def z2(self) -> slice:
+        return slice(self.n, 2 * self.n)
+
+    @property
+    def d(self) -> slice:
+        return slice(self.size - self.n, self.size)
+
+    @property
+    def split(self) -> tuple:
+        return tuple(range(self.size - self.n))
+
+    @cached_property
+    def tapes(self) -> dict:
+        out = {k: tape_of(getattr(self, k)) for k in ("V", "V_grad", "Vdot", "Vdot_grad")}
+        if self.normal is not None:
+            out["Vdot"], out["Vdot_grad"] = self.normal.value, self.normal.grad
+        return out
+
+    def box(self, rho: np.ndarray, zeta: np.ndarray, d_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        lo = np.empty(self.size)
+        hi = np.empty(self.size)
+        lo[self.z1], hi[self.z1] = -rho, rho
+        lo[self.z2], hi[self.z2] = -zeta, zeta
+        for i, _, a, b in self.extra:
+            lo[i], hi[i] = a, b
+        lo[self.d], hi[self.d] = -d_max, d_max
+        return lo, hi
+
+    def record(self) -> dict:
+        out = {"form": self.form, "coordinates": list(self.names),
+               "signal_ranges": {name: [a, b] for _, name, a, b in self.extra},
+               "identity_certificate": self.identity,
+               "normal_form": None if self.normal is None else self.normal.text}
+        return out
+
+
+def _with_gradient(name: str, y: ca.SX, expr: ca.SX) -> ca.Function:
+    jac = ca.jacobian(expr, y)
+    return ca.Function(name, [y], [ca.densify(ca.vertcat(expr, ca.reshape(jac, -1, 1)))], {"cse": True})
+
+
+def signal_ranges(reference: Reference, t_range) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Enclosures of eta_d and eta_d_dot over t in t_range: (lo0, hi0, lo1, hi1)."""
+    f = ca.Function("cert_signals", [reference.t], [ca.densify(ca.vertcat(reference.eta_d, reference.eta_d_dot))])
+    edges = np.linspace(t_range[0], t_range[1], RANGE_PIECES + 1)
+    lo, hi = evaluate(tape_of(f), edges[None, :-1], edges[None, 1:])
+    n = reference.eta_d.shape[0]
+    lo, hi = lo.min(axis=1), hi.max(axis=1)
+    return lo[:n], hi[:n], lo[n:], hi[n:]
+
+
+def _signal_design(design: Design):
+    decl = design.declaration
+    n = design.n_axes
+    r0, r1, r2 = ca.SX.sym("r0", n), ca.SX.sym("r1", n), ca.SX.sym("r2", n)
+    ref = Reference(decl.reference.name + " (signals)", decl.reference.t, r0, r1, r2)
+    sd = derive(dataclasses.replace(decl, reference=ref), parametric=False, law_name=design.law,
+                variant=design.variant, interpretation=design.interpretation, layout=design.param_layout,
+                p_value=design.p_value)
+    return sd, r0, r1
+
+
+def shell_problem(design: Design, t_range, Vdot_true: ca.SX, dc: ca.SX, fallback) -> ShellProblem:
+    """The signal-coordinate problem when its derivative is certified equal to ``Vdot_true`` (an expression of
+    design.t, eta, v and ``dc``), else ``fallback()`` (the time coordinate)."""
+    if design.tau_max is not None or design.declaration is None:
+        return fallback("time coordinate: " + ("the actuator limit's sat(tau) - tau needs alpha1_dot"
+                                               if design.tau_max is not None else "no declaration to re-derive"))
+    sd, r0, r1 = _signal_design(design)
+    n = design.n_axes
+    plant = sd.plant
+    coupling = sd.extras.get("coupling", ca.SX.zeros(n, 1))
+    Vdot_s = (ca.jacobian(sd.V1, sd.eta) @ (plant.eta_dot() - r1)
+              + ca.dot(sd.z2, -ca.DM(sd.K2) @ sd.z2 - coupling + dc))
+    ref = design.reference
+    back = ca.substitute(Vdot_s, ca.vertcat(r0, r1), ca.vertcat(ref.eta_d, ref.eta_d_dot))
+    x_all = ca.SX.sym("x", 3 * n + 1)
+    sym_all = ca.vertcat(design.t, design.eta, design.v, dc)
+    identity = certify_zero(ca.Function("cert_signal_identity", [x_all],
+                                        [ca.densify(ca.substitute(back - Vdot_true, sym_all, x_all))]),
+                            constants=design_constants([design]))
+    if identity.get("zero") is not True:
+        return fallback("time coordinate: the signal form is not certified equal to dV/dt as built")
+    z1, z2 = ca.SX.sym("z1", n), ca.SX.sym("z2", n)
+    eta = r0 + z1
+    alpha1 = ca.substitute(sd.alpha1, sd.eta, eta)
+    v = alpha1 + z2
+    V_y = ca.substitute(sd.V2, ca.vertcat(sd.eta, sd.v), ca.vertcat(eta, v))
+    Vdot_y = ca.substitute(Vdot_s, ca.vertcat(sd.eta, sd.v), ca.vertcat(eta, v))
+    used = [(f"eta_d_{a}", r0[i]) for i, a in enumerate(design.axis_names)] + \
+           [(f"eta_d_dot_{a}", r1[i]) for i, a in enumerate(design.axis_names)]
+    used = [(name, s) for name, s in used if ca.depends_on(ca.vertcat(V_y, Vdot_y), s)]
+    lo0, hi0, lo1, hi1 = signal_ranges(ref, t_range)
+    bounds = {f"eta_d_{a}": (lo0[i], hi0[i]) for i, a in enumerate(design.axis_names)}
+    bounds.update({f"eta_d_dot_{a}": (lo1[i], hi1[i]) for i, a in enumerate(design.axis_names)})
+    y = ca.vertcat(z1, z2, *[s for _, s in used], dc)
+    names = tuple([f"z1_{a}" for a in design.axis_names] + [f"z2_{a}" for a in design.axis_names]
+                  + [name for name, _ in used] + [f"d_{a}" for a in design.axis_names])
+    extra = tuple((2 * n + k, name, float(bounds[name][0]), float(bounds[name][1])) for k, (name, _) in enumerate(used))
+    Vdot_fn = ca.Function("cert_shell_Vdot", [y], [ca.densify(Vdot_y)], {"cse": True})
+    nf = normal_form(Vdot_fn, list(names), design_constants([design]))
+    return ShellProblem(
+        n=n, names=names, extra=extra,
+        V=ca.Function("cert_shell_V", [y], [ca.densify(V_y)], {"cse": True}),
+        V_grad=_with_gradient("cert_shell_V_grad", y, V_y),
+        Vdot=Vdot_fn,
+        Vdot_grad=_with_gradient("cert_shell_Vdot_grad", y, Vdot_y),
+        form="signal coordinates (z1, z2, reference values, d_c)"
+             + (", dV/dt in exact normal form" if nf is not None else ""),
+        identity=identity, normal=nf,
+    )
