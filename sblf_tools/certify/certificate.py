@@ -35,12 +35,18 @@ from .intervals import evaluate
 from .period import reference_period
 from .problem import CertificateFunctions, certificate_functions
 from .search import Band, Budget, certified_max, prove_negative
+from .signals import torque_problem
 from .sets import CertifySet
 
 __all__ = ["certify_model_based", "level_box", "z1_bound_of_level", "LEVEL_FACTORS", "ULTIMATE_STEPS"]
 
 LEVEL_FACTORS = tuple(2.0**k for k in range(0, 11))  # V_bar / V_0 tried, in order
 ULTIMATE_STEPS = 8  # V_u = V_bar / 4^k, k = 1..8
+TAU_REL_TOL = 0.05
+TAU_BOXES = 150_000  # per axis: a count, not a time, so that the bound is the same on every machine  # the torque bound's branch and bound stops when sup <= 1.05 x the largest value attained
+# measured on the corrected vessel law (z1 frac 0.5, z2 0.1, d 1, 1, 0.1): the time coordinate (7 dimensions)
+# gives tighter bounds within the same budget than the signal coordinates (13 dimensions)
+TORQUE_COORDINATES = "time"
 _NON_SMOOTH = frozenset({"sign", "lt", "le", "eq", "ne", "if_else_zero", "fmin", "fmax"})
 
 
@@ -118,6 +124,27 @@ def _shell_box(S, F, design, level, t_range, d_max):
     return S.box(hi_t[lay.z1], hi_t[lay.z2], np.asarray(d_max, dtype=float))
 
 
+def _invariant_level(S, F, design, V0, t_range, d_max, budget, worst_d, account, note):
+    """The first level V_0 x 2^k whose shell has dV/dt < 0: (level, its result, the levels tried, the margin of
+    the last failure); level None when none closes before the shell reaches the barrier."""
+    Nb = np.asarray(design.Nb, dtype=float)
+    tried, margin = [], None
+    for factor in LEVEL_FACTORS:
+        L = V0 * factor
+        if np.any(z1_bound_of_level(Nb, L) >= Nb * (1 - 1e-12)):
+            break
+        lo, hi = _shell_box(S, F, design, L, t_range, d_max)
+        res = _shell_or_band(S, Band(lo, hi, L, L, S.split), budget, worst_d)
+        account(f"dV/dt < 0 on {{V = {L:.6g}}}", res)
+        tried.append({"level": L, "status": res.status, "boxes": res.boxes, "worst_upper": _finite(res.worst_upper)})
+        note(f"shell V = {L:.6g}: {res.status} ({res.boxes} boxes, {res.seconds:.1f} s)")
+        if res.status == "proved":
+            return L, res, tried, None
+        if margin is None or res.status == "failed":
+            margin = _margin(res, L, S.names)
+    return None, None, tried, margin
+
+
 def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: np.ndarray | None = None,
                         progress=None) -> dict:
     """The certificate record of a model-based ``design`` on ``cset`` (see the module docstring)."""
@@ -146,13 +173,15 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
     def account(name, res):
         work["boxes"] += int(res.boxes)
         work["conditions"].append({"condition": name, "status": getattr(res, "status", "bound"),
-                                   "boxes": int(res.boxes), "seconds": round(res.seconds, 3)})
+                                   "boxes": int(res.boxes), "seconds": round(res.seconds, 3),
+                                   "ended_by_time": bool(res.by_time)})
+        work["reproducible"] = work.get("reproducible", True) and not res.by_time
 
     # 1. the initial level
     lo0 = np.concatenate([cset.z1_lo, cset.z2_lo, [0.0], np.zeros(lay.n)])
     hi0 = np.concatenate([cset.z1_hi, cset.z2_hi, [0.0], np.zeros(lay.n)])
     band0 = Band(lo0, hi0, -np.inf, np.inf, tuple(range(2 * lay.n)))
-    v0 = certified_max(tp["V"], tp["V_grad"], 1, tp["V"], tp["V_grad"], band0, budget, None, rel_tol=1e-3)[0]
+    v0 = certified_max(tp["V"], tp["V_grad"], 1, tp["V"], tp["V_grad"], band0, budget, None, rel_tol=1e-2)[0]
     account("V_0 = sup V over the initial set at t = 0", v0)
     V0 = float(v0.upper)
     note(f"initial level V_0 <= {V0:.6g} ({v0.boxes} boxes)")
@@ -160,28 +189,15 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
         V0 = 1e-12
     worst_d = _worst_d_setter(S, d_max)
     # 2. the invariant level
-    tried, level, shell, margin = [], None, None, None
-    for factor in LEVEL_FACTORS:
-        L = V0 * factor
-        rho = z1_bound_of_level(Nb, L)
-        if np.any(rho >= Nb * (1 - 1e-12)):
-            break
-        lo, hi = _shell_box(S, F, design, L, t_range, d_max)
-        res = _shell_or_band(S, Band(lo, hi, L, L, S.split), budget, worst_d)
-        account(f"dV/dt < 0 on {{V = {L:.6g}}}", res)
-        tried.append({"level": L, "status": res.status, "boxes": res.boxes, "worst_upper": _finite(res.worst_upper)})
-        note(f"shell V = {L:.6g}: {res.status} ({res.boxes} boxes, {res.seconds:.1f} s)")
-        if res.status == "proved":
-            level, shell = L, res
-            break
-        if margin is None or res.status == "failed":
-            margin = _margin(res, L, S.names)
+    level, shell, tried, margin = _invariant_level(S, F, design, V0, t_range, d_max, budget, worst_d, account, note)
     record = {
-        "argument": "sublevel set of V = V2 (eq. (14)); dV/dt by AD of the law as built, along the closed loop with "
-                    "an added disturbance d_c",
+        "argument": "sublevel set of V = V2 (eq. (14)); dV/dt along the closed loop as built with an added "
+                    "disturbance d_c, in the form of 'derivative' (its identity certificate: equal to AD of V along "
+                    "the loop)",
         "covers": covers, "t_range": list(t_range), "reference_period": period,
-        "arithmetic": "interval arithmetic on IEEE doubles, outward rounded; end points of sin, cos, exp, log by arb "
-                      "(python-flint); mean-value form with AD gradients",
+        "arithmetic": "interval arithmetic on IEEE doubles, outward rounded; sin, cos, exp, log by argument "
+                      "reduction and series with remainder and rounding bounds (certify.elementary); mean-value form "
+                      "with AD (or exact) gradients",
         "hypotheses": _hypotheses(F),
         "initial_level": V0, "levels_tried": tried,
         "initial_argmax": None if v0.argmax is None else [float(v) for v in v0.argmax[:2 * lay.n]],
@@ -208,7 +224,16 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
     # 4. bounds over {V <= V_bar}
     lo, hi = level_box(F, design, level, t_range, d_max)
     band = Band(lo, hi, -np.inf, level, tuple(lay.split))
-    tau = certified_max(tp["tau"], tp["tau_grad"], lay.n, tp["V"], tp["V_grad"], band, budget, d_slice)
+    tau_budget = Budget(min(budget.boxes, TAU_BOXES), budget.seconds)
+    T = torque_problem(design, t_range) if TORQUE_COORDINATES == "signals" else None
+    if T is not None:  # signal coordinates: no time box, but three more signals per axis
+        t_lo, t_hi = T.box(hi[lay.z1], hi[lay.z2], np.zeros(lay.n))
+        tt = T.tapes
+        tau = certified_max(tt["Vdot"], tt["Vdot_grad"], lay.n, tt["V"], tt["V_grad"],
+                            Band(t_lo, t_hi, -np.inf, level, T.split), tau_budget, T.d, rel_tol=TAU_REL_TOL)
+    else:
+        tau = certified_max(tp["tau"], tp["tau_grad"], lay.n, tp["V"], tp["V_grad"], band, tau_budget, d_slice,
+                            rel_tol=TAU_REL_TOL)
     for k, r in enumerate(tau):
         account(f"sup |tau_{axes[k]}| over {{V <= V_bar}}", r)
     eta = certified_max(tp["eta"], tp["eta_grad"], lay.n, tp["V"], tp["V_grad"], band, budget, d_slice)
@@ -231,6 +256,7 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
         "tau_bound": _axes(axes, [r.upper for r in tau]),
         "tau_attained": _axes(axes, [r.lower for r in tau]),
         "tau_converged": all(r.converged for r in tau),
+        "tau_coordinates": T.form if T is not None else "time coordinate",
         "margin": None,
         "decay_rate_on_shell": float(-shell.certified_upper),
     })

@@ -56,7 +56,7 @@ def _initial_points(cset: CertifySet, runs: int, seed: int, worst_point) -> np.n
     m = max(0, runs - 1)
     pts = np.empty((0, lo.size))
     if m:
-        sob = qmc.Sobol(d=lo.size, scramble=True, seed=seed).random(m)
+        sob = qmc.Sobol(d=lo.size, scramble=True, seed=seed).random_base2(int(np.ceil(np.log2(m))))[:m]
         pts = lo + (hi - lo) * sob
     if worst_point is not None:
         pts = np.vstack([np.asarray(worst_point, dtype=float)[None, :], pts])

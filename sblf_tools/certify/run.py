@@ -14,12 +14,14 @@ from ..design.prepared import Prepared
 from ..util.atomic import save_npz_atomic, write_text_atomic
 from ..util.errors import UsageError
 from ..util.jsonio import dumps_strict
-from ..util.provenance import versions
+from ..util.provenance import TIMINGS_FILE, versions, write_timings
 from .certificate import certify_model_based
 from .montecarlo_check import montecarlo_check
 from .sets import resolve_set
 
-__all__ = ["certify_prepared", "write_certificate", "initial_point"]
+__all__ = ["certify_prepared", "write_certificate", "initial_point", "MC_HORIZON"]
+
+MC_HORIZON = 20.0  # s: the second method's default horizon (the certificate itself covers all t)
 
 
 def initial_point(prep: Prepared) -> tuple[np.ndarray, np.ndarray]:
@@ -51,7 +53,7 @@ def certify_prepared(prep: Prepared, table: dict | None, overrides: dict | None,
     Nc1 = getattr(sc, "Nc1", None)
     record = certify_model_based(design, cset, float(sc.t_final), None if Nc1 is None else np.asarray(Nc1, float),
                                  progress)
-    horizon = cset.montecarlo_horizon or float(record["t_range"][1] - record["t_range"][0])
+    horizon = cset.montecarlo_horizon or min(MC_HORIZON, float(record["t_range"][1] - record["t_range"][0]))
     worst = record.get("initial_argmax")
     trajectories = {}
     if record["verdict"] == "proved":
@@ -109,8 +111,27 @@ def summary_line(rec: dict) -> str:
     return f"{v}: {m.get('text', m.get('condition', ''))}"
 
 
+def _pop_seconds(obj, path: str, found: dict):
+    """Remove every "seconds" entry (wall times: machine-dependent) into ``found``, keyed by where it was."""
+    if isinstance(obj, dict):
+        if "seconds" in obj:
+            found[path or "total"] = obj.pop("seconds")
+        for k, v in obj.items():
+            _pop_seconds(v, f"{path}.{k}" if path else k, found)
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            label = v.get("condition", str(i)) if isinstance(v, dict) else str(i)
+            _pop_seconds(v, f"{path}[{label}]", found)
+
+
 def write_certificate(out, record: dict) -> None:
+    """certificate.json and certificate.md (the same bytes on every run with the same arguments), the wall times
+    in the untracked timings.json, and a refutation's run as refutation.npz."""
     arrays = record.pop("_arrays", {})
+    times: dict = {}
+    _pop_seconds(record, "", times)
+    write_timings(out.path, "certify", times)
+    out.record(TIMINGS_FILE)
     write_text_atomic(out.file("certificate.json"), dumps_strict(record) + "\n")
     write_text_atomic(out.file("certificate.md"), certificate_markdown(record))
     for name, traj in arrays.items():
@@ -149,8 +170,8 @@ def certificate_markdown(rec: dict) -> str:
         m = rec.get("margin") or {}
         lines += ["## Why it is not proved", "", m.get("text", m.get("condition", "")), ""]
     w = rec["work"]
-    lines += ["", "## Work", "", f"{w['boxes']} boxes, {w['seconds']:.1f} s.", "",
-              "| condition | status | boxes | s |", "|---|---|---|---|"]
+    lines += ["", "## Work", "", f"{w['boxes']} boxes (wall times in timings.json).", "",
+              "| condition | status | boxes |", "|---|---|---|"]
     for c in w["conditions"]:
-        lines.append(f"| {c['condition']} | {c['status']} | {c['boxes']} | {c['seconds']:.2f} |")
+        lines.append(f"| {c['condition']} | {c['status']} | {c['boxes']} |")
     return "\n".join(lines) + "\n"

@@ -58,6 +58,7 @@ class SignResult:
     witness: dict | None = None  # failed: the point y, its f enclosure and V
     certified_upper: float = -np.inf  # proved: the largest upper bound of f over the certified boxes
     depth: int = 0
+    by_time: bool = False  # the wall-clock cap, not the box count, ended it: not reproducible
 
 
 @dataclass
@@ -71,6 +72,7 @@ class MaxResult:
     seconds: float
     converged: bool
     per_output: list = field(default_factory=list)
+    by_time: bool = False
 
 
 def _enclose(value: Tape, grad: Tape, lo: np.ndarray, hi: np.ndarray, n_out: int, mid_d_zero: slice | None):
@@ -135,7 +137,8 @@ def prove_negative(f_value: Tape, f_grad: Tape, V_value: Tape, V_grad: Tape, ban
         if boxes >= budget.boxes or time.perf_counter() - t0 > budget.seconds:
             worst_upper = max(worst_upper, float(np.max(_enclose(f_value, f_grad, lo[:, :BATCH], hi[:, :BATCH], 1,
                                                                  d_slice)[1])))
-            return SignResult("budget", boxes, time.perf_counter() - t0, worst_upper, depth=depth)
+            return SignResult("budget", boxes, time.perf_counter() - t0, worst_upper, depth=depth,
+                              by_time=boxes < budget.boxes)
         take_lo, take_hi = lo[:, :BATCH], hi[:, :BATCH]
         lo, hi = lo[:, BATCH:], hi[:, BATCH:]
         boxes += take_lo.shape[1]
@@ -225,7 +228,7 @@ def _max_one(f_value, f_grad, n_out, k, V_value, V_grad, band, budget, d_slice, 
             upper = float(max(np.max(up, initial=0.0), np.max(uppers, initial=0.0), best))
             # the boxes still queued are covered by their parents' bounds (kept in ``pending``)
             return MaxResult(max(upper, _pending_upper(f_value, f_grad, n_out, k, lo, hi, d_slice)), best, arg,
-                             boxes, time.perf_counter() - t0, False)
+                             boxes, time.perf_counter() - t0, False, by_time=boxes < budget.boxes)
         if open_.any():
             c_lo, c_hi = _split(take_lo[:, open_], take_hi[:, open_], contrib[k][:, open_], band.split)
             lo, hi = np.concatenate([lo, c_lo], axis=1), np.concatenate([hi, c_hi], axis=1)

@@ -37,7 +37,7 @@ from ..verify.tape import Tape, tape_of
 from .intervals import evaluate
 from .normal import NormalForm, normal_form
 
-__all__ = ["ShellProblem", "shell_problem", "signal_ranges"]
+__all__ = ["ShellProblem", "shell_problem", "signal_ranges", "torque_problem"]
 
 RANGE_PIECES = 4096
 
@@ -107,14 +107,76 @@ def _with_gradient(name: str, y: ca.SX, expr: ca.SX) -> ca.Function:
     return ca.Function(name, [y], [ca.densify(ca.vertcat(expr, ca.reshape(jac, -1, 1)))], {"cse": True})
 
 
-def signal_ranges(reference: Reference, t_range) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Enclosures of eta_d and eta_d_dot over t in t_range: (lo0, hi0, lo1, hi1)."""
-    f = ca.Function("cert_signals", [reference.t], [ca.densify(ca.vertcat(reference.eta_d, reference.eta_d_dot))])
+def signal_ranges(reference: Reference, t_range) -> tuple[np.ndarray, ...]:
+    """Enclosures of eta_d, eta_d_dot and eta_d_ddot over t in t_range: (lo0, hi0, lo1, hi1, lo2, hi2)."""
+    f = ca.Function("cert_signals", [reference.t], [ca.densify(ca.vertcat(reference.eta_d, reference.eta_d_dot,
+                                                                          reference.eta_d_ddot))])
     edges = np.linspace(t_range[0], t_range[1], RANGE_PIECES + 1)
     lo, hi = evaluate(tape_of(f), edges[None, :-1], edges[None, 1:])
     n = reference.eta_d.shape[0]
     lo, hi = lo.min(axis=1), hi.max(axis=1)
-    return lo[:n], hi[:n], lo[n:], hi[n:]
+    return lo[:n], hi[:n], lo[n:2 * n], hi[n:2 * n], lo[2 * n:], hi[2 * n:]
+
+
+def _coordinates(design: Design, z1, z2, used, dc, t_range):
+    """y = [z1; z2; the signals used; d_c], the names, and the signals' (index, name, lo, hi)."""
+    n = design.n_axes
+    ranges = signal_ranges(design.reference, t_range)
+    bounds = {}
+    for k, prefix in enumerate(("eta_d", "eta_d_dot", "eta_d_ddot")):
+        bounds.update({f"{prefix}_{a}": (ranges[2 * k][i], ranges[2 * k + 1][i]) for i, a in enumerate(design.axis_names)})
+    y = ca.vertcat(z1, z2, *[s for _, s in used], dc)
+    names = tuple([f"z1_{a}" for a in design.axis_names] + [f"z2_{a}" for a in design.axis_names]
+                  + [name for name, _ in used] + [f"d_{a}" for a in design.axis_names])
+    extra = tuple((2 * n + k, name, float(bounds[name][0]), float(bounds[name][1])) for k, (name, _) in enumerate(used))
+    return y, names, extra
+
+
+def _signals(design: Design, r0, r1, r2=None) -> list:
+    axes = design.axis_names
+    out = [(f"eta_d_{a}", r0[i]) for i, a in enumerate(axes)] + [(f"eta_d_dot_{a}", r1[i]) for i, a in enumerate(axes)]
+    if r2 is not None:
+        out += [(f"eta_d_ddot_{a}", r2[i]) for i, a in enumerate(axes)]
+    return out
+
+
+def torque_problem(design: Design, t_range) -> ShellProblem | None:
+    """V and the commanded tau in signal coordinates (alpha1_dot by the chain rule through r0' = r1, r1' = r2),
+    when certified equal to the law's tau as built; None otherwise (the bounds then use the time coordinate).
+    Returned as a ShellProblem whose Vdot/Vdot_grad slots hold tau (n outputs) and its gradient."""
+    if design.declaration is None or not design.plant.M_is_constant:
+        return None
+    sd, r0, r1, r2 = _signal_design(design)
+    n = design.n_axes
+    a1 = sd.alpha1
+    alpha1_dot = (ca.jacobian(a1, sd.eta) @ sd.plant.eta_dot() + ca.jacobian(a1, r0) @ r1 + ca.jacobian(a1, r1) @ r2)
+    coupling = sd.extras.get("coupling", ca.SX.zeros(n, 1))
+    tau_s = sd.plant.forces() + ca.DM(sd.plant.M) @ alpha1_dot - ca.DM(sd.K2) @ sd.z2 - coupling
+    ref = design.reference
+    back = ca.substitute(tau_s, ca.vertcat(r0, r1, r2), ca.vertcat(ref.eta_d, ref.eta_d_dot, ref.eta_d_ddot))
+    x_all = ca.SX.sym("x", 2 * n + 1)
+    sym_all = ca.vertcat(design.t, design.eta, design.v)
+    identity = certify_zero(ca.Function("cert_tau_identity", [x_all],
+                                        [ca.densify(ca.substitute(back - design.tau, sym_all, x_all))]),
+                            constants=design_constants([design]))
+    if identity.get("zero") is not True:
+        return None
+    z1, z2 = ca.SX.sym("z1", n), ca.SX.sym("z2", n)
+    dc = ca.SX.sym("d_unused", n)
+    eta = r0 + z1
+    v = ca.substitute(a1, sd.eta, eta) + z2
+    V_y = ca.substitute(sd.V2, ca.vertcat(sd.eta, sd.v), ca.vertcat(eta, v))
+    tau_y = ca.substitute(tau_s, ca.vertcat(sd.eta, sd.v), ca.vertcat(eta, v))
+    used = [(name, s) for name, s in _signals(design, r0, r1, r2) if ca.depends_on(ca.vertcat(V_y, tau_y), s)]
+    y, names, extra = _coordinates(design, z1, z2, used, dc, t_range)
+    return ShellProblem(
+        n=n, names=names, extra=extra,
+        V=ca.Function("cert_torque_V", [y], [ca.densify(V_y)], {"cse": True}),
+        V_grad=_with_gradient("cert_torque_V_grad", y, V_y),
+        Vdot=ca.Function("cert_torque_tau", [y], [ca.densify(tau_y)], {"cse": True}),
+        Vdot_grad=_with_gradient("cert_torque_tau_grad", y, tau_y),
+        form="signal coordinates (z1, z2, eta_d, eta_d_dot, eta_d_ddot values)", identity=identity,
+    )
 
 
 def _signal_design(design: Design):
@@ -125,7 +187,7 @@ def _signal_design(design: Design):
     sd = derive(dataclasses.replace(decl, reference=ref), parametric=False, law_name=design.law,
                 variant=design.variant, interpretation=design.interpretation, layout=design.param_layout,
                 p_value=design.p_value)
-    return sd, r0, r1
+    return sd, r0, r1, r2
 
 
 def shell_problem(design: Design, t_range, Vdot_true: ca.SX, dc: ca.SX, fallback) -> ShellProblem:
@@ -134,7 +196,7 @@ def shell_problem(design: Design, t_range, Vdot_true: ca.SX, dc: ca.SX, fallback
     if design.tau_max is not None or design.declaration is None:
         return fallback("time coordinate: " + ("the actuator limit's sat(tau) - tau needs alpha1_dot"
                                                if design.tau_max is not None else "no declaration to re-derive"))
-    sd, r0, r1 = _signal_design(design)
+    sd, r0, r1, _ = _signal_design(design)
     n = design.n_axes
     plant = sd.plant
     coupling = sd.extras.get("coupling", ca.SX.zeros(n, 1))
@@ -155,16 +217,8 @@ def shell_problem(design: Design, t_range, Vdot_true: ca.SX, dc: ca.SX, fallback
     v = alpha1 + z2
     V_y = ca.substitute(sd.V2, ca.vertcat(sd.eta, sd.v), ca.vertcat(eta, v))
     Vdot_y = ca.substitute(Vdot_s, ca.vertcat(sd.eta, sd.v), ca.vertcat(eta, v))
-    used = [(f"eta_d_{a}", r0[i]) for i, a in enumerate(design.axis_names)] + \
-           [(f"eta_d_dot_{a}", r1[i]) for i, a in enumerate(design.axis_names)]
-    used = [(name, s) for name, s in used if ca.depends_on(ca.vertcat(V_y, Vdot_y), s)]
-    lo0, hi0, lo1, hi1 = signal_ranges(ref, t_range)
-    bounds = {f"eta_d_{a}": (lo0[i], hi0[i]) for i, a in enumerate(design.axis_names)}
-    bounds.update({f"eta_d_dot_{a}": (lo1[i], hi1[i]) for i, a in enumerate(design.axis_names)})
-    y = ca.vertcat(z1, z2, *[s for _, s in used], dc)
-    names = tuple([f"z1_{a}" for a in design.axis_names] + [f"z2_{a}" for a in design.axis_names]
-                  + [name for name, _ in used] + [f"d_{a}" for a in design.axis_names])
-    extra = tuple((2 * n + k, name, float(bounds[name][0]), float(bounds[name][1])) for k, (name, _) in enumerate(used))
+    used = [(name, s) for name, s in _signals(design, r0, r1) if ca.depends_on(ca.vertcat(V_y, Vdot_y), s)]
+    y, names, extra = _coordinates(design, z1, z2, used, dc, t_range)
     Vdot_fn = ca.Function("cert_shell_Vdot", [y], [ca.densify(Vdot_y)], {"cse": True})
     nf = normal_form(Vdot_fn, list(names), design_constants([design]))
     return ShellProblem(
