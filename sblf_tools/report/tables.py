@@ -77,6 +77,14 @@ def _short(x, digits=3):
     return str(x)
 
 
+def _symbolic_evidence(method: str, sym: dict) -> str:
+    """An exact symbolic certificate in one cell: the method, its branches and the largest numerator."""
+    br = sym.get("branches") or []
+    terms = max((b.get("numerator_terms") or 0 for b in br), default=0)
+    deg = max((b.get("numerator_degree") or 0 for b in br), default=0)
+    return f"{method}, exact over Q: {len(br)} part(s), numerator <= {terms} terms of degree <= {deg}"
+
+
 def _evidence(c: dict) -> str:
     """One cell: the certificate of a proved claim, the surviving re-evaluation of a refuted one, the gaps of the
     evidence of a not-refuted one."""
@@ -84,6 +92,9 @@ def _evidence(c: dict) -> str:
     if c["verdict"] == "proved":
         if pr.get("certificate") == "exact":
             return f"exact, P(wrong) <= 2^{_short((pr.get('exact') or {}).get('log2_error_bound'))}"
+        sym = pr.get("symbolic") or {}
+        if pr.get("certificate") != "ball arithmetic" and sym.get("proved"):
+            return _symbolic_evidence(pr.get("certificate"), sym)
         bb = pr.get("branch_and_bound") or {}
         return f"ball arithmetic, {bb.get('boxes')} boxes, gaps to {_short(bb.get('smallest_gap_certified'))}"
     if c["verdict"] == "refuted":
