@@ -92,6 +92,9 @@ def _evidence(c: dict) -> str:
     if c["verdict"] == "proved":
         if pr.get("certificate") == "exact":
             return f"exact, P(wrong) <= 2^{_short((pr.get('exact') or {}).get('log2_error_bound'))}"
+        if pr.get("certificate") in ("composition", "Lyapunov composition"):
+            links = pr.get("chain") or c.get("chain") or []
+            return f"{pr['certificate']} of {len(links)} proved links" if links else str(pr["certificate"])
         sym = pr.get("symbolic") or {}
         if pr.get("certificate") != "ball arithmetic" and sym.get("proved"):
             return _symbolic_evidence(pr.get("certificate"), sym)
@@ -107,6 +110,8 @@ def _evidence(c: dict) -> str:
     bb = pr.get("branch_and_bound") or {}
     if bb.get("attempted"):
         bits.append(f"{_short(100 * (bb.get('certified_fraction') or 0))} % certified")
+    elif c.get("reason"):
+        bits.append(c["reason"])
     elif pr.get("reason"):
         bits.append("no certificate")
     if c.get("weaknesses"):
@@ -141,11 +146,11 @@ def verification_sections(ver: dict | None) -> tuple[str, str]:
         return msg, msg
     claims = ver["claims"]
     counts = ver.get("summary") or {}
-    table = ["Verdicts: **proved** = a certificate covers the whole stated domain (exact zero test of the residual in "
-             "GF(p) with a Schwartz-Zippel bound, or ball arithmetic on every box, open barrier bounds down to gap "
-             "1e-300); **refuted** = a counterexample that survives re-evaluation in >= 128-bit ball arithmetic "
-             "(closed-loop claims: a crossing the reference integrator confirms); **not-refuted** = no counterexample "
-             "and no certificate (evidence, not proof). Counts: "
+    table = ["Verdicts: **proved** = an exact certificate covers the whole stated domain with no tolerance: the exact zero test of the residual (GF(p), Schwartz-Zippel bound), a sign-evident normal form or a Handelman or sum-of-squares representation over Q, ball arithmetic on every box (sup(lhs - rhs) <= 0, open barrier bounds down to gap 1e-300), or a composition of proved links; **refuted** = a counterexample that survives re-evaluation of the claim's graph in >= 128-bit ball arithmetic (barrier-near points beyond double precision: the violation ball lies above 0); closed-loop claims: a crossing the reference integrator confirms, and for the tracking claim a reference solution whose 10-s windowed rms of z1 settles on a plateau over 60 s; **not-refuted** = no counterexample "
+             "and no certificate (evidence, not proof; the cell gives the prover's reason); **definition** = checked "
+             "exactly, never counted among the proved. The worst-violation column is the residual at the point of "
+             "largest violation relative to the tolerance, in double precision (a positive value on a proved claim "
+             "is within the tolerance and below what exact arithmetic gives). Counts: "
              + ", ".join(f"{n} {v}" for v, n in counts.items()) + ".", "",
              "| claim | variant | kind | verdict | worst violation | decided by | certificate / evidence | samples |",
              "|---|---|---|---|---|---|---|---|"]

@@ -148,9 +148,9 @@ def write_json(path, results: Sequence, ctx: Context, extra: dict | None = None,
     payload = {
         "summary": {v: sum(r.verdict == v for r in results) for v in VERDICTS},
         "verdicts": {
-            "proved": "a certificate covers the whole stated domain (exact zero test of the residual, or ball "
-                      "arithmetic on every box)",
-            "refuted": "a counterexample that survives re-evaluation of the claim's graph in >= 128-bit ball arithmetic",
+            "definition": "a definition (eq. (11), (15)): checked exactly, never counted among the proved",
+            "proved": ('an exact certificate covers the whole stated domain with no tolerance: the exact zero test of the residual (GF(p), Schwartz-Zippel bound), a sign-evident normal form or a Handelman or sum-of-squares representation over Q, ball arithmetic on every box (sup(lhs - rhs) <= 0, open barrier bounds down to gap 1e-300), or a composition of proved links'),
+            "refuted": ("a counterexample that survives re-evaluation of the claim's graph in >= 128-bit ball arithmetic (barrier-near points beyond double precision: the violation ball lies above 0); closed-loop claims: a crossing the reference integrator confirms, and for the tracking claim a reference solution whose 10-s windowed rms of z1 settles on a plateau over 60 s"),
             "not-refuted": "sampling, search (and trajectories) found no counterexample; no certificate (see evidence)",
         },
         "claims": records,

@@ -488,7 +488,9 @@ def verify_trajectory_claim(claim: TrajectoryClaim, ctx: Context, settings: Sett
          "horizon_s": claim.horizon, "dt_s": claim.scenario.dt, "refinement": refine},
     ]
     if worst is not None and worst["fails"]:
-        verdict, detail = "refuted", "a crossing the reference integrator confirms"
+        verdict = "refuted"
+        detail = (worst["info"].get("tracking") + " (reference solution over the horizon)" if worst["info"].get("tracking")
+                  else "a crossing the reference integrator confirms")
         cex = {"point": {k: [float(a) for a in np.ravel(v)] for k, v in worst["point"].items()},
                "eta0": worst["eta0"], "v0": worst["v0"], "lhs": worst["lhs"], "rhs": worst["rhs"],
                "violation": worst["violation"], "method": "trajectory", "group": worst["group"], "info": worst["info"],
