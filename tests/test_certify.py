@@ -127,6 +127,10 @@ def test_scalar_certificate_matches_the_hand_calculation(scalar_cert, scalar_pre
     z1 = np.linspace(-1, 1, 2001)[1:-1] * rec["z1_bound"]["x1"]
     z2 = np.sqrt(np.maximum(2 * (L - 0.5 * np.log(NB**2 / (NB**2 - z1**2))), 0.0))
     assert np.max(-K1 * z1**2 - K2 * z2**2 + 0.1 * z2) < 0
+    # the disturbance margin is sound: at the scale it says closes, the hand shell maximum is still negative
+    dm = rec["disturbance_margin"]
+    assert dm["scale_closes"] >= 1.0 and dm["scale_fails_or_undecided"] > dm["scale_closes"]
+    assert np.max(-K1 * z1**2 - K2 * z2**2 + dm["d_max_closes"][0] * z2) < 0
     # ... and the certificate's own derivative agrees with that formula at random points (independent of the proof)
     S = certificate_functions(scalar_prep.loop.design, tuple(rec["t_range"])).shell
     assert S.normal is not None and S.identity["zero"] is True

@@ -47,6 +47,8 @@ TAU_BOXES = 150_000  # per axis: a count, not a time, so that the bound is the s
 # measured on the corrected vessel law (z1 frac 0.5, z2 0.1, d 1, 1, 0.1): the time coordinate (7 dimensions)
 # gives tighter bounds within the same budget than the signal coordinates (13 dimensions)
 TORQUE_COORDINATES = "time"
+DISTURBANCE_STEPS = 6  # bisection steps of the disturbance margin (a factor 2^-6 in the scale)
+DISTURBANCE_BOXES = 200_000
 _NON_SMOOTH = frozenset({"sign", "lt", "le", "eq", "ne", "if_else_zero", "fmin", "fmax"})
 
 
@@ -145,6 +147,54 @@ def _invariant_level(S, F, design, V0, t_range, d_max, budget, worst_d, account,
     return None, None, tried, margin
 
 
+def _largest_disturbance(S, F, design, level, t_range, d_max, worst_d, lo, hi, account) -> dict:
+    """The largest s (bisection, DISTURBANCE_STEPS steps, DISTURBANCE_BOXES boxes each) with dV/dt < 0 on the shell
+    {V = level} for every |d_c| <= s d_max; ``hi`` None: doubled from ``lo`` until it fails (at most 2^10)."""
+    budget = Budget(DISTURBANCE_BOXES, 3600.0)
+    status_at: dict = {}
+
+    def closes(scale: float) -> bool:
+        box_lo, box_hi = _shell_box(S, F, design, level, t_range, scale * d_max)
+        res = _shell_or_band(S, Band(box_lo, box_hi, level, level, S.split), budget, worst_d)
+        account(f"dV/dt < 0 on {{V = {level:.6g}}} with d_max x {scale:.6g}", res)
+        status_at[scale] = res.status
+        return res.status == "proved"
+
+    if hi is None:
+        hi = max(lo, 1.0) * 2
+        while closes(hi) and hi < 2**10:
+            lo, hi = hi, 2 * hi
+    for _ in range(DISTURBANCE_STEPS):
+        mid = 0.5 * (lo + hi)
+        if closes(mid):
+            lo = mid
+        else:
+            hi = mid
+    how = {"failed": "fails (a point with dV/dt >= 0)", "budget": f"is undecided within {DISTURBANCE_BOXES} boxes"}
+    return {"level": level, "scale_closes": lo, "scale_fails_or_undecided": hi, "status_above": status_at.get(hi),
+            "d_max_closes": [float(v) for v in lo * d_max],
+            "text": (f"at V_bar = {level:.6g} the shell condition closes for |d_c| <= {lo:.4g} d_max and "
+                     f"{how.get(status_at.get(hi), 'is not shown')} for {hi:.4g} d_max")}
+
+
+def _ultimate_level(S, F, design, level, shell, t_range, d_max, budget, worst_d, account, note):
+    """The smallest V_bar / 4^k (k <= ULTIMATE_STEPS) whose band up to V_bar has dV/dt < 0, its decay rate, the
+    tries."""
+    ultimate, rate, tries = level, float(-shell.certified_upper), []
+    lo, hi = _shell_box(S, F, design, level, t_range, d_max)
+    small = Budget(max(1, budget.boxes // 4), budget.seconds / 4)
+    for k in range(1, ULTIMATE_STEPS + 1):
+        Vu = level / 4.0**k
+        res = _shell_or_band(S, Band(lo, hi, Vu, level, S.split), small, worst_d)
+        account(f"dV/dt < 0 on {{{Vu:.6g} <= V <= {level:.6g}}}", res)
+        tries.append({"level": Vu, "status": res.status, "boxes": res.boxes})
+        note(f"band [{Vu:.6g}, {level:.6g}]: {res.status} ({res.boxes} boxes, {res.seconds:.1f} s)")
+        if res.status != "proved":
+            break
+        ultimate, rate = Vu, float(-res.certified_upper)
+    return ultimate, rate, tries
+
+
 def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: np.ndarray | None = None,
                         progress=None) -> dict:
     """The certificate record of a model-based ``design`` on ``cset`` (see the module docstring)."""
@@ -205,22 +255,14 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
     }
     if level is None:
         record.update({"verdict": "not-proved", "level": None, "ultimate_level": None, "margin": margin})
+        if np.any(d_max > 0):  # what would close it: the largest disturbance for which the initial level's shell closes
+            margin["would_close"] = _largest_disturbance(S, F, design, V0, t_range, d_max, worst_d, 0.0, 1.0, account)
         work["seconds"] = round(time.perf_counter() - t_start, 3)
         record["work"] = work
         return record
     # 3. the ultimate level
-    ultimate, ultimate_rate, ultimate_tries = level, float(-shell.certified_upper), []
-    lo, hi = _shell_box(S, F, design, level, t_range, d_max)
-    small = Budget(max(1, budget.boxes // 4), budget.seconds / 4)
-    for k in range(1, ULTIMATE_STEPS + 1):
-        Vu = level / 4.0**k
-        res = _shell_or_band(S, Band(lo, hi, Vu, level, S.split), small, worst_d)
-        account(f"dV/dt < 0 on {{{Vu:.6g} <= V <= {level:.6g}}}", res)
-        ultimate_tries.append({"level": Vu, "status": res.status, "boxes": res.boxes})
-        note(f"band [{Vu:.6g}, {level:.6g}]: {res.status} ({res.boxes} boxes, {res.seconds:.1f} s)")
-        if res.status != "proved":
-            break
-        ultimate, ultimate_rate = Vu, float(-res.certified_upper)
+    ultimate, ultimate_rate, ultimate_tries = _ultimate_level(S, F, design, level, shell, t_range, d_max, budget,
+                                                              worst_d, account, note)
     # 4. bounds over {V <= V_bar}
     lo, hi = level_box(F, design, level, t_range, d_max)
     band = Band(lo, hi, -np.inf, level, tuple(lay.split))
@@ -260,6 +302,9 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
         "margin": None,
         "decay_rate_on_shell": float(-shell.certified_upper),
     })
+    if np.any(d_max > 0):  # how much larger a disturbance the same level still takes
+        record["disturbance_margin"] = _largest_disturbance(S, F, design, level, t_range, d_max, worst_d, 1.0, None,
+                                                            account)
     if Nc1 is not None:
         record["eta_constraint"] = _axes(axes, Nc1)
         record["eta_kept"] = bool(all(r.upper < c for r, c in zip(eta, Nc1)))
