@@ -77,17 +77,21 @@ def test_committed_report_is_complete_and_consistent(committed):
     assert verdicts[("eq19", "corrected")] == "proved"
     assert verdicts[("thm3.2", "printed")] != "refuted"  # the fixed-step crossing is an artefact
     # the tiers: what must be proved on its whole stated domain, what must be refuted, what must not be proved
-    for key in (("eq10", "printed"), ("eq11", "printed"), ("eq12-jjt", "printed"), ("eq13", "corrected"),
+    for key in (("eq10", "printed"), ("eq12-jjt", "printed"), ("eq13", "corrected"),
                 ("eq19", "corrected"), ("lemma3.1", "printed"), ("lemma3.1-axis", "printed"), ("eq26", "printed"),
-                ("eq28", "printed")):
+                ("eq28", "printed"), ("eq13", "minimal"), ("eq19", "minimal"), ("eq31", "printed"),
+                ("eq33-cs", "printed"), ("eq33-young", "printed"), ("eq34-chain", "corrected"),
+                ("eq13-bound-diagonal-K1", "minimal"), ("lemma3.1-all-b", "printed")):
         assert verdicts[key] == "proved", key
+    for key in (("eq11", "printed"), ("eq15", "printed")):  # definitions: checked, never counted as proved
+        assert verdicts[key] == "definition", key
     for key in (("eq13-bound-spd-K1", "printed"), ("eq19-bound", "printed"), ("eq20-literal", "printed"),
                 ("eq34-beta-constant", "printed"), ("eq20-pinv-lipschitz", "printed")):
         assert verdicts[key] == "refuted", key
     assert verdicts[("eq13-bound-diagonal-K1", "minimal")] != "refuted"
     assert verdicts[("eq34-impl", "corrected")] == "refuted"  # by the barrier-near witness, in exact arithmetic
     ver = json.loads((PAPER / "verification" / "verification.json").read_text())
-    assert sum(ver["summary"].values()) == len(ver["claims"]) and set(ver["summary"]) == {"proved", "refuted", "not-refuted"}
+    assert sum(ver["summary"].values()) == len(ver["claims"]) and set(ver["summary"]) == {"proved", "refuted", "not-refuted", "definition"}
     learning = json.loads((PAPER / "learning.json").read_text())
     assert {e["run"] for e in learning["runs"]} >= {"sblf-nn_printed", "paper-high-gain_sblf-nn"}
     for e in learning["runs"]:
