@@ -35,7 +35,6 @@ from .intervals import evaluate
 from .period import reference_period
 from .problem import CertificateFunctions, certificate_functions
 from .search import Band, Budget, certified_max, prove_negative
-from .signals import torque_problem
 from .sets import CertifySet
 
 __all__ = ["certify_model_based", "level_box", "z1_bound_of_level", "LEVEL_FACTORS", "ULTIMATE_STEPS"]
@@ -44,9 +43,8 @@ LEVEL_FACTORS = tuple(2.0**k for k in range(0, 11))  # V_bar / V_0 tried, in ord
 ULTIMATE_STEPS = 8  # V_u = V_bar / 4^k, k = 1..8
 TAU_REL_TOL = 0.05
 TAU_BOXES = 150_000  # per axis: a count, not a time, so that the bound is the same on every machine  # the torque bound's branch and bound stops when sup <= 1.05 x the largest value attained
-# measured on the corrected vessel law (z1 frac 0.5, z2 0.1, d 1, 1, 0.1): the time coordinate (7 dimensions)
-# gives tighter bounds within the same budget than the signal coordinates (13 dimensions)
-TORQUE_COORDINATES = "time"
+# the torque bound stays in the time coordinate: on the corrected vessel law (z1 frac 0.5, z2 0.1, d 1, 1, 0.1) it
+# gave tighter bounds within the same budget than signal coordinates with eta_d_ddot (13 dimensions instead of 7)
 DISTURBANCE_STEPS = 6  # bisection steps of the disturbance margin (a factor 2^-6 in the scale)
 DISTURBANCE_BOXES = 200_000
 _NON_SMOOTH = frozenset({"sign", "lt", "le", "eq", "ne", "if_else_zero", "fmin", "fmax"})
@@ -267,15 +265,8 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
     lo, hi = level_box(F, design, level, t_range, d_max)
     band = Band(lo, hi, -np.inf, level, tuple(lay.split))
     tau_budget = Budget(min(budget.boxes, TAU_BOXES), budget.seconds)
-    T = torque_problem(design, t_range) if TORQUE_COORDINATES == "signals" else None
-    if T is not None:  # signal coordinates: no time box, but three more signals per axis
-        t_lo, t_hi = T.box(hi[lay.z1], hi[lay.z2], np.zeros(lay.n))
-        tt = T.tapes
-        tau = certified_max(tt["Vdot"], tt["Vdot_grad"], lay.n, tt["V"], tt["V_grad"],
-                            Band(t_lo, t_hi, -np.inf, level, T.split), tau_budget, T.d, rel_tol=TAU_REL_TOL)
-    else:
-        tau = certified_max(tp["tau"], tp["tau_grad"], lay.n, tp["V"], tp["V_grad"], band, tau_budget, d_slice,
-                            rel_tol=TAU_REL_TOL)
+    tau = certified_max(tp["tau"], tp["tau_grad"], lay.n, tp["V"], tp["V_grad"], band, tau_budget, d_slice,
+                        rel_tol=TAU_REL_TOL)
     for k, r in enumerate(tau):
         account(f"sup |tau_{axes[k]}| over {{V <= V_bar}}", r)
     eta = certified_max(tp["eta"], tp["eta_grad"], lay.n, tp["V"], tp["V_grad"], band, budget, d_slice)
@@ -298,7 +289,7 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
         "tau_bound": _axes(axes, [r.upper for r in tau]),
         "tau_attained": _axes(axes, [r.lower for r in tau]),
         "tau_converged": all(r.converged for r in tau),
-        "tau_coordinates": T.form if T is not None else "time coordinate",
+        "tau_coordinates": "time coordinate",
         "margin": None,
         "decay_rate_on_shell": float(-shell.certified_upper),
     })

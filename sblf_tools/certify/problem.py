@@ -22,7 +22,6 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import casadi as ca
-import numpy as np
 
 from ..design.closed_loop import saturate
 from ..design.derive import Design
@@ -30,7 +29,7 @@ from ..util.errors import UsageError
 from ..verify.constants import design_constants
 from ..verify.exact import certify_zero
 from ..verify.tape import Tape, tape_of
-from .signals import ShellProblem, shell_problem
+from .signals import ShellProblem, shell_problem, with_gradient
 
 __all__ = ["Layout", "CertificateFunctions", "certificate_functions"]
 
@@ -92,11 +91,6 @@ class CertificateFunctions:
     def tapes(self) -> dict[str, Tape]:
         return {name: tape_of(getattr(self, name)) for name in ("V", "V_grad", "Vdot", "Vdot_grad", "tau", "tau_grad",
                                                                   "eta", "eta_grad")}
-
-
-def _with_gradient(name: str, y: ca.SX, expr: ca.SX) -> ca.Function:
-    jac = ca.jacobian(expr, y)  # dense: the tapes index outputs by their non-zeros
-    return ca.Function(name, [y], [ca.densify(ca.vertcat(expr, ca.reshape(jac, -1, 1)))], {"cse": True})
 
 
 def _structured_derivative(design: Design, tau_applied: ca.SX, dc: ca.SX) -> ca.SX:
@@ -176,13 +170,13 @@ def certificate_functions(design: Design, t_range=None) -> CertificateFunctions:
         layout=lay,
         identity=identity,
         V=ca.Function("cert_V", [y], [ca.densify(V_y)], {"cse": True}),
-        V_grad=_with_gradient("cert_V_grad", y, V_y),
+        V_grad=with_gradient("cert_V_grad", y, V_y),
         Vdot=ca.Function("cert_Vdot", [y], [ca.densify(Vdot_y)], {"cse": True}),
-        Vdot_grad=_with_gradient("cert_Vdot_grad", y, Vdot_y),
+        Vdot_grad=with_gradient("cert_Vdot_grad", y, Vdot_y),
         tau=ca.Function("cert_tau", [y], [ca.densify(tau_y)], {"cse": True}),
-        tau_grad=_with_gradient("cert_tau_grad", y, tau_y),
+        tau_grad=with_gradient("cert_tau_grad", y, tau_y),
         eta=ca.Function("cert_eta", [y], [ca.densify(eta)], {"cse": True}),
-        eta_grad=_with_gradient("cert_eta_grad", y, eta),
+        eta_grad=with_gradient("cert_eta_grad", y, eta),
         eta_d=ca.Function("cert_eta_d", [t], [eta_d]),
         alpha1=ca.Function("cert_alpha1", [y], [alpha1], {"cse": True}),
     )

@@ -66,6 +66,15 @@ def _per_axis(value, name: str, n: int, axes) -> np.ndarray:
     return arr
 
 
+def _nonnegative(value, name: str, n: int, axes) -> np.ndarray:
+    arr = _per_axis(value, name, n, axes)
+    bad = np.flatnonzero(arr < 0)
+    if bad.size:
+        i = int(bad[0])
+        raise UsageError(f"{name}[{axes[i]}] = {arr[i]:g} is out of range; valid: >= 0")
+    return arr
+
+
 def _number(value, name: str, lo: float, integer: bool = False):
     try:
         v = int(value) if integer else float(value)
@@ -109,19 +118,9 @@ def resolve_set(Nb: np.ndarray, z1_point: np.ndarray, z2_point: np.ndarray, axes
             raise UsageError(f"the declared z1_{axes[i]}(0) = {z1_lo[i]:g} is not strictly inside the constraint; "
                              f"valid: |z1(0)| < Nb = {Nb[i]:g}")
     if "z2_max" in merged:
-        z = _per_axis(merged["z2_max"], "z2_max", n, axes)
-        bad = np.flatnonzero(z < 0)
-        if bad.size:
-            i = int(bad[0])
-            raise UsageError(f"z2_max[{axes[i]}] = {z[i]:g} is out of range; valid: >= 0")
+        z = _nonnegative(merged["z2_max"], "z2_max", n, axes)
         z2_lo, z2_hi = -z, z
-    d = np.zeros(n)
-    if "d_max" in merged:
-        d = _per_axis(merged["d_max"], "d_max", n, axes)
-        bad = np.flatnonzero(d < 0)
-        if bad.size:
-            i = int(bad[0])
-            raise UsageError(f"d_max[{axes[i]}] = {d[i]:g} is out of range; valid: >= 0")
+    d = _nonnegative(merged["d_max"], "d_max", n, axes) if "d_max" in merged else np.zeros(n)
     t_range = None
     if "t_range" in merged:
         tr = np.asarray(merged["t_range"], dtype=float)

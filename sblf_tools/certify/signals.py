@@ -37,7 +37,7 @@ from ..verify.tape import Tape, tape_of
 from .intervals import evaluate
 from .normal import NormalForm, normal_form
 
-__all__ = ["ShellProblem", "shell_problem", "signal_ranges", "torque_problem"]
+__all__ = ["ShellProblem", "shell_problem", "signal_ranges", "with_gradient"]
 
 RANGE_PIECES = 4096
 
@@ -102,7 +102,8 @@ class ShellProblem:
         return out
 
 
-def _with_gradient(name: str, y: ca.SX, expr: ca.SX) -> ca.Function:
+def with_gradient(name: str, y: ca.SX, expr: ca.SX) -> ca.Function:
+    """[expr; d expr/dy] stacked, dense (the tapes index outputs by their non-zeros)."""
     jac = ca.jacobian(expr, y)
     return ca.Function(name, [y], [ca.densify(ca.vertcat(expr, ca.reshape(jac, -1, 1)))], {"cse": True})
 
@@ -132,51 +133,9 @@ def _coordinates(design: Design, z1, z2, used, dc, t_range):
     return y, names, extra
 
 
-def _signals(design: Design, r0, r1, r2=None) -> list:
+def _signals(design: Design, r0, r1) -> list:
     axes = design.axis_names
-    out = [(f"eta_d_{a}", r0[i]) for i, a in enumerate(axes)] + [(f"eta_d_dot_{a}", r1[i]) for i, a in enumerate(axes)]
-    if r2 is not None:
-        out += [(f"eta_d_ddot_{a}", r2[i]) for i, a in enumerate(axes)]
-    return out
-
-
-def torque_problem(design: Design, t_range) -> ShellProblem | None:
-    """V and the commanded tau in signal coordinates (alpha1_dot by the chain rule through r0' = r1, r1' = r2),
-    when certified equal to the law's tau as built; None otherwise (the bounds then use the time coordinate).
-    Returned as a ShellProblem whose Vdot/Vdot_grad slots hold tau (n outputs) and its gradient."""
-    if design.declaration is None or not design.plant.M_is_constant:
-        return None
-    sd, r0, r1, r2 = _signal_design(design)
-    n = design.n_axes
-    a1 = sd.alpha1
-    alpha1_dot = (ca.jacobian(a1, sd.eta) @ sd.plant.eta_dot() + ca.jacobian(a1, r0) @ r1 + ca.jacobian(a1, r1) @ r2)
-    coupling = sd.extras.get("coupling", ca.SX.zeros(n, 1))
-    tau_s = sd.plant.forces() + ca.DM(sd.plant.M) @ alpha1_dot - ca.DM(sd.K2) @ sd.z2 - coupling
-    ref = design.reference
-    back = ca.substitute(tau_s, ca.vertcat(r0, r1, r2), ca.vertcat(ref.eta_d, ref.eta_d_dot, ref.eta_d_ddot))
-    x_all = ca.SX.sym("x", 2 * n + 1)
-    sym_all = ca.vertcat(design.t, design.eta, design.v)
-    identity = certify_zero(ca.Function("cert_tau_identity", [x_all],
-                                        [ca.densify(ca.substitute(back - design.tau, sym_all, x_all))]),
-                            constants=design_constants([design]))
-    if identity.get("zero") is not True:
-        return None
-    z1, z2 = ca.SX.sym("z1", n), ca.SX.sym("z2", n)
-    dc = ca.SX.sym("d_unused", n)
-    eta = r0 + z1
-    v = ca.substitute(a1, sd.eta, eta) + z2
-    V_y = ca.substitute(sd.V2, ca.vertcat(sd.eta, sd.v), ca.vertcat(eta, v))
-    tau_y = ca.substitute(tau_s, ca.vertcat(sd.eta, sd.v), ca.vertcat(eta, v))
-    used = [(name, s) for name, s in _signals(design, r0, r1, r2) if ca.depends_on(ca.vertcat(V_y, tau_y), s)]
-    y, names, extra = _coordinates(design, z1, z2, used, dc, t_range)
-    return ShellProblem(
-        n=n, names=names, extra=extra,
-        V=ca.Function("cert_torque_V", [y], [ca.densify(V_y)], {"cse": True}),
-        V_grad=_with_gradient("cert_torque_V_grad", y, V_y),
-        Vdot=ca.Function("cert_torque_tau", [y], [ca.densify(tau_y)], {"cse": True}),
-        Vdot_grad=_with_gradient("cert_torque_tau_grad", y, tau_y),
-        form="signal coordinates (z1, z2, eta_d, eta_d_dot, eta_d_ddot values)", identity=identity,
-    )
+    return [(f"eta_d_{a}", r0[i]) for i, a in enumerate(axes)] + [(f"eta_d_dot_{a}", r1[i]) for i, a in enumerate(axes)]
 
 
 def _signal_design(design: Design):
@@ -187,7 +146,7 @@ def _signal_design(design: Design):
     sd = derive(dataclasses.replace(decl, reference=ref), parametric=False, law_name=design.law,
                 variant=design.variant, interpretation=design.interpretation, layout=design.param_layout,
                 p_value=design.p_value)
-    return sd, r0, r1, r2
+    return sd, r0, r1
 
 
 def shell_problem(design: Design, t_range, Vdot_true: ca.SX, dc: ca.SX, fallback) -> ShellProblem:
@@ -196,7 +155,7 @@ def shell_problem(design: Design, t_range, Vdot_true: ca.SX, dc: ca.SX, fallback
     if design.tau_max is not None or design.declaration is None:
         return fallback("time coordinate: " + ("the actuator limit's sat(tau) - tau needs alpha1_dot"
                                                if design.tau_max is not None else "no declaration to re-derive"))
-    sd, r0, r1, _ = _signal_design(design)
+    sd, r0, r1 = _signal_design(design)
     n = design.n_axes
     plant = sd.plant
     coupling = sd.extras.get("coupling", ca.SX.zeros(n, 1))
@@ -224,9 +183,9 @@ def shell_problem(design: Design, t_range, Vdot_true: ca.SX, dc: ca.SX, fallback
     return ShellProblem(
         n=n, names=names, extra=extra,
         V=ca.Function("cert_shell_V", [y], [ca.densify(V_y)], {"cse": True}),
-        V_grad=_with_gradient("cert_shell_V_grad", y, V_y),
+        V_grad=with_gradient("cert_shell_V_grad", y, V_y),
         Vdot=Vdot_fn,
-        Vdot_grad=_with_gradient("cert_shell_Vdot_grad", y, Vdot_y),
+        Vdot_grad=with_gradient("cert_shell_Vdot_grad", y, Vdot_y),
         form="signal coordinates (z1, z2, reference values, d_c)"
              + (", dV/dt in exact normal form" if nf is not None else ""),
         identity=identity, normal=nf,

@@ -29,6 +29,7 @@ from fractions import Fraction
 from flint import arb, arb_series, fmpq, fmpq_series
 
 from .balls import ArbArithmetic, gap_to_value, hull, upper
+from .comparisons import FlaggedComparisons, comparison_flags, jump_variables, pieces
 from .tape import run
 
 __all__ = ["ORDER", "NotSmooth", "SeriesArithmetic", "ExactEnclosure", "FlaggedComparisons", "exact_double",
@@ -38,7 +39,6 @@ __all__ = ["ORDER", "NotSmooth", "SeriesArithmetic", "ExactEnclosure", "FlaggedC
 ORDER = 4  # highest derivative of the monotonicity chain: r ~ -rho^4/2 at Lemma 3.1's equality point
 
 _UNIT = arb(0).union(arb(1))
-_COMPARISONS = frozenset({"lt", "le", "eq", "ne", "sign"})
 _STRENGTH = ("mean-value", "monotone", "taylor")  # the enclosure a box is counted under: the last one it needed
 _BALLS = ArbArithmetic()
 _FAILURES = (ArithmeticError, ValueError)  # singular series (division by a ball around 0), NotSmooth
@@ -370,93 +370,6 @@ class SeriesArithmetic:
             self._smooth_only()
             return self.value(arb(0).union(self._c0(x)))
         return x if v else self.exact(fmpq(0))
-
-
-class _Dependencies:
-    """Which variables every value of a tape depends on; ``compares`` lists, per comparison in tape order, the
-    variables it reads (where the residual may jump although its derivative is zero)."""
-
-    def __init__(self):
-        self.compares: list = []
-
-    def const(self, x):
-        return frozenset()
-
-    def __getattr__(self, name):
-        def op(a, b=frozenset()):
-            d = a | b
-            if name in _COMPARISONS:
-                self.compares.append((name, d))
-            return d
-        return op
-
-
-def comparison_reads(tape, n: int) -> list:
-    """Per comparison of ``tape`` (a function of one input vector of length n), in tape order: the inputs it
-    reads."""
-    deps = _Dependencies()
-    run(tape, [[frozenset({j}) for j in range(n)]], deps)
-    return deps.compares
-
-
-def jump_variables(tape, n: int) -> set:
-    """Indices of the inputs that reach a comparison of ``tape``."""
-    return set().union(*(d for _, d in comparison_reads(tape, n)))
-
-
-def comparison_flags(tape, n: int, variables) -> tuple:
-    """Per comparison of ``tape`` in tape order: 0 if it reads none of ``variables``, else 1 (its outcome is
-    enumerated, :func:`pieces`) or 2 for ``sign`` (three outcomes: left undecided)."""
-    return tuple(0 if not d & set(variables) else 2 if name == "sign" else 1 for name, d in comparison_reads(tape, n))
-
-
-class FlaggedComparisons:
-    """A ball arithmetic whose flagged comparisons (in tape order) have forced outcomes: a piecewise-constant
-    variable taken at one point must leave every piece it could select open, one run per piece
-    (:func:`pieces`). One run per object."""
-
-    def __init__(self, base, flags, forced):
-        self.base = base
-        self.flags = flags
-        self.forced = forced
-        self.i = self.f = 0
-
-    def __getattr__(self, name):
-        return getattr(self.base, name)
-
-    def _compare(self, name, *args):
-        i = self.i
-        self.i += 1
-        if not self.flags[i]:
-            return getattr(self.base, name)(*args)
-        if self.flags[i] == 2:
-            return arb(-1).union(arb(1))
-        if self.forced is None:  # too many pieces to enumerate: every outcome at once
-            return _UNIT
-        self.f += 1
-        return arb(self.forced[self.f - 1])
-
-    def lt(self, a, b):
-        return self._compare("lt", a, b)
-
-    def le(self, a, b):
-        return self._compare("le", a, b)
-
-    def eq(self, a, b):
-        return self._compare("eq", a, b)
-
-    def ne(self, a, b):
-        return self._compare("ne", a, b)
-
-    def sign(self, a):
-        return self._compare("sign", a)
-
-
-def pieces(flags, limit: int = 8) -> list:
-    """Every assignment of outcomes (0/1) to the flagged comparisons (sign excluded: left undecided); [None]
-    (all undecided at once) beyond ``limit`` pieces."""
-    n = sum(f == 1 for f in flags)
-    return list(itertools.product((0, 1), repeat=n)) if 2**n <= limit else [None]
 
 
 def _has_sign(c, want: int) -> bool:
