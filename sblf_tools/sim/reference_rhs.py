@@ -45,18 +45,33 @@ class _CompiledEvaluator(RhsEvaluator):
         self.ratio = np.zeros(n_axes)
         self.tau = np.zeros(n_axes)
         self.p = np.ascontiguousarray(p_value if p_value is not None and len(p_value) else np.zeros(1), dtype=float)
+        # the buffers are fixed: their addresses once (ndarray.ctypes builds an object per access, ~4 us each,
+        # and the reference integrator calls this ~3e5 times per run)
+        self._ptrs = tuple(a.ctypes.data for a in (self.x, self.p, self.x_dot, self.ratio, self.tau))
+
+    def _call(self, t, x) -> bool:
+        """Evaluate into the buffers; False when x is not finite (the C guard refuses it: NaN is propagated)."""
+        self.x[:] = x
+        px, pp, pxd, pr, pt = self._ptrs
+        rc = self.fn(float(t), px, pp, pxd, pr, pt)
+        if rc != 0:
+            if not np.isfinite(self.x).all():
+                return False
+            raise RuntimeError(f"sblf_eval_monitor failed with code {rc} at t = {t!r}")
+        return True
 
     def monitor(self, t, x):
         self.n_eval += 1
-        self.x[:] = x
-        if not np.isfinite(self.x).all():  # the C guard refuses non-finite input: propagate NaN instead
+        if not self._call(t, x):
             nan = np.full(self.x.size, np.nan)
             return nan, np.full(self.ratio.size, np.nan), np.full(self.tau.size, np.nan)
-        rc = self.fn(float(t), self.x.ctypes.data, self.p.ctypes.data, self.x_dot.ctypes.data,
-                     self.ratio.ctypes.data, self.tau.ctypes.data)
-        if rc != 0:
-            raise RuntimeError(f"sblf_eval_monitor failed with code {rc} at t = {t!r}")
         return self.x_dot.copy(), self.ratio.copy(), self.tau.copy()
+
+    def rhs(self, t, x):  # the solver's stage evaluations need x_dot only
+        self.n_eval += 1
+        if not self._call(t, x):
+            return np.full(self.x.size, np.nan)
+        return self.x_dot.copy()
 
 
 class _CasadiEvaluator(RhsEvaluator):

@@ -105,10 +105,10 @@ class RationalFunction:
         """(numerator, denominator polynomial)."""
         return (a[0], self.den_poly(a[1]))
 
-    def _cancel(self, n, den: dict):
+    def _cancel(self, n, den: dict, only: set | None = None):
         if n.is_zero():
             return (self.zero, ())
-        for k in sorted(den):
+        for k in sorted(den if only is None else only):
             f = self._factors[k]
             while den[k] > 0:
                 q, r = divmod(n, f)
@@ -135,10 +135,15 @@ class RationalFunction:
     def add(self, a, b):
         if a[1] == b[1]:
             return self._cancel(a[0] + b[0], dict(a[1])) if a[1] else (a[0] + b[0], ())
-        lcm = dict(a[1])
-        for k, m in b[1]:
+        da, db = dict(a[1]), dict(b[1])
+        lcm = dict(da)
+        for k, m in db.items():
             lcm[k] = max(lcm.get(k, 0), m)
-        return self._cancel(self._lift(a, lcm) + self._lift(b, lcm), lcm)
+        # Only a factor of equal multiplicity in both can cancel: with f^m1 | den(a), m1 > m2, the lifted sum is
+        # n_a L_a + f^(m1-m2) (...), and the irreducible f divides neither n_a (a is reduced) nor L_a (the other
+        # factors). Skipping the other trial divisions leaves the value and its reduced form unchanged.
+        return self._cancel(self._lift(a, lcm) + self._lift(b, lcm), lcm,
+                            only={k for k in lcm if da.get(k, 0) == db.get(k, 0)})
 
     def sub(self, a, b): return self.add(a, self.neg(b))
     def neg(self, a): return (-a[0], a[1])
@@ -340,10 +345,64 @@ _BINARY = frozenset({"add", "sub", "mul", "div", "pow", "constpow", "fmin", "fma
 _SITES = frozenset({"lt", "le", "eq", "ne", "fabs", "fmin", "fmax"})
 
 
+class _Sum:
+    """An add whose only reader is another add: its operands, summed later by the chain's last add."""
+    __slots__ = ("left", "right")
+
+    def __init__(self, left, right):
+        self.left, self.right = left, right
+
+
+def _inner_adds(tape: Tape) -> frozenset:
+    """The instructions of add chains whose value only the next add of the chain reads. CasADi's tape adds
+    the terms of a sum one at a time, and each exact add copies the partial sum: O(n^2) in the number of
+    terms (eq31's sums of 512 products: 7 s). The chain's last add sums its leaves pairwise instead. Exact
+    rational arithmetic is associative and every sum is cancelled over all its denominator factors, so the
+    value is the same (the reduced form over irreducible factors is unique)."""
+    producer: dict = {}
+    readers: dict = {}
+    read_by_add: dict = {}
+    for k, (name, o, a, b, extra) in enumerate(tape.code):
+        if name == "input" or name == "const":
+            producer[o] = k
+            continue
+        regs = [a] if name not in _BINARY else [a, b]
+        for r in regs:
+            src = producer.get(r)
+            if src is not None:
+                readers[src] = readers.get(src, 0) + 1
+                if name == "add":
+                    read_by_add[src] = read_by_add.get(src, 0) + 1
+        if name != "output":
+            producer[o] = k
+    return frozenset(k for k, (name, *_rest) in enumerate(tape.code)
+                     if name == "add" and readers.get(k, 0) == 1 and read_by_add.get(k, 0) == 1)
+
+
+def _leaves(node) -> list:
+    out, stack = [], [node]
+    while stack:
+        v = stack.pop()
+        if isinstance(v, _Sum):
+            stack.append(v.right)
+            stack.append(v.left)
+        else:
+            out.append(v)
+    return out
+
+
+def _balanced_sum(ar, terms: list):
+    while len(terms) > 1:
+        terms = [ar.add(terms[i], terms[i + 1]) if i + 1 < len(terms) else terms[i] for i in range(0, len(terms), 2)]
+    return terms[0]
+
+
 def _replay(tape: Tape, inputs: list, ar, cache: list | None):
     """``tape.run`` that reuses, from ``cache`` (the values of an earlier branch, per instruction), every value
     that no choice site reaches: only the instructions downstream of a piecewise operation are recomputed.
+    Add chains are summed pairwise at their last add (:func:`_inner_adds`).
     Returns (outputs, values per instruction, which instructions a site reaches)."""
+    inner = _inner_adds(tape)
     w: list = [None] * max(tape.n_work, 1)
     taint = [False] * max(tape.n_work, 1)
     values, tainted = [None] * len(tape.code), [False] * len(tape.code)
@@ -362,6 +421,10 @@ def _replay(tape: Tape, inputs: list, ar, cache: list | None):
             v = cache[k]
         elif name == "const":
             v = ar.const(extra)
+        elif k in inner:
+            v = _Sum(w[a], w[b])
+        elif name == "add" and (isinstance(w[a], _Sum) or isinstance(w[b], _Sum)):
+            v = _balanced_sum(ar, _leaves(_Sum(w[a], w[b])))
         elif name in _BINARY:
             v = getattr(ar, name)(w[a], w[b])
         else:

@@ -48,12 +48,32 @@ def _vars_of(p) -> set:
     return {j for j, d in enumerate(p.degrees()) if d > 0}
 
 
+class _VarsMemo:
+    """_vars_of of the facts, computed once: degrees() of a polynomial in the 1542 variables of the NN claims
+    costs ~0.4 ms, and ``relevant`` asks it of every fact for every component (14 s of eq31's 28 s)."""
+
+    def __init__(self):
+        self._sets: dict = {}
+
+    def __call__(self, p) -> set:
+        hit = self._sets.get(id(p))
+        if hit is None or hit[0] is not p:
+            hit = self._sets[id(p)] = (p, _vars_of(p))
+        return hit[1]
+
+    def known(self, p, variables: set):
+        """Record the variables of a fact built from known generators (the box and atom facts); returns p."""
+        self._sets[id(p)] = (p, variables)
+        return p
+
+
 class _Facts:
     """The known-sign factors and equalities of one branch, indexed by the variables they involve."""
 
     def __init__(self, ar, domain, branch, assume):
         ctx, g = ar.ctx, ar.gens
         self.ctx = ctx
+        self.vars_of = _VarsMemo()
         self.nonneg: list = []
         self.equal: list = []
         self.labels: list = []
@@ -63,15 +83,15 @@ class _Facts:
         names = flat_names(domain)
         self.quadratic: list = []  # (hi - x)(x - lo) >= 0: the box facts an SOS certificate multiplies
         for j in range(ar.n_vars):
-            self._add(g[j] - lo[j], f"{names[j]} - ({lo[j]})")
-            self._add(hi[j] - g[j], f"({hi[j]}) - {names[j]}")
-            self._add(g[j] * g[j], f"{names[j]}^2")
-            self.quadratic.append((hi[j] - g[j]) * (g[j] - lo[j]))
+            self._add(g[j] - lo[j], f"{names[j]} - ({lo[j]})", {j})
+            self._add(hi[j] - g[j], f"({hi[j]}) - {names[j]}", {j})
+            self._add(g[j] * g[j], f"{names[j]}^2", {j})
+            self.quadratic.append(self.vars_of.known((hi[j] - g[j]) * (g[j] - lo[j]), {j}))
         for k, atom in enumerate(ar.atoms):
-            u = g[ar.n_vars + k]
-            self._add(u * u, f"{atom.name}^2")
+            u, j = g[ar.n_vars + k], ar.n_vars + k
+            self._add(u * u, f"{atom.name}^2", {j})
             if atom.nonneg:
-                self._add(u, f"{atom.name} ({atom.kind}) >= 0")
+                self._add(u, f"{atom.name} ({atom.kind}) >= 0", {j})
             if atom.relation is not None:
                 self.equal.append(atom.relation)
                 if atom.kind == "sqrt":
@@ -85,8 +105,10 @@ class _Facts:
             if not (n * d).is_constant():
                 self._add(n * d, "domain assumption")
 
-    def _add(self, p, label):
+    def _add(self, p, label, variables: set | None = None):
         if not p.is_constant():
+            if variables is not None:
+                self.vars_of.known(p, variables)
             self.nonneg.append(p)
             self.labels.append(label)
 
@@ -103,9 +125,9 @@ class _Facts:
     def sos_facts(self, variables: set) -> list:
         """For an SOS certificate: the quadratic box facts and the non-box facts (atoms, conditions, assumptions)
         within ``variables``; the linear sides and squares are implied and only enlarge the SDP."""
-        out = [q for q in self.quadratic if _vars_of(q) <= variables]
+        out = [q for q in self.quadratic if self.vars_of(q) <= variables]
         out += [p for p, lab in zip(self.nonneg, self.labels)
-                if _vars_of(p) <= variables and not (lab.endswith("^2") or " - " in lab)]
+                if self.vars_of(p) <= variables and not (lab.endswith("^2") or " - " in lab)]
         return out
 
     def relevant(self, variables: set):
@@ -117,12 +139,12 @@ class _Facts:
         while changed:
             changed = False
             for h in self.equal:
-                hv = _vars_of(h)
+                hv = self.vars_of(h)
                 if hv & vs and not hv <= vs:
                     vs |= hv
                     changed = True
-        eqs = [h for h in self.equal if _vars_of(h) <= vs and _vars_of(h) & vs]
-        facts = [(p, lab) for p, lab in zip(self.nonneg, self.labels) if _vars_of(p) <= vs]
+        eqs = [h for h in self.equal if self.vars_of(h) <= vs and self.vars_of(h) & vs]
+        facts = [(p, lab) for p, lab in zip(self.nonneg, self.labels) if self.vars_of(p) <= vs]
         return facts, eqs
 
 
