@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from .codegen import BuildOptions, CBackend, build_library
+from .codegen.jacobians import use_cached_jacobian
 from .design.prepared import Prepared
 from .sim.reference_integrator import (
     ReferenceOptions,
@@ -58,6 +59,7 @@ def run_reference(prep: Prepared, backend="casadi", options: ReferenceOptions | 
     sc = prep.scenario
     options = options or ReferenceOptions()
     evaluator = make_evaluator(prep, backend)
+    use_cached_jacobian(prep.loop)
     result = integrate_reference(
         prep.loop, prep.x0(), sc.t_final if t_final is None else t_final, evaluator, options,
         store_dt=sc.dt * sc.store_every, divergence_limit=sc.divergence_limit, Nc1=sc.Nc1,

@@ -37,7 +37,7 @@ from .problem import CertificateFunctions, certificate_functions
 from .search import Band, Budget, certified_max, prove_negative
 from .sets import CertifySet
 
-__all__ = ["certify_model_based", "level_box", "z1_bound_of_level", "LEVEL_FACTORS", "ULTIMATE_STEPS"]
+__all__ = ["certify_model_based", "level_box", "z1_bound_of_level", "time_range", "LEVEL_FACTORS", "ULTIMATE_STEPS"]
 
 LEVEL_FACTORS = tuple(2.0**k for k in range(0, 11))  # V_bar / V_0 tried, in order
 ULTIMATE_STEPS = 8  # V_u = V_bar / 4^k, k = 1..8
@@ -77,6 +77,17 @@ def _z2_bound_of_level(design: Design, level: float, eta_box) -> np.ndarray:
         raise UsageError(f"M(eta) is not certified positive definite over eta in {eta_box[0]} .. {eta_box[1]} "
                          f"(Gershgorin bound {lam:g}); valid: a plant whose M(eta) is SPD on the set")
     return np.full(n, arb_upper((arb(2.0) * arb(float(level)) / arb(float(lam))).sqrt()))
+
+
+def time_range(design: Design, cset: CertifySet, t_final: float) -> tuple[tuple, str, dict]:
+    """(t_range, what it covers, the reference's period record): one whole period of a periodic reference
+    covers all t >= 0; otherwise the stated range or [0, t_final]."""
+    period = reference_period(design.reference.eta_d, design.reference.t)
+    if cset.t_range is not None:
+        return cset.t_range, "the stated range", period
+    if period["period"] is not None:
+        return (0.0, float(period["period"])), "all t >= 0 (one whole period of the reference)", period
+    return (0.0, float(t_final)), f"t in [0, {t_final:g}] s only (the reference is not periodic)", period
 
 
 def level_box(F: CertificateFunctions, design: Design, level: float, t_range, d_max) -> tuple[np.ndarray, np.ndarray]:
@@ -204,13 +215,7 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
     t_start = time.perf_counter()
     axes = tuple(design.axis_names)
     Nb = np.asarray(design.Nb, dtype=float)
-    period = reference_period(design.reference.eta_d, design.reference.t)
-    if cset.t_range is not None:
-        t_range, covers = cset.t_range, "the stated range"
-    elif period["period"] is not None:
-        t_range, covers = (0.0, float(period["period"])), "all t >= 0 (one whole period of the reference)"
-    else:
-        t_range, covers = (0.0, float(t_final)), f"t in [0, {t_final:g}] s only (the reference is not periodic)"
+    t_range, covers, period = time_range(design, cset, t_final)
     F = certificate_functions(design, t_range)
     lay, tp, S = F.layout, F.tapes, F.shell
     budget = Budget(cset.budget_boxes, cset.budget_seconds)

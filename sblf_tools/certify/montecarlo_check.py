@@ -29,15 +29,21 @@ V_SLACK = 1e-9  # relative: rounding of V itself along a run
 REFERENCE_RTOL = 1e-10
 
 
-def loop_functions(design: Design) -> dict:
-    """(t, x, d) Functions of the closed loop with the added disturbance, x = [eta; v]."""
+def loop_functions(design: Design, gamma: np.ndarray | None = None) -> dict:
+    """(t, x, d) Functions of the closed loop with the added disturbance, x = [eta; v] (and W_hat for an adaptive
+    law, whose V is Theorem 3.2's V2 + sum_i |W_hat_i|^2 / (2 gamma_i), ``gamma`` per axis)."""
     plant = design.plant
-    x = ca.vertcat(design.eta, design.v)
+    x = ca.vertcat(design.eta, design.v, design.W)
     d = ca.SX.sym("d_c", design.n_axes)
     tau_applied = saturate(design.tau, design.tau_max)
     Minv_d = ca.DM(np.linalg.inv(plant.M)) @ d if plant.M_is_constant else ca.solve(plant.M_expr, d)
-    x_dot = ca.vertcat(plant.eta_dot(), plant.v_dot(tau_applied) + Minv_d)
+    x_dot = ca.vertcat(plant.eta_dot(), plant.v_dot(tau_applied) + Minv_d, design.W_dot)
     V = design.V2
+    if design.W.shape[0]:
+        nodes, start = design.rbf.nodes, 0
+        for i, k in enumerate(nodes):
+            V = V + ca.sumsqr(design.W[start:start + k]) / (2.0 * float(gamma[i]))
+            start += k
     g = ca.jacobian(V, design.v) @ (ca.DM(np.linalg.inv(plant.M)) if plant.M_is_constant else ca.inv(plant.M_expr))
     t = design.t
     return {
@@ -84,7 +90,8 @@ def _d_at(t: float, X: np.ndarray, dist: dict, d_max: np.ndarray, worst_fn) -> n
 
 
 def montecarlo_check(design: Design, cset: CertifySet, level: float | None, tau_bound: np.ndarray | None,
-                     horizon: float, dt: float, worst_point=None, runs: int | None = None) -> dict:
+                     horizon: float, dt: float, worst_point=None, runs: int | None = None,
+                     gamma: np.ndarray | None = None) -> dict:
     """Runs from the set; the record of what each check found (see the module docstring). Without a level and
     a torque bound (no certificate) the runs only look for a barrier crossing."""
     n_axes = design.n_axes
@@ -94,7 +101,7 @@ def montecarlo_check(design: Design, cset: CertifySet, level: float | None, tau_
     runs = int(cset.montecarlo_runs if runs is None else runs)
     if runs == 0:
         return {"n": 0, "note": "montecarlo_runs = 0: no second method"}
-    fns = loop_functions(design)
+    fns = loop_functions(design, gamma)
     n = design.n_axes
     d_max = np.asarray(cset.d_max, dtype=float)
     pts = _initial_points(cset, runs, cset.seed, worst_point)
@@ -103,7 +110,7 @@ def montecarlo_check(design: Design, cset: CertifySet, level: float | None, tau_
     eta_d0 = np.asarray(fns["eta_d"](0.0), dtype=float).ravel()
     eta0 = eta_d0[:, None] + pts[:, :n].T
     alpha0 = np.asarray(fns["start"].map(runs)(0.0, eta0), dtype=float)
-    X = np.vstack([eta0, alpha0 + pts[:, n:].T])
+    X = np.vstack([eta0, alpha0 + pts[:, n:].T, np.zeros((design.W.shape[0], runs))])  # W_hat(0) = 0
     X_init = X.copy()
     f = fns["x_dot"].map(runs)
     worst = fns["worst"].map(int(dist["adversarial"].sum())) if dist["adversarial"].any() else None

@@ -31,7 +31,9 @@ from ..verify.exact import certify_zero
 from ..verify.tape import Tape, tape_of
 from .signals import ShellProblem, shell_problem, with_gradient
 
-__all__ = ["Layout", "CertificateFunctions", "certificate_functions"]
+__all__ = ["Layout", "CertificateFunctions", "certificate_functions", "FROZEN"]
+
+FROZEN = "frozen-adaptive"  # Design.law_kind of an adaptive law with W_hat fixed (certify.weights.frozen_design)
 
 
 @dataclass(frozen=True)
@@ -86,6 +88,7 @@ class CertificateFunctions:
     alpha1: ca.Function  # alpha1 (n): v = alpha1 + z2
     identity: dict  # exact certificate (verify.exact) that dV/dt along the plant equals the structured form used
     shell: ShellProblem | None = None  # what the invariance conditions are decided on (signals.py)
+    in_y: object = None  # expression of (t, eta, v) -> the same expression of y (further bounds: certify.adaptive)
 
     @cached_property
     def tapes(self) -> dict[str, Tape]:
@@ -104,14 +107,18 @@ def _structured_derivative(design: Design, tau_applied: ca.SX, dc: ca.SX) -> ca.
     # where alpha1 cancels it (CasADi folds (a + b) - b); equal to dV1/dt + dV1/deta J v by AD when the folded
     # constants are read as the values they were rounded from (verify.constants)
     V1_dot = ca.jacobian(design.V1, design.eta) @ (plant.eta_dot() - design.reference.eta_d_dot)
+    if design.law_kind == FROZEN:
+        # an adaptive law frozen at W* (certify.weights): M z2_dot + 1/2 M_dot z2 = tau - f_model + d_c, f_model of
+        # eq. (22); nothing of tau cancels against f_model here (the network stands where the model would)
+        return V1_dot + ca.dot(design.z2, tau_applied - design.f_model + dc)
     coupling = design.extras.get("coupling", ca.SX.zeros(design.n_axes, 1))
     u = -ca.DM(design.K2) @ design.z2 - coupling + dc + (tau_applied - design.tau)
     return V1_dot + ca.dot(design.z2, u)
 
 
 def certificate_functions(design: Design, t_range=None) -> CertificateFunctions:
-    """The certificate's Functions for a model-based ``design`` (numeric, no weights); with ``t_range`` also the
-    shell problem (signal coordinates where certified, else the time coordinate over t_range)."""
+    """The certificate's Functions for a model-based ``design`` (numeric, no weights; or an adaptive law frozen
+    at W*, ``certify.weights``); with ``t_range`` also the shell problem (signal coordinates where certified, else the time coordinate over t_range)."""
     if design.W.shape[0] != 0:
         raise UsageError(f"design {design.name} ({design.law}/{design.variant}) has {design.W.shape[0]} network "
                          "weights; valid here: a model-based law (the adaptive certificate bounds the weights "
@@ -169,6 +176,7 @@ def certificate_functions(design: Design, t_range=None) -> CertificateFunctions:
     fns = dict(
         layout=lay,
         identity=identity,
+        in_y=in_y,
         V=ca.Function("cert_V", [y], [ca.densify(V_y)], {"cse": True}),
         V_grad=with_gradient("cert_V_grad", y, V_y),
         Vdot=ca.Function("cert_Vdot", [y], [ca.densify(Vdot_y)], {"cse": True}),
@@ -189,4 +197,6 @@ def certificate_functions(design: Design, t_range=None) -> CertificateFunctions:
                             V=fns["V"], V_grad=fns["V_grad"], Vdot=fns["Vdot"], Vdot_grad=fns["Vdot_grad"],
                             form=why, identity=identity)
 
+    if design.law_kind == FROZEN:  # the signal form is the model-based law's: f_model would need eta_d_ddot too
+        return CertificateFunctions(**fns, shell=in_time("time coordinate: an adaptive law frozen at W*"))
     return CertificateFunctions(**fns, shell=shell_problem(design, t_range, Vdot_true, dc, in_time))

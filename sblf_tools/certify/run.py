@@ -15,6 +15,7 @@ from ..util.atomic import save_npz_atomic, write_text_atomic
 from ..util.errors import UsageError
 from ..util.jsonio import dumps_strict
 from ..util.provenance import TIMINGS_FILE, versions, write_timings
+from .adaptive import certify_adaptive
 from .certificate import certify_model_based
 from .montecarlo_check import montecarlo_check
 from .sets import resolve_set
@@ -40,9 +41,6 @@ def certify_prepared(prep: Prepared, table: dict | None, overrides: dict | None,
     design = prep.loop.design
     if design.is_parametric:
         design = design.numeric()
-    if design.W.shape[0]:
-        raise UsageError(f"law {design.law} ({design.variant}) is adaptive; valid: a model-based law (sblf-ideal, "
-                         "or a declared variant with law kind 'model-based'); the adaptive certificate is not built yet")
     if design.Nb is None:
         raise UsageError(f"law {design.law} ({design.variant}) has no constant symmetric barrier; valid: an SBLF design")
     axes = tuple(design.axis_names)
@@ -51,19 +49,20 @@ def certify_prepared(prep: Prepared, table: dict | None, overrides: dict | None,
     cset = resolve_set(Nb, z1p, z2p, axes, table, overrides)
     sc = prep.scenario
     Nc1 = getattr(sc, "Nc1", None)
-    record = certify_model_based(design, cset, float(sc.t_final), None if Nc1 is None else np.asarray(Nc1, float),
-                                 progress)
+    certify = certify_adaptive if design.W.shape[0] else certify_model_based
+    record = certify(design, cset, float(sc.t_final), None if Nc1 is None else np.asarray(Nc1, float), progress)
+    gamma = np.asarray(record["weights"]["gamma"], dtype=float) if "weights" in record else None
     horizon = cset.montecarlo_horizon or min(MC_HORIZON, float(record["t_range"][1] - record["t_range"][0]))
     worst = record.get("initial_argmax")
     trajectories = {}
     if record["verdict"] == "proved":
         tau_bound = np.array([record["tau_bound"][a] for a in axes])
-        mc = montecarlo_check(design, cset, record["level"], tau_bound, horizon, float(sc.dt), worst)
+        mc = montecarlo_check(design, cset, record["level"], tau_bound, horizon, float(sc.dt), worst, gamma=gamma)
         if mc.get("n") and any(r.get("confirmed") for r in mc.get("rechecks", [])):
             record["second_method_disagrees"] = True  # a bug to find: the certificate and a reference run disagree
     else:  # no certificate: look for a start that crosses the barrier (a refutation needs the reference run)
         mc = montecarlo_check(design, cset, None, None, horizon, float(sc.dt), worst,
-                              runs=max(8, min(cset.montecarlo_runs, 32)))
+                              runs=max(8, min(cset.montecarlo_runs, 32)), gamma=gamma)
         crossing = [r for r in mc.get("rechecks", []) if r.get("reached_barrier_at") is not None]
         if crossing:
             r = crossing[0]

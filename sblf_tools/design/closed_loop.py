@@ -113,10 +113,18 @@ class ClosedLoop:
     def rhs(self) -> ca.Function:
         return self.function("sblf_closed_loop_rhs", [self.design.t, self.x], [self.x_dot], ["t", "x"], ["x_dot"])
 
+    jacobian_loader = None  # where jacobian_x comes from when set (codegen.jacobians: the build cache)
+
     @cached_property
     def jacobian_x(self) -> ca.Function:
-        """d(x_dot)/dx by AD, built once per loop: the implicit reference methods ask for it at every switch,
-        and on the 1542-state adaptive loop building it takes ~3.6 s."""
+        """d(x_dot)/dx, once per loop: the implicit reference methods ask for it at every switch. On the 1542-state
+        adaptive loop building it takes ~4.3 s, hence ``jacobian_loader``."""
+        if self.jacobian_loader is not None:
+            return self.jacobian_loader(self)
+        return self.build_jacobian_x()
+
+    def build_jacobian_x(self) -> ca.Function:
+        """d(x_dot)/dx by AD."""
         jac = ca.jacobian(self.x_dot, self.x)
         return self.function("sblf_closed_loop_jac_x", [self.design.t, self.x], [jac], ["t", "x"], ["jac_x"])
 
