@@ -39,6 +39,7 @@ import casadi as ca
 import numpy as np
 
 from ..design.derive import Design
+from ..model.barrier import barrier_gap
 from ..util.errors import UsageError
 from ..verify.constants import design_constants
 from ..verify.exact import certify_zero
@@ -108,8 +109,28 @@ def chain_form(frozen: Design) -> dict:
              + ca.dot(frozen.z2, dc - frozen.f_model))
     x_all = ca.vertcat(frozen.t, frozen.eta, frozen.v, dc)
     y = ca.SX.sym("x", x_all.shape[0])
-    return certify_zero(ca.Function("cert_chain_form", [y], [ca.densify(ca.substitute(G - chain, x_all, y))]),
-                        constants=design_constants([frozen]))
+
+    def zero(expr, name):
+        return certify_zero(ca.Function(name, [y], [ca.densify(ca.substitute(expr, x_all, y))]),
+                            constants=design_constants([frozen]))
+
+    equal = zero(G - chain, "cert_chain_form")
+    if equal.get("zero") is True:
+        return {**equal, "form": "G = -z1^T K1 z1 - z2^T K2 z2 + z2^T (d_c - f)"}
+    law = None if frozen.declaration is None else frozen.declaration.law
+    lam_K1 = float(np.linalg.eigvalsh(0.5 * (np.asarray(frozen.K1, float) + np.asarray(frozen.K1, float).T)).min())
+    if (law is not None and law.eq20_term and law.pinv_mode == "regularised" and law.eq20_denominator is None
+            and lam_K1 > 0):
+        # eq. (20)'s extra term with the regularised (z2^T)^dagger = z2 / (|z2|^2 + delta): G = chain - s/(s + delta) Q,
+        # s = |z2|^2 >= 0, Q = z1^T K1 z1 sum_i Nb_i^2 / (Nb_i^2 - z1_i^2) >= 0 on the constraint set (K1 > 0)
+        s2 = ca.dot(frozen.z2, frozen.z2)
+        Nb = ca.DM(np.asarray(frozen.Nb, dtype=float))
+        Q = ca.dot(frozen.z1, K1 @ frozen.z1) * ca.sum1(Nb**2 / barrier_gap(frozen.z1, Nb))
+        below = zero(G - chain + s2 / (s2 + float(law.pinv_delta)) * Q, "cert_chain_form_eq20")
+        if below.get("zero") is True:
+            return {**below, "form": "G = -z1^T K1 z1 - z2^T K2 z2 + z2^T (d_c - f) - |z2|^2/(|z2|^2 + delta) "
+                                     "z1^T K1 z1 sum_i Nb_i^2/(Nb_i^2 - z1_i^2) <= the chain's form (K1 > 0)"}
+    return {**equal, "form": None}
 
 
 def _theorem_constants(design: Design, weights: WeightTerms, level: float, eps_bar: np.ndarray,
@@ -182,7 +203,8 @@ def _invariant_level(S, F, design, weights, V0, t_range, d_max, budget, worst_d,
         lo, hi = _shell_box(S, F, design, L, t_range, d_max)
         res = _negative(S, H.value, H.grad, Band(lo, hi, -np.inf, L, S.split), budget, worst_d)
         account(f"H < 0 on {{V2 <= {L:.6g}}} (dV/dt < 0 on {{V = {L:.6g}}})", res)
-        tried.append({"level": L, "status": res.status, "boxes": res.boxes, "worst_upper": _finite(res.worst_upper)})
+        tried.append({"level": L, "status": res.status, "boxes": res.boxes, "worst_upper": _finite(res.worst_upper),
+                      "shell_dVdt_at_least": None if res.witness is None else float(res.witness["f_lower"])})
         note(f"level {L:.6g}: {res.status} ({res.boxes} boxes, {res.seconds:.1f} s)")
         if res.status == "proved":
             return L, res, tried, None
@@ -217,6 +239,18 @@ def _ultimate_level(S, F, design, weights, level, t_range, d_max, budget, worst_
             break
         ultimate, rate = Vu, float(-max(outer.certified_upper, inner.certified_upper))
     return ultimate, rate, tries
+
+
+def _shell_refutes(tried: list, weights: WeightTerms) -> dict:
+    """The levels at which no argument with this V can close: H_L(z) >= 0 at a point of {V2 <= L} is dV/dt at a
+    state of the shell {V = L} (all of the weight budget L - V2(z) on an axis with the smallest sigma_i gamma_i),
+    so no constants alpha, beta with V_0 + beta/alpha < L exist there (they would give dV/dt < 0 on the shell)."""
+    bad = [{"level": t["level"], "dV/dt_at_least": t["shell_dVdt_at_least"]} for t in tried
+           if t["status"] == "failed" and t["shell_dVdt_at_least"] is not None]
+    return {"levels": bad, "axis_of_smallest_rate": int(np.argmin(weights.sigma * weights.gamma)),
+            "text": ("at every level tried a state on the shell {V = L} has dV/dt >= 0: Theorem 3.2's argument with "
+                     "W* = 0 cannot close there, for any alpha, beta" if bad and len(bad) == len(tried) else
+                     f"{len(bad)} of {len(tried)} levels tried have a shell state with dV/dt >= 0")}
 
 
 def certify_adaptive(design: Design, cset: CertifySet, t_final: float, Nc1: np.ndarray | None = None,
@@ -272,6 +306,7 @@ def certify_adaptive(design: Design, cset: CertifySet, t_final: float, Nc1: np.n
             "applies": bool(theorem),
             "levels": theorem,
             "closes_at": closes_at,
+            "shell_refutes": _shell_refutes(tried, weights),
         },
     }
     if level is None:

@@ -27,6 +27,7 @@ __all__ = ["montecarlo_check", "loop_functions"]
 ADVERSARIAL_SHARE = 0.25
 V_SLACK = 1e-9  # relative: rounding of V itself along a run
 REFERENCE_RTOL = 1e-10
+REFERENCE_WALL_S = 120.0  # per re-check: a budget in seconds, so a re-check that ends by it says so
 
 
 def loop_functions(design: Design, gamma: np.ndarray | None = None) -> dict:
@@ -48,9 +49,12 @@ def loop_functions(design: Design, gamma: np.ndarray | None = None) -> dict:
     t = design.t
     return {
         "x_dot": ca.Function("mc_x_dot", [t, x, d], [x_dot], {"cse": True}),
+        "d_input": ca.Function("mc_d_input", [t, x, d], [ca.vertcat(ca.SX.zeros(design.n_axes, 1), Minv_d,
+                                                                     ca.SX.zeros(design.W.shape[0], 1))]),
         "worst": ca.Function("mc_dV_dd", [t, x], [g.T], {"cse": True}),
         "monitor": ca.Function("mc_monitor", [t, x], [V, ca.fabs(design.z1) / ca.DM(design.Nb), design.tau],
                                {"cse": True}),
+        "V": ca.Function("mc_V", [t, x], [V], {"cse": True}),
         "start": ca.Function("mc_start", [t, design.eta], [design.alpha1]),
         "eta_d": ca.Function("mc_eta_d", [t], [ca.substitute(design.reference.eta_d, design.reference.t, t)]),
     }
@@ -91,9 +95,10 @@ def _d_at(t: float, X: np.ndarray, dist: dict, d_max: np.ndarray, worst_fn) -> n
 
 def montecarlo_check(design: Design, cset: CertifySet, level: float | None, tau_bound: np.ndarray | None,
                      horizon: float, dt: float, worst_point=None, runs: int | None = None,
-                     gamma: np.ndarray | None = None) -> dict:
+                     gamma: np.ndarray | None = None, nominal=None) -> dict:
     """Runs from the set; the record of what each check found (see the module docstring). Without a level and
-    a torque bound (no certificate) the runs only look for a barrier crossing."""
+    a torque bound (no certificate) the runs only look for a barrier crossing. ``nominal``: the compiled closed loop's
+    evaluator (``sim.reference_rhs``: rhs and monitor at d_c = 0) (the disturbance is added as [0; M^-1 d_c; 0]); default the CasADi VM."""
     n_axes = design.n_axes
     level = np.inf if level is None else float(level)
     tau_bound = np.full(n_axes, np.inf) if tau_bound is None else np.asarray(tau_bound, dtype=float)
@@ -113,6 +118,9 @@ def montecarlo_check(design: Design, cset: CertifySet, level: float | None, tau_
     X = np.vstack([eta0, alpha0 + pts[:, n:].T, np.zeros((design.W.shape[0], runs))])  # W_hat(0) = 0
     X_init = X.copy()
     f = fns["x_dot"].map(runs)
+    rhs_label = "CasADi VM"
+    if nominal is not None:
+        f, rhs_label = _with_nominal(fns, nominal, runs, X), nominal.name
     worst = fns["worst"].map(int(dist["adversarial"].sum())) if dist["adversarial"].any() else None
     mon = fns["monitor"].map(runs)
     steps = int(np.ceil(horizon / dt))
@@ -128,6 +136,15 @@ def montecarlo_check(design: Design, cset: CertifySet, level: float | None, tau_
     def monitor(t, X):
         V, ratio, tau = (np.asarray(v, dtype=float) for v in mon(t, X))
         return V.ravel(), ratio, tau
+
+    if nominal is not None:  # ratio and tau from the compiled loop's monitor (the law's NN costs ~0.5 ms in the VM)
+        V_map = fns["V"].map(runs)
+
+        def monitor(t, X):  # noqa: F811
+            parts = [nominal.monitor(t, X[:, j]) for j in range(X.shape[1])]
+            ratio = np.column_stack([p[1] for p in parts])
+            tau = np.column_stack([p[2] for p in parts])
+            return np.asarray(V_map(t, X), dtype=float).ravel(), ratio, tau
 
     V, ratio, tau = monitor(0.0, X)
     for k in range(steps + 1):
@@ -149,7 +166,8 @@ def montecarlo_check(design: Design, cset: CertifySet, level: float | None, tau_
         if not alive.any():
             break
     breaks = np.flatnonzero(first_break >= 0)
-    rechecks = [_recheck(fns, X_init[:, j], dist, int(j), d_max, level, tau_bound, horizon) for j in breaks[:5]]
+    rechecks = [_recheck(fns, X_init[:, j], dist, int(j), d_max, level, tau_bound, horizon, nominal)
+                for j in breaks[:5]]
     return {
         "n": runs,
         "kept": int(((max_ratio < 1).all(axis=0) & np.isfinite(max_V)).sum()),
@@ -167,7 +185,7 @@ def montecarlo_check(design: Design, cset: CertifySet, level: float | None, tau_
         "disturbances": {int(j): _disturbance_record(dist, int(j)) for j in breaks[:5]},
         "rechecks": rechecks,
         "adversarial_runs": int(dist["adversarial"].sum()),
-        "integrator": f"RK4, fixed step dt = {dt:g} s, lockstep over the runs",
+        "integrator": f"RK4, fixed step dt = {dt:g} s, lockstep over the runs ({rhs_label})",
         "horizon_s": float(horizon),
         "disturbance": "a quarter of the runs d_c = d_max sign(dV/dd); the others d_c = b + a sin(w t + phi), "
                        "|b| + |a| <= d_max, w in [0.1, 5] rad/s",
@@ -183,10 +201,39 @@ def _disturbance_record(dist: dict, j: int) -> dict:
                                               ("bias", "amplitude", "frequency", "phase")}}
 
 
-def _recheck(fns, x0, dist, j, d_max, level, tau_bound, horizon) -> dict:
+def _with_nominal(fns, nominal, runs: int, X: np.ndarray):
+    """x_dot(t, X, D) of the runs from the compiled loop: nominal(t, x) + [0; M^-1 d; 0], checked against the
+    CasADi graph at the initial states (the same vector field, or the VM is used)."""
+    rhs = nominal.rhs
+    add_d = fns["d_input"].map(runs)
+
+    def f(t, X, D):
+        base = np.column_stack([rhs(t, X[:, j]) for j in range(X.shape[1])])
+        return base + np.asarray(add_d(t, X, D), dtype=float)
+
+    D0 = np.zeros((fns["d_input"].size1_in(2), runs))
+    ref = np.asarray(fns["x_dot"].map(runs)(0.0, X, D0), dtype=float)
+    got = f(0.0, X, D0)
+    if not np.allclose(got, ref, rtol=1e-9, atol=1e-9 * max(1.0, float(np.abs(ref).max()))):
+        raise RuntimeError("the compiled closed loop and the certificate's CasADi graph disagree at the initial "
+                           f"states (max difference {float(np.abs(got - ref).max()):.3g}): not the same design")
+    return f
+
+
+def _recheck(fns, x0, dist, j, d_max, level, tau_bound, horizon, nominal=None) -> dict:
     """Run j again with DOP853 (rtol 1e-10) and the same disturbance: does the break persist?"""
     xdot, worst, mon = fns["x_dot"], fns["worst"], fns["monitor"]
+    if nominal is not None:
+        rhs_c, add_d, V_fn = nominal.rhs, fns["d_input"], fns["V"]
+
+        def xdot(t, x, d):  # noqa: F811 - the compiled loop, as in the lockstep runs
+            return rhs_c(t, np.asarray(x, dtype=float).ravel()) + np.asarray(add_d(t, x, d), dtype=float).ravel()
+
+        def mon(t, x):  # noqa: F811 - ratio and tau compiled, V from its (cheap) graph
+            _, ratio, tau = nominal.monitor(t, np.asarray(x, dtype=float).ravel())
+            return float(V_fn(t, x)), ratio, tau
     adversarial = bool(dist["adversarial"][j])
+    deadline = time.perf_counter() + REFERENCE_WALL_S
 
     def d_of(t, x):
         if adversarial:
@@ -203,13 +250,20 @@ def _recheck(fns, x0, dist, j, d_max, level, tau_bound, horizon) -> dict:
     def barrier_event(t, x):
         return 1.0 - float(np.max(np.asarray(mon(t, x)[1], dtype=float)))
 
+    def wall_event(t, x):  # the re-check's wall budget (a stiff adaptive loop can take DOP853 hours)
+        return deadline - time.perf_counter()
+
     level_event.terminal = bool(np.isfinite(level))
     barrier_event.terminal = True
+    wall_event.terminal = True
     sol = solve_ivp(fun, (0.0, horizon), np.asarray(x0, dtype=float), method="DOP853", rtol=REFERENCE_RTOL,
-                    atol=1e-12, events=[level_event, barrier_event], max_step=0.05)
+                    atol=1e-12, events=[level_event, barrier_event, wall_event], max_step=0.05)
+    out_of_time = bool(len(sol.t_events[2]))
     tau_peak = max((float(np.max(np.abs(np.asarray(mon(t, x)[2], dtype=float)) / tau_bound))
                     for t, x in zip(sol.t, sol.y.T)), default=0.0) if np.isfinite(tau_bound).all() else 0.0
-    return {"run": int(j), "method": f"DOP853 rtol {REFERENCE_RTOL:g}", "status": sol.message,
+    return {"run": int(j), "method": f"DOP853 rtol {REFERENCE_RTOL:g}",
+            "status": (f"wall budget of {REFERENCE_WALL_S:g} s reached at t = {float(sol.t[-1]):.6g} s"
+                       if out_of_time else sol.message),
             "left_level_at": float(sol.t_events[0][0]) if len(sol.t_events[0]) else None,
             "reached_barrier_at": float(sol.t_events[1][0]) if len(sol.t_events[1]) else None,
             "max_tau_over_bound": tau_peak, "adversarial": adversarial,

@@ -10,7 +10,9 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..codegen import CompilerNotFound
 from ..design.prepared import Prepared
+from ..run import make_evaluator
 from ..util.atomic import save_npz_atomic, write_text_atomic
 from ..util.errors import UsageError
 from ..util.jsonio import dumps_strict
@@ -53,16 +55,18 @@ def certify_prepared(prep: Prepared, table: dict | None, overrides: dict | None,
     record = certify(design, cset, float(sc.t_final), None if Nc1 is None else np.asarray(Nc1, float), progress)
     gamma = np.asarray(record["weights"]["gamma"], dtype=float) if "weights" in record else None
     horizon = cset.montecarlo_horizon or min(MC_HORIZON, float(record["t_range"][1] - record["t_range"][0]))
+    nominal = _compiled_nominal(prep) if design.W.shape[0] else None
     worst = record.get("initial_argmax")
     trajectories = {}
     if record["verdict"] == "proved":
         tau_bound = np.array([record["tau_bound"][a] for a in axes])
-        mc = montecarlo_check(design, cset, record["level"], tau_bound, horizon, float(sc.dt), worst, gamma=gamma)
+        mc = montecarlo_check(design, cset, record["level"], tau_bound, horizon, float(sc.dt), worst, gamma=gamma,
+                              nominal=nominal)
         if mc.get("n") and any(r.get("confirmed") for r in mc.get("rechecks", [])):
             record["second_method_disagrees"] = True  # a bug to find: the certificate and a reference run disagree
     else:  # no certificate: look for a start that crosses the barrier (a refutation needs the reference run)
         mc = montecarlo_check(design, cset, None, None, horizon, float(sc.dt), worst,
-                              runs=max(8, min(cset.montecarlo_runs, 32)), gamma=gamma)
+                              runs=max(8, min(cset.montecarlo_runs, 32)), gamma=gamma, nominal=nominal)
         crossing = [r for r in mc.get("rechecks", []) if r.get("reached_barrier_at") is not None]
         if crossing:
             r = crossing[0]
@@ -89,6 +93,15 @@ def certify_prepared(prep: Prepared, table: dict | None, overrides: dict | None,
     if trajectories:
         out["_arrays"] = trajectories  # written by write_certificate, not part of the JSON
     return out
+
+
+def _compiled_nominal(prep: Prepared):
+    """The compiled closed loop's evaluator, for the runs of an adaptive law (its 1542 states cost ~0.7 ms per
+    evaluation in the CasADi VM, ~25 us compiled); None without a C compiler."""
+    try:
+        return make_evaluator(prep, "c")
+    except CompilerNotFound:
+        return None
 
 
 def summary_line(rec: dict) -> str:

@@ -114,5 +114,21 @@ def design_variants(path) -> tuple[str, ...]:
     return tuple(getattr(module, "VARIANTS", ())) or ("",)
 
 
+def design_certify_table(path) -> dict:
+    """The declaration file's CERTIFY table (the ``[certify]`` keys of ``sblf certify``: the set its report
+    certifies), or {} (the declared initial state, d = 0)."""
+    spec = importlib.util.spec_from_file_location("sblf_design_certify", Path(path))
+    module = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(module)
+    except Exception as exc:  # noqa: BLE001
+        raise DeclarationError(f"--design {path}: {type(exc).__name__}: {exc}") from None
+    table = getattr(module, "CERTIFY", {}) or {}
+    if not isinstance(table, dict):
+        raise DeclarationError(f"--design {path}: CERTIFY = {table!r}; valid: a dict of [certify] keys "
+                               "(z1_frac, z2_max, d_max, ...)")
+    return dict(table)
+
+
 def replace_sim(prep: Prepared, **changes) -> Prepared:
     return dataclasses.replace(prep, scenario=dataclasses.replace(prep.scenario, **changes))

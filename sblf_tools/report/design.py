@@ -23,7 +23,7 @@ import numpy as np
 
 from ..codegen import generate_sources
 from ..design.declaration import gain_matrix, load_declaration
-from ..design.declared import design_variants, prepare_declared
+from ..design.declared import design_certify_table, design_variants, prepare_declared
 from ..design.prepared import Prepared
 from ..plots import design as design_plots
 from ..run import BACKENDS, run
@@ -33,6 +33,7 @@ from ..util.outdir import claim
 from ..util.provenance import TIMINGS_FILE, versions, write_timings
 from ..verify.context import Settings
 from ..verify.run import run_verify
+from .certificates import CertificateSpec, certified_section, run_certificates
 
 __all__ = ["write_design_report", "prepare_variants", "bounds_along", "constraint_ratio", "c_code_size",
            "variant_summary", "verification_summary", "design_markdown"]
@@ -148,7 +149,7 @@ def _verify(out_path: Path, design_file, settings, quiet: bool) -> tuple[dict, l
 
 def write_design_report(design_file, out_dir, backend: str = "c", quiet: bool = True, force: bool = False,
                         verify: bool = True, settings=None, t_final: float | None = None,
-                        dt: float | None = None) -> dict:
+                        dt: float | None = None, certify: bool = True) -> dict:
     """Simulate, draw, verify and report every variant of the declaration ``design_file`` into ``out_dir``.
 
     ``t_final`` / ``dt`` override the declaration's Simulation (as ``--t-final`` / ``--dt``); ``settings``: the
@@ -186,6 +187,12 @@ def write_design_report(design_file, out_dir, backend: str = "c", quiet: bool = 
         design = _design_record(preps)
         design_plots.save_png(design_plots.plot_margin(series, f"{design['name']}: closest constraint margin"),
                               out.file("figures/constraint_margin.png"))
+        t0 = time.perf_counter()
+        certificates = None
+        if certify:
+            certificates, written = _certify(out.path, design_file, preps)
+            out.record(*written)
+        walls["certificates_s"] = time.perf_counter() - t0
         verification = None
         if verify:
             t0 = time.perf_counter()
@@ -195,7 +202,7 @@ def write_design_report(design_file, out_dir, backend: str = "c", quiet: bool = 
             walls["verification_s"] = time.perf_counter() - t0
         metrics = {"design": design, "versions": versions(), "backend": backend,
                    "seed": next(iter(preps.values())).scenario.seed, "variants": variants,
-                   "verification": verification}
+                   "verification": verification, "certificates": certificates}
         write_json_atomic(out.file("metrics.json"), metrics)
         write_text_atomic(out.file("report.md"), design_markdown(metrics, preps, figures))
         walls["total_s"] = time.perf_counter() - t_all
@@ -206,6 +213,21 @@ def write_design_report(design_file, out_dir, backend: str = "c", quiet: bool = 
         raise
     out.finish()
     return json.loads((out.path / "metrics.json").read_text())
+
+
+CERTIFIED_INTRO = ("`sblf certify` on each variant, on the set the declaration's `CERTIFY` table states (else its "
+                   "declared initial state with d_c = 0): a sublevel set {V <= V_bar} certified invariant by interval "
+                   "branch and bound, for every disturbance in the bound and every t of the reference's period, then "
+                   "checked by Monte Carlo runs from the set. Each certificate: `certificates/<variant>/`.")
+
+
+def _certify(out_path: Path, design_file: Path, preps: dict[str, Prepared]) -> tuple[list[dict], list[str]]:
+    """``sblf certify`` of every variant on the declaration's CERTIFY set, into certificates/<variant>/."""
+    table = design_certify_table(design_file)
+    set_text = "the declared set" if table else "the declared initial state, d_c = 0"
+    jobs = [(CertificateSpec(name, f"{name} ({set_text})", table), prep) for name, prep in preps.items()]
+    summaries, written, _ = run_certificates(out_path, jobs)
+    return summaries, written
 
 
 # ---- report.md -------------------------------------------------------------------------------------------------
@@ -339,6 +361,8 @@ def design_markdown(metrics: dict, preps: dict[str, Prepared], figures: dict[str
     lines += ["## Constraint margin", "", "min over the axes of 1 - ratio_i(t), all variants (log axis).", "",
               "![constraint margin](figures/constraint_margin.png)", ""]
     lines += _verification_section(metrics["verification"])
+    if metrics.get("certificates") is not None:
+        lines += certified_section(metrics["certificates"], CERTIFIED_INTRO)
     lines += _c_code_section(metrics["variants"])
     return "\n".join(lines).rstrip("\n") + "\n"
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..paper.config import SCENARIOS, resolve
+from ..paper.config import SCENARIOS, resolve, scenario_overlay
 from ..paper.preparation import prepare
 from ..plots.runs import FIGURES, load_run, plot_actuator_study, plot_approach, plot_dt_study, plot_overlay, save_figure
 from ..run import run
@@ -33,8 +33,10 @@ from ..util.provenance import TIMINGS_FILE, source_hash, write_timings
 from ..util.toml import merge_tables
 from ..verify.context import Settings
 from ..verify.run import run_verify
+from .certificates import CertificateSpec, load_certificates, run_certificates
 from .specs import (
     ADAPTIVE_RUNS,
+    PAPER_CERTIFICATES,
     BASELINE_RUNS,
     NO_NN,
     OVERLAY_RUNS,
@@ -164,6 +166,7 @@ class _Results:
     learning: list = field(default_factory=list)
     robust: dict = field(default_factory=dict)
     checks: dict = field(default_factory=dict)
+    certificates: list = field(default_factory=list)
 
 
 def reproduce(out: str = "reports/paper", backend: str = "casadi", quiet: bool = False,
@@ -233,6 +236,8 @@ def _load_results(out_path: Path, outdir) -> _Results:
     res.actuator = loaded.get("actuator_study.json", {})
     res.learning = loaded.get("learning.json", {}).get("runs", [])
     res.checks = loaded.get("cross_check.json", {})
+    res.certificates = load_certificates(out_path, [_cert_spec(c) for c in PAPER_CERTIFICATES])
+    outdir.record(*(f for f in outdir.previous if f.startswith("certificates/")))  # kept as they are
     return res
 
 
@@ -251,7 +256,28 @@ def _compute_results(specs: list[RunSpec], out_path: Path, outdir, backend: str,
         t0 = time.perf_counter()
         res.verification = _verification(out_path, quiet, force)
         walls["verification_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res.certificates, walls["certificates"] = _certificates(out_path, outdir, quiet)
+    walls["certificates_s"] = time.perf_counter() - t0
     return res
+
+
+def _cert_spec(entry) -> CertificateSpec:
+    name, _, _, _, table, title = entry
+    return CertificateSpec(name, title, table)
+
+
+def _certificates(out_path: Path, outdir, quiet: bool) -> tuple[list[dict], dict]:
+    """``sblf certify`` of PAPER_CERTIFICATES into out/certificates/<name>/ (section "Certified guarantees")."""
+    jobs = []
+    for entry in PAPER_CERTIFICATES:
+        _, scenario, law, variant, _, _ = entry
+        prep = prepare(scenario_overlay(scenario), law, variant or SCENARIOS[scenario]["_variant"])
+        jobs.append((_cert_spec(entry), prep))
+    log = None if quiet else (lambda s: print(f"sblf reproduce: {s}", file=sys.stderr, flush=True))
+    summaries, written, walls = run_certificates(out_path, jobs, progress=log)
+    outdir.record(*written)
+    return summaries, walls
 
 
 def _run_studies(specs: list[RunSpec], out_path: Path, outdir, backend: str, quiet: bool, force: bool,
@@ -297,6 +323,7 @@ def _write_metrics(specs: list[RunSpec], out_path: Path, outdir, res: _Results) 
     """metrics.json: the deterministic numbers of the runs, sweep, verification, barrier and robustness studies."""
     metrics = _metrics_json(specs, out_path, res.sweep_rows, res.verification)
     metrics["barrier_study"] = res.study
+    metrics["certificates"] = res.certificates
     metrics["robustness"] = {name: {"n": r["n"], "counts": r["counts"], "kept": r["kept"],
                                     "min_gap_all": r["quantiles"]["min_gap"]["all"]} for name, r in res.robust.items()}
     _write_json(outdir.file("metrics.json"), metrics)
@@ -305,7 +332,7 @@ def _write_metrics(specs: list[RunSpec], out_path: Path, outdir, res: _Results) 
 def _write_report(specs: list[RunSpec], out_path: Path, outdir, figs, res: _Results, backend: str) -> None:
     """report.md (sblf_tools.report.text)."""
     text = report_markdown(specs, out_path, figs, res.sweep_rows, res.verification, backend, res.study, res.actuator,
-                           res.learning, res.checks, res.robust)
+                           res.learning, res.checks, res.robust, res.certificates)
     write_text_atomic(outdir.file("report.md"), text)
 
 

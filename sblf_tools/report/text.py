@@ -9,6 +9,7 @@ from ..paper.config import SCENARIOS, resolve, scenario_overlay
 from ..studies.robustness import robustness_markdown
 from ..util.provenance import TIMINGS_FILE, source_hash, versions
 from ..util.toml import dump_toml
+from .certificates import certified_section
 from .specs import REPORT_STORE_EVERY, SWEEP_GRID, TUNING_RULE, spec_config, tuned_pick
 from .tables import (
     actuator_study_table,
@@ -27,9 +28,19 @@ from .tables import (
 
 __all__ = ["report_markdown"]
 
+PAPER_CERTIFIED_INTRO = (
+    "`sblf certify` (issue 20) on stated sets, each saved as `certificates/<name>/certificate.json`: a level "
+    "V_bar with dV/dt < 0 on the shell {V = V_bar} for every t of the reference's period (20 pi s) and every "
+    "disturbance |d_c,i| <= d_max,i, decided by outward-rounded interval branch and bound on the derivative of V "
+    "along the closed loop as built; then |z1_i| < Nb_i, the eta and torque bounds hold for every start in the set, "
+    "for all t >= 0. Second method: Monte Carlo runs from the set (a quarter with the worst-case disturbance). "
+    "For the adaptive laws V is Theorem 3.2's, V2 + sum_i |W_hat_i|^2/(2 gamma_i) (W* = 0), whose derivative is "
+    "G - sum_i sigma_i |W_hat_i|^2 exactly; the decision is whether Theorem 3.2's argument closes, and where not, "
+    "the state on the shell where dV/dt >= 0.")
+
 
 def report_markdown(specs, out: Path, figs, sweep_rows, verification, backend,
-                     study=None, actuator=None, learning=(), checks=None, robust=None) -> str:
+                     study=None, actuator=None, learning=(), checks=None, robust=None, certificates=()) -> str:
     """The Markdown of report.md: one section after another, from the saved runs and the studies."""
     by_scenario = {s.scenario: s for s in reversed(specs)}
     paper_cfg = resolve(spec_config(by_scenario["paper"]))[0]  # as the runs used it (store_every included)
@@ -46,6 +57,7 @@ def report_markdown(specs, out: Path, figs, sweep_rows, verification, backend,
     L += _design_study_section(sweep_rows)
     L.append(robustness_markdown(robust or {}))
     L += _verification_sections(ver_summary, derivation)
+    L += certified_section(list(certificates or ()), PAPER_CERTIFIED_INTRO)
     L += _expression_sizes_section(run0, backend)
     L += _versions_section(paper_cfg, tuned_cfg)
     return "\n".join(L)
