@@ -2,7 +2,7 @@
 study of the same set (the certificate's second method), interleaved rounds, medians.
 
 Targets (issue 20): the vessel's model-based certificate (6 state dimensions plus the reference signals) in at
-most 60 s on 2 cores; the scalar design's in a few seconds. The certificate's time here excludes its Monte Carlo
+most 60 s on 2 cores; the scalar design's (model-based and adaptive, Theorem 3.2's V) in a few seconds. The certificate's time here excludes its Monte Carlo
 part, which is timed on its own (the same runs the certificate records).
 
 Usage::
@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sblf_tools.certify.adaptive import certify_adaptive
 from sblf_tools.certify.certificate import certify_model_based
 from sblf_tools.certify.montecarlo_check import montecarlo_check
 from sblf_tools.certify.run import initial_point
@@ -33,6 +34,8 @@ ROOT = Path(__file__).resolve().parents[1]
 CASES = {
     "scalar model-based": (lambda: prepare_declared(str(ROOT / "designs" / "scalar.py"), variant="model-based"),
                            {"z1_frac": 0.5, "z2_max": 0.2, "d_max": 0.1}, 5.0),
+    "scalar adaptive": (lambda: prepare_declared(str(ROOT / "designs" / "scalar.py"), variant="adaptive"),
+                        {"z1_frac": 0.5, "z2_max": 0.1, "d_max": 0.1}, 10.0),
     "vessel sblf-ideal corrected": (lambda: prepare(None, "sblf-ideal", "corrected"),
                                     {"z1_frac": 0.5, "z2_max": 0.1, "d_max": [1.0, 1.0, 0.1]}, 60.0),
 }
@@ -43,11 +46,14 @@ def _one(prep, overrides) -> tuple[float, float, dict]:
     z1p, z2p = initial_point(prep)
     cset = resolve_set(np.asarray(d.Nb), z1p, z2p, tuple(d.axis_names), None, overrides)
     t0 = time.perf_counter()
-    rec = certify_model_based(d, cset, float(prep.scenario.t_final))
+    certify = certify_adaptive if d.W.shape[0] else certify_model_based
+    rec = certify(d, cset, float(prep.scenario.t_final))
     t_cert = time.perf_counter() - t0
     tau = np.array([rec["tau_bound"][a] for a in d.axis_names])
+    gamma = np.asarray(rec["weights"]["gamma"]) if "weights" in rec else None
     t0 = time.perf_counter()
-    mc = montecarlo_check(d, cset, rec["level"], tau, min(20.0, rec["t_range"][1]), float(prep.scenario.dt))
+    mc = montecarlo_check(d, cset, rec["level"], tau, min(20.0, rec["t_range"][1]), float(prep.scenario.dt),
+                          gamma=gamma)
     t_mc = time.perf_counter() - t0
     return t_cert, t_mc, {"verdict": rec["verdict"], "boxes": rec["work"]["boxes"], "level": rec["level"],
                           "mc_inside": mc["inside_level"], "mc_n": mc["n"],

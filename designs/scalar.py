@@ -15,6 +15,8 @@ from sblf_tools.design.declaration import Declaration, Law, Network, Simulation,
 from sblf_tools.model.constraint import symmetric
 
 VARIANTS = ("model-based", "adaptive")
+# the set its report certifies (`sblf certify` [certify] keys): |z1(0)| <= 0.5 k_b, |z2(0)| <= 0.1, |d(t)| <= 0.1
+CERTIFY = {"z1_frac": 0.5, "z2_max": 0.1, "d_max": 0.1}
 
 
 def declare(variant: str = "model-based"):

@@ -229,8 +229,10 @@ def test_cli_proves_the_scalar_set_and_writes_deterministic_outputs(tmp_path):
     (["--d-max", "-1"], "d_max[x1] = -1 is out of range"),
     (["--d-max", "1,2"], "d_max"),
     (["--z2-max", "-0.1"], "z2_max[x1]"),
-    (["--param-box", "M=0.1"], "--param-box"),
-    (["--variant", "adaptive"], "adaptive"),
+    (["--param-box", "M=0.1"], "param_box key 'M' is not known"),
+    (["--param-box", "plant.M=0.1"], "perturbs the Cybership II plant"),
+    (["--param-box", "plant.M"], "--param-box 'plant.M' is not valid"),
+    (["--variant", "adaptive", "--param-box", "plant.M=0.1"], "perturbs the Cybership II plant"),
 ])
 def test_bad_input_is_refused_in_one_line_before_work(tmp_path, capsys, extra, needle):
     args = ["certify", "--design", str(SCALAR), "--out", str(tmp_path / "o"), "--quiet"]
@@ -240,3 +242,65 @@ def test_bad_input_is_refused_in_one_line_before_work(tmp_path, capsys, extra, n
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0], err
     assert not (tmp_path / "o" / "certificate.json").exists()
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["--param-box", "plant.M=0.99"], "M_p is not positive definite over the box"),
+    (["--param-box", "plant.m23=1.5"], "out of range; valid: 0 <= REL < 1"),
+    (["--law", "sblf-nn", "--param-box", "plant.M=0.1"], "no longer cancels against the update law"),
+])
+def test_a_bad_plant_box_on_the_vessel_is_refused_in_one_line(tmp_path, capsys, extra, needle):
+    args = ["certify", "--variant", "corrected", "--out", str(tmp_path / "o"), "--quiet"]
+    if "--law" not in extra:
+        args += ["--law", "sblf-ideal"]
+    assert main(args + extra) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0], err
+    assert not (tmp_path / "o" / "certificate.json").exists()
+
+
+def test_the_plant_box_derivative_is_dV_dt_along_the_uncertain_loop():
+    """The certificate's dV/dt with plant coefficients as coordinates (signal coordinates, the nominal part in exact
+    normal form) equals grad V . x_dot of the robustness study's perturbed loop (design.uncertain_loop, a separate
+    construction) at random states and coefficients."""
+    from sblf_tools.certify.plant_box import plant_box
+    from sblf_tools.design.uncertain_loop import Q_SLICES, build_uncertain_loop, nominal_q
+    from sblf_tools.model.uncertainty import PLANT_COEFFS
+    from sblf_tools.paper.preparation import prepare
+
+    d = prepare(law="sblf-ideal", variant="corrected").loop.design.numeric()
+    box = plant_box(d, {"m11": 0.2, "m22": 0.2, "m23": 0.2, "m33": 0.2, "Xu": 0.3, "Yv": 0.3})
+    F = certificate_functions(d, (0.0, 20 * math.pi), box)
+    S = F.shell
+    loop = build_uncertain_loop(d, saturate=False, sampled=False)
+    grad = ca.Function("g", [d.t, loop.x], [ca.jacobian(d.V2, ca.vertcat(d.t, loop.x))])
+    xdot = ca.Function("f", [d.t, loop.x, loop.design.p], [loop.x_dot])
+    ref = d.reference
+    signals = ca.Function("s", [ref.t], [ref.eta_d, ref.eta_d_dot, ref.eta_d_ddot])
+    eta_d = ca.Function("e", [d.t], [ca.substitute(d.reference.eta_d, d.reference.t, d.t)])
+    alpha1 = ca.Function("a", [d.t, d.eta], [d.alpha1])
+    q0 = nominal_q(d)
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        t = rng.uniform(0, 60)
+        z1 = rng.uniform(-0.5, 0.5, 3) * np.asarray(d.Nb)
+        z2 = rng.uniform(-0.1, 0.1, 3)
+        qb = rng.uniform(box.lo, box.hi)
+        eta = np.asarray(eta_d(t)).ravel() + z1
+        x = np.concatenate([eta, np.asarray(alpha1(t, eta)).ravel() + z2])
+        q = q0.copy()
+        for c, val in zip(box.names, qb):
+            q[Q_SLICES["plant"].start + PLANT_COEFFS.index(c)] = val
+        g = np.asarray(grad(t, x)).ravel()
+        expected = g[0] + g[1:] @ np.asarray(xdot(t, x, q)).ravel()
+        r0, r1, r2 = (np.asarray(v).ravel() for v in signals(t))
+        values = {**{f"z1_{a}": z1[i] for i, a in enumerate(d.axis_names)},
+                  **{f"z2_{a}": z2[i] for i, a in enumerate(d.axis_names)},
+                  **{f"{p}_{a}": r[i] for p, r in (("eta_d", r0), ("eta_d_dot", r1), ("eta_d_ddot", r2))
+                     for i, a in enumerate(d.axis_names)},
+                  **{f"plant.{c}": v for c, v in zip(box.names, qb)}, "t": t,
+                  **{f"d_{a}": 0.0 for a in d.axis_names}}
+        y = np.array([values[name] for name in S.names])  # whatever coordinates the shell problem chose
+        lo, hi = evaluate(S.tapes["Vdot"], y[:, None], y[:, None])
+        tol = 1e-9 * (1 + abs(expected))
+        assert lo[0, 0] - tol <= expected <= hi[0, 0] + tol

@@ -67,11 +67,28 @@ def test_report_names_every_variant_with_relative_links(two_reports):
     for name in design_variants(SCALAR):
         assert f"### {name}" in text
         assert f"](figures/{name}_tracking.png)" in text and f"](runs/{name}/run.json)" in text
-    assert "## C code size" in text and "## Verification" in text
+    assert "## C code size" in text and "## Verification" in text and "## Certified guarantees" in text
     assert str(out) not in text and "/tmp" not in text and "/work" not in text
     assert str(out) not in (out / "metrics.json").read_text()
     manifest = json.loads((out / ".sblf-outputs.json").read_text())["files"]
-    assert {"metrics.json", "report.md", "runs/adaptive/run.json", "figures/constraint_margin.png"} <= set(manifest)
+    assert {"metrics.json", "report.md", "runs/adaptive/run.json", "figures/constraint_margin.png",
+            "certificates/model-based/certificate.json", "certificates/adaptive/certificate.json"} <= set(manifest)
+
+
+def test_the_certified_section_matches_each_certificate(two_reports):
+    """Both variants of the scalar design are certified on its CERTIFY set (designs/scalar.py); the section's
+    numbers are the certificates' own, and the Monte Carlo runs stay inside every certified bound."""
+    (out, _), (metrics, _) = two_reports
+    text = (out / "report.md").read_text()
+    assert [c["name"] for c in metrics["certificates"]] == list(design_variants(SCALAR))
+    for c in metrics["certificates"]:
+        rec = json.loads((out / "certificates" / c["name"] / "certificate.json").read_text())
+        assert c["verdict"] == rec["verdict"] == "proved"
+        assert rec["set"]["z1_0"]["x1"] == [-0.1, 0.1] and rec["set"]["d_max"]["x1"] == 0.1
+        assert c["level"] == rec["level"] and c["tau_bound"] == rec["tau_bound"]
+        mc = rec["montecarlo"]
+        assert mc["inside_level"] == mc["n"] == mc["kept"] and mc["max_tau_over_bound"] <= 1
+        assert f"{rec['level']:.4g}" in text and f"{rec['tau_bound']['x1']:.4g}" in text
 
 
 @pytest.mark.parametrize("bad", ["missing.py", "not-python.txt"])

@@ -172,3 +172,30 @@ def test_committed_robustness_section_matches_its_studies(committed):
         for fig in ("mc_min_gap_cdf", "mc_peak_tau_cdf", "mc_worst_draws"):
             assert (d / "figures" / f"{fig}.png").exists()
         assert not (d / "runs").exists()  # the main job keeps no per-run resume files
+
+
+def test_committed_certificates_carry_the_certified_section(committed):
+    """Issue 20's section: the model-based vessel law proved on the box with a disturbance (second method inside
+    every bound), the adaptive laws decided with Theorem 3.2's argument, each number the certificate's own."""
+    from sblf_tools.report.specs import PAPER_CERTIFICATES
+
+    certs = {c["name"]: c for c in committed["certificates"]}
+    assert list(certs) == [e[0] for e in PAPER_CERTIFICATES]
+    text = (PAPER / "report.md").read_text()
+    assert "## Certified guarantees" in text
+    for name, c in certs.items():
+        rec = json.loads((PAPER / "certificates" / name / "certificate.json").read_text())
+        assert c["verdict"] == rec["verdict"] and f"](certificates/{name}/certificate.md)" in text
+        assert (PAPER / "certificates" / name / "certificate.md").exists()
+        if rec["verdict"] == "proved":
+            mc = rec["montecarlo"]
+            assert mc["n"] >= 100 and mc["inside_level"] == mc["kept"] == mc["n"] and mc["max_tau_over_bound"] <= 1
+            assert all(v < 1 for v in rec["z1_bound_over_Nb"].values())
+        else:
+            assert rec["margin"] and (rec["margin"].get("text") or rec["margin"].get("condition"))
+    mb = certs["sblf-ideal_corrected_box"]
+    assert mb["verdict"] == "proved" and mb["eta_kept"] is True and mb["disturbance_margin"]
+    for name in ("sblf-nn_corrected_paper-ic", "sblf-nn_corrected_box", "paper-high-gain_sblf-nn_paper-ic",
+                 "paper-high-gain_sblf-nn_box"):
+        th = certs[name]["theorem_3_2"]
+        assert th is not None and (th["closes_at"] is not None or th["shell_refutes"]["levels"] or th["levels"])

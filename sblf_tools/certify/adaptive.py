@@ -263,6 +263,10 @@ def certify_adaptive(design: Design, cset: CertifySet, t_final: float, Nc1: np.n
     t_start = time.perf_counter()
     if design.is_parametric:
         design = design.numeric()
+    if cset.param_box:
+        raise UsageError(f"--param-box with the adaptive law {design.law} ({design.variant}): with M_p != M the network "
+                         "term z2^T M M_p^-1 W_hat^T S no longer cancels against the update law (21), so Theorem 3.2's "
+                         "V has no weight-free derivative; valid: a model-based law, or no --param-box")
     weights = weight_terms(design)
     frozen = frozen_design(design)
     axes = tuple(design.axis_names)

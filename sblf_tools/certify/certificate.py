@@ -33,6 +33,7 @@ from ..verify.balls import upper as arb_upper
 from ..verify.tape import tape_of
 from .intervals import evaluate
 from .period import reference_period
+from .plant_box import plant_box
 from .problem import CertificateFunctions, certificate_functions
 from .search import Band, Budget, certified_max, prove_negative
 from .sets import CertifySet
@@ -216,7 +217,8 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
     axes = tuple(design.axis_names)
     Nb = np.asarray(design.Nb, dtype=float)
     t_range, covers, period = time_range(design, cset, t_final)
-    F = certificate_functions(design, t_range)
+    box = plant_box(design, cset.param_box)
+    F = certificate_functions(design, t_range, box)
     lay, tp, S = F.layout, F.tapes, F.shell
     budget = Budget(cset.budget_boxes, cset.budget_seconds)
     d_max = np.asarray(cset.d_max, dtype=float)
@@ -252,6 +254,7 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
                       "reduction and series with remainder and rounding bounds (certify.elementary); mean-value form "
                       "with AD (or exact) gradients",
         "hypotheses": _hypotheses(F),
+        "plant_box": None if box is None else box.record(),
         "initial_level": V0, "levels_tried": tried,
         "initial_argmax": None if v0.argmax is None else [float(v) for v in v0.argmax[:2 * lay.n]],
         "derivative": S.record(),

@@ -20,6 +20,8 @@ from scipy.stats import qmc
 
 from ..design.closed_loop import saturate
 from ..design.derive import Design
+from ..design.uncertain_loop import plant_v_dot
+from .plant_box import PlantBox
 from .sets import CertifySet
 
 __all__ = ["montecarlo_check", "loop_functions"]
@@ -27,30 +29,42 @@ __all__ = ["montecarlo_check", "loop_functions"]
 ADVERSARIAL_SHARE = 0.25
 V_SLACK = 1e-9  # relative: rounding of V itself along a run
 REFERENCE_RTOL = 1e-10
-REFERENCE_WALL_S = 120.0  # per re-check: a budget in seconds, so a re-check that ends by it says so
+REFERENCE_MAX_EVALS = 1_000_000  # per re-check: right-hand sides (a count, so the record is the same everywhere)
 
 
-def loop_functions(design: Design, gamma: np.ndarray | None = None) -> dict:
+def loop_functions(design: Design, gamma: np.ndarray | None = None, box: PlantBox | None = None) -> dict:
     """(t, x, d) Functions of the closed loop with the added disturbance, x = [eta; v] (and W_hat for an adaptive
-    law, whose V is Theorem 3.2's V2 + sum_i |W_hat_i|^2 / (2 gamma_i), ``gamma`` per axis)."""
+    law, whose V is Theorem 3.2's V2 + sum_i |W_hat_i|^2 / (2 gamma_i), ``gamma`` per axis; and with a plant box
+    the run's coefficients as constant states, the plant perturbed under the nominal controller)."""
     plant = design.plant
-    x = ca.vertcat(design.eta, design.v, design.W)
     d = ca.SX.sym("d_c", design.n_axes)
     tau_applied = saturate(design.tau, design.tau_max)
-    Minv_d = ca.DM(np.linalg.inv(plant.M)) @ d if plant.M_is_constant else ca.solve(plant.M_expr, d)
-    x_dot = ca.vertcat(plant.eta_dot(), plant.v_dot(tau_applied) + Minv_d, design.W_dot)
+    if box is None:
+        x = ca.vertcat(design.eta, design.v, design.W)
+        Minv_d = ca.DM(np.linalg.inv(plant.M)) @ d if plant.M_is_constant else ca.solve(plant.M_expr, d)
+        x_dot = ca.vertcat(plant.eta_dot(), plant.v_dot(tau_applied) + Minv_d, design.W_dot)
+        M_inv = ca.DM(np.linalg.inv(plant.M)) if plant.M_is_constant else ca.inv(plant.M_expr)
+    else:
+        x = ca.vertcat(design.eta, design.v, design.W, box.symbols)
+        q, v, t = box.q(), design.v, design.t
+        zero = ca.SX.zeros(design.n_axes, 1)
+        Minv_d = plant_v_dot(design, q, v, t, d) - plant_v_dot(design, q, v, t, zero)  # linear in the force
+        x_dot = ca.vertcat(plant.eta_dot(), plant_v_dot(design, q, v, t, tau_applied + d), design.W_dot,
+                           ca.SX.zeros(box.size, 1))
+        M_inv = ca.jacobian(Minv_d, d)
     V = design.V2
     if design.W.shape[0]:
         nodes, start = design.rbf.nodes, 0
         for i, k in enumerate(nodes):
             V = V + ca.sumsqr(design.W[start:start + k]) / (2.0 * float(gamma[i]))
             start += k
-    g = ca.jacobian(V, design.v) @ (ca.DM(np.linalg.inv(plant.M)) if plant.M_is_constant else ca.inv(plant.M_expr))
+    g = ca.jacobian(V, design.v) @ M_inv
     t = design.t
+    n_extra = design.W.shape[0] + (0 if box is None else box.size)
     return {
         "x_dot": ca.Function("mc_x_dot", [t, x, d], [x_dot], {"cse": True}),
         "d_input": ca.Function("mc_d_input", [t, x, d], [ca.vertcat(ca.SX.zeros(design.n_axes, 1), Minv_d,
-                                                                     ca.SX.zeros(design.W.shape[0], 1))]),
+                                                                     ca.SX.zeros(n_extra, 1))]),
         "worst": ca.Function("mc_dV_dd", [t, x], [g.T], {"cse": True}),
         "monitor": ca.Function("mc_monitor", [t, x], [V, ca.fabs(design.z1) / ca.DM(design.Nb), design.tau],
                                {"cse": True}),
@@ -95,7 +109,7 @@ def _d_at(t: float, X: np.ndarray, dist: dict, d_max: np.ndarray, worst_fn) -> n
 
 def montecarlo_check(design: Design, cset: CertifySet, level: float | None, tau_bound: np.ndarray | None,
                      horizon: float, dt: float, worst_point=None, runs: int | None = None,
-                     gamma: np.ndarray | None = None, nominal=None) -> dict:
+                     gamma: np.ndarray | None = None, nominal=None, box: PlantBox | None = None) -> dict:
     """Runs from the set; the record of what each check found (see the module docstring). Without a level and
     a torque bound (no certificate) the runs only look for a barrier crossing. ``nominal``: the compiled closed loop's
     evaluator (``sim.reference_rhs``: rhs and monitor at d_c = 0) (the disturbance is added as [0; M^-1 d_c; 0]); default the CasADi VM."""
@@ -106,16 +120,22 @@ def montecarlo_check(design: Design, cset: CertifySet, level: float | None, tau_
     runs = int(cset.montecarlo_runs if runs is None else runs)
     if runs == 0:
         return {"n": 0, "note": "montecarlo_runs = 0: no second method"}
-    fns = loop_functions(design, gamma)
+    fns = loop_functions(design, gamma, box)
     n = design.n_axes
     d_max = np.asarray(cset.d_max, dtype=float)
+    one_point = (np.array_equal(cset.z1_lo, cset.z1_hi) and np.array_equal(cset.z2_lo, cset.z2_hi)
+                 and not np.any(d_max > 0) and box is None)
+    if one_point:  # every run would be the same run: the set is one state and d_c = 0
+        runs = 1
     pts = _initial_points(cset, runs, cset.seed, worst_point)
     runs = pts.shape[0]
     dist = _disturbances(runs, d_max, cset.seed)
     eta_d0 = np.asarray(fns["eta_d"](0.0), dtype=float).ravel()
     eta0 = eta_d0[:, None] + pts[:, :n].T
     alpha0 = np.asarray(fns["start"].map(runs)(0.0, eta0), dtype=float)
-    X = np.vstack([eta0, alpha0 + pts[:, n:].T, np.zeros((design.W.shape[0], runs))])  # W_hat(0) = 0
+    plants = (np.zeros((0, runs)) if box is None
+              else box.draw(np.random.default_rng(np.random.SeedSequence(cset.seed, spawn_key=(11,))), runs))
+    X = np.vstack([eta0, alpha0 + pts[:, n:].T, np.zeros((design.W.shape[0], runs)), plants])  # W_hat(0) = 0
     X_init = X.copy()
     f = fns["x_dot"].map(runs)
     rhs_label = "CasADi VM"
@@ -183,8 +203,12 @@ def montecarlo_check(design: Design, cset: CertifySet, level: float | None, tau_
         "initial_states": {int(j): {"z1_0": [float(v) for v in pts[j, :n_axes]], "z2_0": [float(v) for v in pts[j, n_axes:]]}
                            for j in breaks[:5]},
         "disturbances": {int(j): _disturbance_record(dist, int(j)) for j in breaks[:5]},
+        "plants": (None if box is None else {"coefficients": list(box.names), "corners": min(runs // 2, 2 ** box.size),
+                                             "broken_runs": {int(j): [float(v) for v in plants[:, j]]
+                                                             for j in breaks[:5]}}),
         "rechecks": rechecks,
         "adversarial_runs": int(dist["adversarial"].sum()),
+        "note": "the set is one state and d_c = 0: one run is every run" if one_point else None,
         "integrator": f"RK4, fixed step dt = {dt:g} s, lockstep over the runs ({rhs_label})",
         "horizon_s": float(horizon),
         "disturbance": "a quarter of the runs d_c = d_max sign(dV/dd); the others d_c = b + a sin(w t + phi), "
@@ -220,6 +244,10 @@ def _with_nominal(fns, nominal, runs: int, X: np.ndarray):
     return f
 
 
+class _OutOfTime(Exception):
+    """A re-check used REFERENCE_MAX_EVALS right-hand sides."""
+
+
 def _recheck(fns, x0, dist, j, d_max, level, tau_bound, horizon, nominal=None) -> dict:
     """Run j again with DOP853 (rtol 1e-10) and the same disturbance: does the break persist?"""
     xdot, worst, mon = fns["x_dot"], fns["worst"], fns["monitor"]
@@ -233,14 +261,19 @@ def _recheck(fns, x0, dist, j, d_max, level, tau_bound, horizon, nominal=None) -
             _, ratio, tau = nominal.monitor(t, np.asarray(x, dtype=float).ravel())
             return float(V_fn(t, x)), ratio, tau
     adversarial = bool(dist["adversarial"][j])
-    deadline = time.perf_counter() + REFERENCE_WALL_S
 
     def d_of(t, x):
         if adversarial:
             return d_max * np.sign(np.asarray(worst(t, x), dtype=float).ravel())
         return dist["bias"][j] + dist["amplitude"][j] * np.sin(dist["frequency"][j] * t + dist["phase"][j])
 
+    reached = [0.0, 0]
+
     def fun(t, x):
+        reached[1] += 1
+        if reached[1] > REFERENCE_MAX_EVALS:  # the re-check's budget (a stiff adaptive loop can take DOP853 hours)
+            raise _OutOfTime
+        reached[0] = max(reached[0], float(t))
         return np.asarray(xdot(t, x, d_of(t, x)), dtype=float).ravel()
 
     def level_event(t, x):
@@ -250,20 +283,19 @@ def _recheck(fns, x0, dist, j, d_max, level, tau_bound, horizon, nominal=None) -
     def barrier_event(t, x):
         return 1.0 - float(np.max(np.asarray(mon(t, x)[1], dtype=float)))
 
-    def wall_event(t, x):  # the re-check's wall budget (a stiff adaptive loop can take DOP853 hours)
-        return deadline - time.perf_counter()
-
     level_event.terminal = bool(np.isfinite(level))
     barrier_event.terminal = True
-    wall_event.terminal = True
-    sol = solve_ivp(fun, (0.0, horizon), np.asarray(x0, dtype=float), method="DOP853", rtol=REFERENCE_RTOL,
-                    atol=1e-12, events=[level_event, barrier_event, wall_event], max_step=0.05)
-    out_of_time = bool(len(sol.t_events[2]))
+    try:
+        sol = solve_ivp(fun, (0.0, horizon), np.asarray(x0, dtype=float), method="DOP853", rtol=REFERENCE_RTOL,
+                        atol=1e-12, events=[level_event, barrier_event], max_step=0.05)
+    except _OutOfTime:
+        return {"run": int(j), "method": f"DOP853 rtol {REFERENCE_RTOL:g}",
+                "status": f"budget of {REFERENCE_MAX_EVALS} evaluations reached at t = {reached[0]:.6g} s: undecided",
+                "left_level_at": None, "reached_barrier_at": None, "max_tau_over_bound": None,
+                "adversarial": adversarial, "confirmed": False, "trajectory": {"t": np.zeros(0), "x": np.zeros((0, 0))}}
     tau_peak = max((float(np.max(np.abs(np.asarray(mon(t, x)[2], dtype=float)) / tau_bound))
                     for t, x in zip(sol.t, sol.y.T)), default=0.0) if np.isfinite(tau_bound).all() else 0.0
-    return {"run": int(j), "method": f"DOP853 rtol {REFERENCE_RTOL:g}",
-            "status": (f"wall budget of {REFERENCE_WALL_S:g} s reached at t = {float(sol.t[-1]):.6g} s"
-                       if out_of_time else sol.message),
+    return {"run": int(j), "method": f"DOP853 rtol {REFERENCE_RTOL:g}", "status": sol.message,
             "left_level_at": float(sol.t_events[0][0]) if len(sol.t_events[0]) else None,
             "reached_barrier_at": float(sol.t_events[1][0]) if len(sol.t_events[1]) else None,
             "max_tau_over_bound": tau_peak, "adversarial": adversarial,

@@ -74,8 +74,10 @@ def _to_sx(poly, y: ca.SX, table: dict) -> ca.SX:
     return out
 
 
-def normal_form(fn: ca.Function, names: list[str], constants) -> NormalForm | None:
-    """The exact normal form of the one-output Function ``fn`` of y (None: piecewise, atoms left, or not exact)."""
+def normal_form(fn: ca.Function, names: list[str], constants, extra: ca.Function | None = None) -> NormalForm | None:
+    """The exact normal form of the one-output Function ``fn`` of y (None: piecewise, atoms left, or not exact);
+    ``extra`` (a Function of the same y) is added to it as it is, outside the normal form (a term that has none,
+    e.g. the perturbed plant's M M_p^-1)."""
     n = len(names)
     try:
         found = list(branches(tape_of(fn), list(names), constants))
@@ -99,8 +101,13 @@ def normal_form(fn: ca.Function, names: list[str], constants) -> NormalForm | No
         else:
             dd = den.derivative(j)
             grads.append(_to_sx(dn * den - num * dd, y, table) / _to_sx(den * den, y, table))
+    text = str(num) if den.is_one() else f"({num}) / ({den})"
+    if extra is not None:
+        e = extra(y)
+        f = f + e
+        grads = [g + ca.jacobian(e, y[j]) for j, g in enumerate(grads)]
+        text += " + (the plant box's term, as built)"
     value = ca.Function("cert_normal_form", [y], [ca.densify(f)])
     grad = ca.Function("cert_normal_form_grad", [y], [ca.densify(ca.vertcat(f, *grads))])
-    text = str(num) if den.is_one() else f"({num}) / ({den})"
     return NormalForm(ExactTape(tape_of(value), dict(table)), ExactTape(tape_of(grad), dict(table)), text,
                       len(num.to_dict()), len(den.to_dict()))

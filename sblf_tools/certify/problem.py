@@ -29,6 +29,7 @@ from ..util.errors import UsageError
 from ..verify.constants import design_constants
 from ..verify.exact import certify_zero
 from ..verify.tape import Tape, tape_of
+from .plant_box import PlantBox, mismatch_term
 from .signals import ShellProblem, shell_problem, with_gradient
 
 __all__ = ["Layout", "CertificateFunctions", "certificate_functions", "FROZEN"]
@@ -116,7 +117,7 @@ def _structured_derivative(design: Design, tau_applied: ca.SX, dc: ca.SX) -> ca.
     return V1_dot + ca.dot(design.z2, u)
 
 
-def certificate_functions(design: Design, t_range=None) -> CertificateFunctions:
+def certificate_functions(design: Design, t_range=None, box: PlantBox | None = None) -> CertificateFunctions:
     """The certificate's Functions for a model-based ``design`` (numeric, no weights; or an adaptive law frozen
     at W*, ``certify.weights``); with ``t_range`` also the shell problem (signal coordinates where certified, else the time coordinate over t_range)."""
     if design.W.shape[0] != 0:
@@ -138,8 +139,12 @@ def certificate_functions(design: Design, t_range=None) -> CertificateFunctions:
     rhs = tau_applied - plant.forces() + dc
     Vdot_true = (ca.jacobian(V, design.t) + ca.jacobian(V, design.eta) @ plant.eta_dot() + ca.dot(design.z2, rhs))
     Vdot_struct = _structured_derivative(design, tau_applied, dc)
-    x_all = ca.SX.sym("x", 3 * n + 1)
-    sym_all = ca.vertcat(design.t, design.eta, design.v, dc)
+    q = ca.SX(0, 1) if box is None else box.symbols
+    if box is not None:  # the perturbed plant (certify.plant_box): the same added term in both forms
+        extra = mismatch_term(design, box, tau_applied + dc)
+        Vdot_true, Vdot_struct = Vdot_true + extra, Vdot_struct + extra
+    sym_all = ca.vertcat(design.t, design.eta, design.v, dc, q)
+    x_all = ca.SX.sym("x", sym_all.shape[0])
 
     constants = design_constants([design])
 
@@ -169,18 +174,19 @@ def certificate_functions(design: Design, t_range=None) -> CertificateFunctions:
 
     V_y, Vdot_y, tau_y = in_y(V), in_y(Vdot), in_y(design.tau)
     for what, e in (("V", V_y), ("dV/dt", Vdot_y), ("tau", tau_y)):
-        free = [s.name() for s in ca.symvar(e) if not ca.depends_on(y, s)]
+        free = [s.name() for s in ca.symvar(e) if not ca.depends_on(ca.vertcat(y, q), s)]
         if free:
             raise UsageError(f"the certificate's {what} depends on {', '.join(free)} besides the state and t; "
                              "valid: a numeric design (no runtime parameters)")
+    nominal_Vdot = Vdot_y if box is None else ca.substitute(Vdot_y, q, ca.DM([box.nominal[c] for c in box.names]))
     fns = dict(
         layout=lay,
         identity=identity,
         in_y=in_y,
         V=ca.Function("cert_V", [y], [ca.densify(V_y)], {"cse": True}),
         V_grad=with_gradient("cert_V_grad", y, V_y),
-        Vdot=ca.Function("cert_Vdot", [y], [ca.densify(Vdot_y)], {"cse": True}),
-        Vdot_grad=with_gradient("cert_Vdot_grad", y, Vdot_y),
+        Vdot=ca.Function("cert_Vdot", [y], [ca.densify(nominal_Vdot)], {"cse": True}),
+        Vdot_grad=with_gradient("cert_Vdot_grad", y, nominal_Vdot),
         tau=ca.Function("cert_tau", [y], [ca.densify(tau_y)], {"cse": True}),
         tau_grad=with_gradient("cert_tau_grad", y, tau_y),
         eta=ca.Function("cert_eta", [y], [ca.densify(eta)], {"cse": True}),
@@ -192,11 +198,37 @@ def certificate_functions(design: Design, t_range=None) -> CertificateFunctions:
         return CertificateFunctions(**fns)
 
     def in_time(why: str) -> ShellProblem:
+        if box is not None:
+            return _in_time_with_box(design, lay, t_range, box, fns, in_y(Vdot), y, why, identity)
         return ShellProblem(n=n, names=tuple(lay.names(design.axis_names)),
                             extra=((lay.t, "t", float(t_range[0]), float(t_range[1])),),
                             V=fns["V"], V_grad=fns["V_grad"], Vdot=fns["Vdot"], Vdot_grad=fns["Vdot_grad"],
                             form=why, identity=identity)
 
+
     if design.law_kind == FROZEN:  # the signal form is the model-based law's: f_model would need eta_d_ddot too
         return CertificateFunctions(**fns, shell=in_time("time coordinate: an adaptive law frozen at W*"))
-    return CertificateFunctions(**fns, shell=shell_problem(design, t_range, Vdot_true, dc, in_time))
+    return CertificateFunctions(**fns, shell=shell_problem(design, t_range, Vdot_true, dc, in_time, box))
+
+
+def _in_time_with_box(design: Design, lay: Layout, t_range, box: PlantBox, fns: dict, Vdot_y: ca.SX, y: ca.SX,
+                      why: str, identity: dict) -> ShellProblem:
+    """The time-coordinate shell problem with the boxed plant coefficients as coordinates after t:
+    y_q = [z1; z2; t; q; d_c]."""
+    n = lay.n
+    yq = ca.SX.sym("yq", lay.size + box.size)
+    t_at = lay.t
+    old = ca.vertcat(y, box.symbols)
+    new = ca.vertcat(yq[: t_at + 1], yq[t_at + 1 + box.size:], yq[t_at + 1: t_at + 1 + box.size])
+    Vq = ca.substitute(fns["V"](y), old, new)
+    Vdq = ca.substitute(Vdot_y, old, new)
+    names = list(lay.names(design.axis_names))
+    names = names[: t_at + 1] + [f"plant.{c}" for c in box.names] + names[t_at + 1:]
+    extra = ((t_at, "t", float(t_range[0]), float(t_range[1])),) + tuple(
+        (t_at + 1 + k, f"plant.{c}", float(box.lo[k]), float(box.hi[k])) for k, c in enumerate(box.names))
+    return ShellProblem(n=n, names=tuple(names), extra=extra,
+                        V=ca.Function("cert_box_V", [yq], [ca.densify(Vq)], {"cse": True}),
+                        V_grad=with_gradient("cert_box_V_grad", yq, Vq),
+                        Vdot=ca.Function("cert_box_Vdot", [yq], [ca.densify(Vdq)], {"cse": True}),
+                        Vdot_grad=with_gradient("cert_box_Vdot_grad", yq, Vdq),
+                        form=why, identity=identity)

@@ -20,6 +20,7 @@ from ..util.provenance import TIMINGS_FILE, versions, write_timings
 from .adaptive import certify_adaptive
 from .certificate import certify_model_based
 from .montecarlo_check import montecarlo_check
+from .plant_box import plant_box
 from .sets import resolve_set
 
 __all__ = ["certify_prepared", "write_certificate", "initial_point", "MC_HORIZON"]
@@ -49,6 +50,7 @@ def certify_prepared(prep: Prepared, table: dict | None, overrides: dict | None,
     Nb = np.asarray(design.Nb, dtype=float)
     z1p, z2p = initial_point(prep)
     cset = resolve_set(Nb, z1p, z2p, axes, table, overrides)
+    box = plant_box(design, cset.param_box)  # refused here (Cybership II only, M_p SPD) before any work
     sc = prep.scenario
     Nc1 = getattr(sc, "Nc1", None)
     certify = certify_adaptive if design.W.shape[0] else certify_model_based
@@ -61,12 +63,12 @@ def certify_prepared(prep: Prepared, table: dict | None, overrides: dict | None,
     if record["verdict"] == "proved":
         tau_bound = np.array([record["tau_bound"][a] for a in axes])
         mc = montecarlo_check(design, cset, record["level"], tau_bound, horizon, float(sc.dt), worst, gamma=gamma,
-                              nominal=nominal)
+                              nominal=nominal, box=box)
         if mc.get("n") and any(r.get("confirmed") for r in mc.get("rechecks", [])):
             record["second_method_disagrees"] = True  # a bug to find: the certificate and a reference run disagree
     else:  # no certificate: look for a start that crosses the barrier (a refutation needs the reference run)
         mc = montecarlo_check(design, cset, None, None, horizon, float(sc.dt), worst,
-                              runs=max(8, min(cset.montecarlo_runs, 32)), gamma=gamma, nominal=nominal)
+                              runs=max(8, min(cset.montecarlo_runs, 32)), gamma=gamma, nominal=nominal, box=box)
         crossing = [r for r in mc.get("rechecks", []) if r.get("reached_barrier_at") is not None]
         if crossing:
             r = crossing[0]

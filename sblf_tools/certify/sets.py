@@ -9,6 +9,8 @@ file, the CLI flags. Keys of the table (one number for every axis, or one per ax
     t_range   [t0, t1] the times covered          (default: one period of the reference, else [0, t_final])
     budget_boxes, budget_seconds                  the branch-and-bound budget of each condition
     montecarlo_runs, montecarlo_horizon           the second method (default 100 runs, the reference period)
+    param_box     {KEY = REL}: plant coefficient c in [c0 (1 - REL), c0 (1 + REL)], the controller on the nominal
+                  model (KEY as ``sblf montecarlo``: plant.M, plant.C, plant.D or plant.<coefficient>; Cybership II)
 """
 
 from __future__ import annotations
@@ -18,12 +20,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..model.uncertainty import PLANT_COEFFS, PLANT_GROUPS
 from ..util.errors import UsageError
 
 __all__ = ["CertifySet", "resolve_set", "KEYS"]
 
 KEYS = ("z1_frac", "z2_max", "d_max", "t_range", "budget_boxes", "budget_seconds", "montecarlo_runs",
-        "montecarlo_horizon", "seed")
+        "montecarlo_horizon", "seed", "param_box")
 
 
 @dataclass(frozen=True)
@@ -42,6 +45,7 @@ class CertifySet:
     montecarlo_runs: int = 100
     montecarlo_horizon: float | None = None
     seed: int = 0
+    param_box: dict = field(default_factory=dict)  # plant coefficient (PLANT_COEFFS) -> relative half-width
 
     def record(self, axes) -> dict:
         return {
@@ -50,6 +54,7 @@ class CertifySet:
             "W_hat_0": 0.0,
             "d_max": {a: float(d) for a, d in zip(axes, self.d_max)},
             "t_range": None if self.t_range is None else [float(v) for v in self.t_range],
+            "param_box": {k: float(v) for k, v in self.param_box.items()},
             "source": dict(self.source),
         }
 
@@ -137,4 +142,28 @@ def resolve_set(Nb: np.ndarray, z1_point: np.ndarray, z2_point: np.ndarray, axes
         montecarlo_horizon=(None if merged.get("montecarlo_horizon") is None
                             else _number(merged["montecarlo_horizon"], "montecarlo_horizon", 1e-6)),
         seed=_number(merged.get("seed", 0), "seed", 0, integer=True),
+        param_box=param_box(merged.get("param_box") or {}),
     )
+
+
+def param_box(table: dict) -> dict:
+    """{plant coefficient: REL} from {KEY: REL} (KEY: plant.M / plant.C / plant.D or plant.<coefficient>; a single
+    coefficient overrides its group); 0 <= REL < 1."""
+    if not isinstance(table, dict):
+        raise UsageError(f"param_box = {table!r} is not valid; valid: a table KEY = REL, e.g. plant.M = 0.1")
+    out: dict = {}
+    groups = sorted(table, key=lambda k: k.split(".", 1)[-1] not in PLANT_GROUPS)  # groups first, then single ones
+    for key in groups:
+        rel = _number(table[key], f"param_box {key}", 0.0)
+        if rel >= 1:
+            raise UsageError(f"param_box {key} = {rel:g} is out of range; valid: 0 <= REL < 1 (a coefficient keeps "
+                             "its sign)")
+        name = key[len("plant."):] if key.startswith("plant.") else None
+        if name in PLANT_GROUPS:
+            out.update({c: rel for c in PLANT_GROUPS[name]})
+        elif name in PLANT_COEFFS:
+            out[name] = rel
+        else:
+            raise UsageError(f"param_box key '{key}' is not known; valid: plant.M, plant.C, plant.D or "
+                             f"plant.<coefficient> ({', '.join(PLANT_COEFFS)})")
+    return {c: out[c] for c in PLANT_COEFFS if c in out and out[c] > 0}

@@ -36,6 +36,7 @@ from ..verify.exact import certify_zero
 from ..verify.tape import Tape, tape_of
 from .intervals import evaluate
 from .normal import NormalForm, normal_form
+from .plant_box import mismatch_term
 
 __all__ = ["ShellProblem", "shell_problem", "signal_ranges", "with_gradient"]
 
@@ -119,13 +120,17 @@ def signal_ranges(reference: Reference, t_range) -> tuple[np.ndarray, ...]:
     return lo[:n], hi[:n], lo[n:2 * n], hi[n:2 * n], lo[2 * n:], hi[2 * n:]
 
 
-def _coordinates(design: Design, z1, z2, used, dc, t_range):
-    """y = [z1; z2; the signals used; d_c], the names, and the signals' (index, name, lo, hi)."""
+def _coordinates(design: Design, z1, z2, used, dc, t_range, box=None):
+    """y = [z1; z2; the signals used; the boxed plant coefficients; d_c], the names, and the signals' and
+    coefficients' (index, name, lo, hi)."""
     n = design.n_axes
     ranges = signal_ranges(design.reference, t_range)
     bounds = {}
     for k, prefix in enumerate(("eta_d", "eta_d_dot", "eta_d_ddot")):
         bounds.update({f"{prefix}_{a}": (ranges[2 * k][i], ranges[2 * k + 1][i]) for i, a in enumerate(design.axis_names)})
+    q = [] if box is None else [(f"plant.{c}", box.symbols[k], box.lo[k], box.hi[k]) for k, c in enumerate(box.names)]
+    bounds.update({name: (lo, hi) for name, _, lo, hi in q})
+    used = list(used) + [(name, sym) for name, sym, _, _ in q]
     y = ca.vertcat(z1, z2, *[s for _, s in used], dc)
     names = tuple([f"z1_{a}" for a in design.axis_names] + [f"z2_{a}" for a in design.axis_names]
                   + [name for name, _ in used] + [f"d_{a}" for a in design.axis_names])
@@ -133,9 +138,10 @@ def _coordinates(design: Design, z1, z2, used, dc, t_range):
     return y, names, extra
 
 
-def _signals(design: Design, r0, r1) -> list:
+def _signals(design: Design, r0, r1, r2) -> list:
     axes = design.axis_names
-    return [(f"eta_d_{a}", r0[i]) for i, a in enumerate(axes)] + [(f"eta_d_dot_{a}", r1[i]) for i, a in enumerate(axes)]
+    return ([(f"eta_d_{a}", r0[i]) for i, a in enumerate(axes)] + [(f"eta_d_dot_{a}", r1[i]) for i, a in enumerate(axes)]
+            + [(f"eta_d_ddot_{a}", r2[i]) for i, a in enumerate(axes)])
 
 
 def _signal_design(design: Design):
@@ -146,25 +152,34 @@ def _signal_design(design: Design):
     sd = derive(dataclasses.replace(decl, reference=ref), parametric=False, law_name=design.law,
                 variant=design.variant, interpretation=design.interpretation, layout=design.param_layout,
                 p_value=design.p_value)
-    return sd, r0, r1
+    return sd, r0, r1, r2
 
 
-def shell_problem(design: Design, t_range, Vdot_true: ca.SX, dc: ca.SX, fallback) -> ShellProblem:
+def shell_problem(design: Design, t_range, Vdot_true: ca.SX, dc: ca.SX, fallback, box=None) -> ShellProblem:
     """The signal-coordinate problem when its derivative is certified equal to ``Vdot_true`` (an expression of
-    design.t, eta, v and ``dc``), else ``fallback()`` (the time coordinate)."""
+    design.t, eta, v and ``dc``, and of the boxed plant coefficients ``box``, certify.plant_box), else
+    ``fallback()`` (the time coordinate)."""
     if design.tau_max is not None or design.declaration is None:
         return fallback("time coordinate: " + ("the actuator limit's sat(tau) - tau needs alpha1_dot"
                                                if design.tau_max is not None else "no declaration to re-derive"))
-    sd, r0, r1 = _signal_design(design)
+    sd, r0, r1, r2 = _signal_design(design)
     n = design.n_axes
     plant = sd.plant
     coupling = sd.extras.get("coupling", ca.SX.zeros(n, 1))
     Vdot_s = (ca.jacobian(sd.V1, sd.eta) @ (plant.eta_dot() - r1)
               + ca.dot(sd.z2, -ca.DM(sd.K2) @ sd.z2 - coupling + dc))
+    q, mismatch = ca.SX(0, 1), ca.SX(1, 1)
+    if box is not None:  # the perturbed plant's added term: it holds tau, so alpha1_dot in signal coordinates
+        # the signal design's alpha1_dot misses the reference's own motion (r0, r1 are symbols): the law (18) holds
+        # M alpha1_dot linearly, so add M (d alpha1/d r0 r1 + d alpha1/d r1 r2); the exact test below checks it
+        tau_s = sd.tau + sd.plant.M_expr @ (ca.jacobian(sd.alpha1, r0) @ r1 + ca.jacobian(sd.alpha1, r1) @ r2)
+        mismatch = mismatch_term(sd, box, tau_s + dc)
+        q = box.symbols
+    nominal_s, Vdot_s = Vdot_s, Vdot_s + mismatch
     ref = design.reference
-    back = ca.substitute(Vdot_s, ca.vertcat(r0, r1), ca.vertcat(ref.eta_d, ref.eta_d_dot))
-    x_all = ca.SX.sym("x", 3 * n + 1)
-    sym_all = ca.vertcat(design.t, design.eta, design.v, dc)
+    back = ca.substitute(Vdot_s, ca.vertcat(r0, r1, r2), ca.vertcat(ref.eta_d, ref.eta_d_dot, ref.eta_d_ddot))
+    sym_all = ca.vertcat(design.t, design.eta, design.v, dc, q)
+    x_all = ca.SX.sym("x", sym_all.shape[0])
     identity = certify_zero(ca.Function("cert_signal_identity", [x_all],
                                         [ca.densify(ca.substitute(back - Vdot_true, sym_all, x_all))]),
                             constants=design_constants([design]))
@@ -176,10 +191,13 @@ def shell_problem(design: Design, t_range, Vdot_true: ca.SX, dc: ca.SX, fallback
     v = alpha1 + z2
     V_y = ca.substitute(sd.V2, ca.vertcat(sd.eta, sd.v), ca.vertcat(eta, v))
     Vdot_y = ca.substitute(Vdot_s, ca.vertcat(sd.eta, sd.v), ca.vertcat(eta, v))
-    used = [(name, s) for name, s in _signals(design, r0, r1) if ca.depends_on(ca.vertcat(V_y, Vdot_y), s)]
-    y, names, extra = _coordinates(design, z1, z2, used, dc, t_range)
+    used = [(name, s) for name, s in _signals(design, r0, r1, r2) if ca.depends_on(ca.vertcat(V_y, Vdot_y), s)]
+    y, names, extra = _coordinates(design, z1, z2, used, dc, t_range, box)
     Vdot_fn = ca.Function("cert_shell_Vdot", [y], [ca.densify(Vdot_y)], {"cse": True})
-    nf = normal_form(Vdot_fn, list(names), design_constants([design]))
+    in_sd = ca.vertcat(sd.eta, sd.v)
+    nominal_fn = ca.Function("cert_shell_Vdot_nominal", [y], [ca.densify(ca.substitute(nominal_s, in_sd, ca.vertcat(eta, v)))])
+    mismatch_fn = ca.Function("cert_shell_box_term", [y], [ca.densify(ca.substitute(mismatch, in_sd, ca.vertcat(eta, v)))])
+    nf = normal_form(nominal_fn, list(names), design_constants([design]), extra=None if box is None else mismatch_fn)
     return ShellProblem(
         n=n, names=names, extra=extra,
         V=ca.Function("cert_shell_V", [y], [ca.densify(V_y)], {"cse": True}),

@@ -30,6 +30,17 @@ def _floats(text: str, flag: str) -> list[float]:
     return values
 
 
+def _param_boxes(items: list[str]) -> dict:
+    """--param-box KEY=REL (repeatable) -> {KEY: REL}; the keys and ranges are checked by certify.sets."""
+    out = {}
+    for item in items:
+        key, sep, rel = item.partition("=")
+        if not sep or not key.strip():
+            raise UsageError(f"--param-box {item!r} is not valid; valid: KEY=REL, e.g. plant.M=0.1")
+        out[key.strip()] = _floats(rel, f"--param-box {key.strip()}=")[0]
+    return out
+
+
 def _split_config(args) -> dict | None:
     """The [certify] table of --config; the other tables stay the scenario's (refused with --design)."""
     if not getattr(args, "config", None):
@@ -57,8 +68,7 @@ def _cmd_certify(args) -> int:
         "seed": args.seed,
     }
     if args.param_box:
-        raise UsageError("--param-box is not supported yet by the model-based certificate (the plant's coefficients "
-                         "are numbers in the generated law); valid: leave it out")
+        overrides["param_box"] = _param_boxes(args.param_box)
     if args.design:
         config_was, args.config = args.config, None
         prep = prepare_from_args(args)
@@ -92,7 +102,8 @@ def register_cli(sub) -> None:
     p.add_argument("--z2-max", metavar="Z", help="|z2_i(0)| <= Z_i (one number, or one per axis)")
     p.add_argument("--d-max", metavar="D", help="|d_i(t)| <= D_i, an added plant disturbance of any time dependence")
     p.add_argument("--param-box", metavar="KEY=REL", action="append", default=[],
-                   help="relative box on a plant coefficient (repeatable)")
+                   help="relative box on the plant's coefficients, the controller on the nominal model: plant.M, "
+                        "plant.C, plant.D or plant.<coefficient> (repeatable; Cybership II, as sblf montecarlo)")
     p.add_argument("--mc-runs", type=int, default=None, help="runs of the Monte Carlo second method (default 100)")
     p.add_argument("--budget-seconds", type=float, default=None, help="time budget per condition (default 300 s)")
     p.add_argument("--budget-boxes", type=int, default=None, help="box budget per condition (default 2e6)")

@@ -32,7 +32,8 @@ from ..util.errors import UsageError
 from .closed_loop import ClosedLoop
 from .derive import Design
 
-__all__ = ["Q_LAYOUT", "nominal_q", "q_for_draws", "build_uncertain_loop", "NO_LIMIT"]
+__all__ = ["Q_LAYOUT", "nominal_q", "q_for_draws", "build_uncertain_loop", "plant_v_dot", "plant_matrices",
+           "m_inverse_times", "NO_LIMIT"]
 
 # Runtime vector q of the uncertain loop (order fixed).
 Q_LAYOUT: tuple[tuple[str, int], ...] = (
@@ -104,8 +105,8 @@ def q_for_draws(q0: np.ndarray, draws: dict[str, list[float]]) -> np.ndarray:
     return q
 
 
-def _plant_v_dot(design: Design, q: ca.SX, v: ca.SX, t: ca.SX, force: ca.SX) -> ca.SX:
-    """M_p^-1 (force + d + d_p - C_p v - D_p v): eq. (1) with the coefficients in q."""
+def plant_matrices(q: ca.SX, v: ca.SX, t: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+    """(M_p, C_p(v), D_p(v), d_p(t)) of eq. (1) with the coefficients and the extra disturbance in q."""
     c = {name: q[Q_SLICES["plant"]][i] for i, name in enumerate(PLANT_COEFFS)}
     u, vv, r = v[0], v[1], v[2]
     # C(v) = -C(v)^T with the M entries c_m11, c_m22, c_m23 (Skjetne et al. 2005, eq. (38))
@@ -126,12 +127,21 @@ def _plant_v_dot(design: Design, q: ca.SX, v: ca.SX, t: ca.SX, force: ca.SX) -> 
     phase, step, t_step = q[Q_SLICES["phase"]], q[Q_SLICES["step"]], q[Q_SLICES["step_time"]]
     d_p = ca.vertcat(*[bias[i] + amp[i] * ca.sin(freq[i] * t + phase[i]) + ca.if_else(t >= t_step[i], step[i], 0)
                        for i in range(3)])
-    rhs = force + design.vessel.d + d_p - C @ v - D @ v
-    # M_p = [[m11, 0, 0], [0, m22, m23], [0, m23, m33]]: its inverse in closed form (block diagonal)
-    det = c["m22"] * c["m33"] - c["m23"] * c["m23"]
-    return ca.vertcat(rhs[0] / c["m11"],
-                      (c["m33"] * rhs[1] - c["m23"] * rhs[2]) / det,
-                      (c["m22"] * rhs[2] - c["m23"] * rhs[1]) / det)
+    M = ca.vertcat(ca.horzcat(c["m11"], 0, 0), ca.horzcat(0, c["m22"], c["m23"]), ca.horzcat(0, c["m23"], c["m33"]))
+    return M, C, D, d_p
+
+
+def m_inverse_times(M: ca.SX, rhs: ca.SX) -> ca.SX:
+    """M^-1 rhs for M = [[m11, 0, 0], [0, m22, m23], [0, m23, m33]] in closed form (block diagonal)."""
+    det = M[1, 1] * M[2, 2] - M[1, 2] * M[1, 2]
+    return ca.vertcat(rhs[0] / M[0, 0], (M[2, 2] * rhs[1] - M[1, 2] * rhs[2]) / det,
+                      (M[1, 1] * rhs[2] - M[1, 2] * rhs[1]) / det)
+
+
+def plant_v_dot(design: Design, q: ca.SX, v: ca.SX, t: ca.SX, force: ca.SX) -> ca.SX:
+    """M_p^-1 (force + d + d_p - C_p v - D_p v): eq. (1) with the coefficients in q."""
+    M, C, D, d_p = plant_matrices(q, v, t)
+    return m_inverse_times(M, force + design.vessel.d + d_p - C @ v - D @ v)
 
 
 def build_uncertain_loop(design: Design, *, saturate: bool, sampled: bool) -> ClosedLoop:
@@ -156,7 +166,7 @@ def build_uncertain_loop(design: Design, *, saturate: bool, sampled: bool) -> Cl
     if not sampled:
         tau_applied = sat(design.tau)
         x = ca.vertcat(eta, v, W)
-        x_dot = ca.vertcat(J @ v, _plant_v_dot(design, q, v, t, tau_applied), design.W_dot)
+        x_dot = ca.vertcat(J @ v, plant_v_dot(design, q, v, t, tau_applied), design.W_dot)
         d = dataclasses.replace(design, p=q, p_value=q0)
         return ClosedLoop(d, x, x_dot, tau_applied, kind="continuous")
     u = ca.SX.sym("u", 3)
@@ -164,7 +174,7 @@ def build_uncertain_loop(design: Design, *, saturate: bool, sampled: bool) -> Cl
     Tc = ca.SX.sym("Tc")
     tau_applied = sat(u)
     x = ca.vertcat(eta, v, W, u)
-    x_dot = ca.vertcat(J @ v, _plant_v_dot(design, q, v, t, tau_applied), ca.SX.zeros(W.shape[0] + 3, 1))
+    x_dot = ca.vertcat(J @ v, plant_v_dot(design, q, v, t, tau_applied), ca.SX.zeros(W.shape[0] + 3, 1))
     y_subs = ca.substitute([design.tau, design.W_dot], [eta, v], [eta + noise[0:3], v + noise[3:6]])
     jump = ca.vertcat(eta, v, W + Tc * y_subs[1], y_subs[0])
     d = dataclasses.replace(design, p=q, p_value=q0, tau=u)

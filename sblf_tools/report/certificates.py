@@ -16,6 +16,7 @@ from pathlib import Path
 
 from ..certify import certify_prepared, write_certificate
 from ..design.prepared import Prepared
+from ..util.errors import UsageError
 from ..util.outdir import claim
 
 __all__ = ["CertificateSpec", "run_certificates", "load_certificates", "certified_section"]
@@ -39,8 +40,13 @@ def run_certificates(out_path: Path, jobs: list[tuple[CertificateSpec, Prepared]
         t0 = time.perf_counter()
         if progress:
             progress(f"certify {spec.name}")
+        try:
+            record = certify_prepared(prep, dict(spec.table), None, progress=None)
+        except UsageError as exc:  # outside what the certificate covers (e.g. a tan barrier): said, not hidden
+            summaries.append({"name": spec.name, "title": spec.title, "verdict": "not applicable", "reason": str(exc)})
+            walls[spec.name] = time.perf_counter() - t0
+            continue
         out = claim(out_path / "certificates" / spec.name, "certify", force=True)
-        record = certify_prepared(prep, dict(spec.table), None, progress=None)
         write_certificate(out, record)
         out.finish()
         walls[spec.name] = time.perf_counter() - t0
@@ -70,8 +76,12 @@ def summary(spec: CertificateSpec, rec: dict) -> dict:
             "margin": rec.get("margin"), "summary": rec.get("summary"),
             "disturbance_margin": (rec.get("disturbance_margin") or {}).get("text")
             or ((rec.get("margin") or {}).get("would_close") or {}).get("text"),
-            "montecarlo": {k: mc.get(k) for k in ("n", "kept", "inside_level", "max_V_over_level",
-                                                  "max_tau_over_bound", "peak_abs_tau", "horizon_s", "integrator")},
+            "montecarlo": {**{k: mc.get(k) for k in ("n", "kept", "inside_level", "max_V_over_level",
+                                                     "max_tau_over_bound", "peak_abs_tau", "horizon_s", "integrator")},
+                           "fixed_step_crossings": len(mc.get("crossed_runs") or []),
+                           "rechecked": len(mc.get("rechecks") or []),
+                           "confirmed": sum(bool(r.get("confirmed")) for r in mc.get("rechecks") or []),
+                           "recheck_status": sorted({r.get("status", "") for r in mc.get("rechecks") or []})},
             "theorem_3_2": None if th is None else {
                 "applies": th.get("applies"), "closes_at": th.get("closes_at"),
                 "shell_refutes": th.get("shell_refutes"),
@@ -116,6 +126,18 @@ def _theorem_text(th: dict | None) -> str:
             f"{_g(worst['level'])} (alpha {_g(worst['alpha'])}, beta {_g(worst['beta'])})." + shell)
 
 
+def _search_text(mc: dict) -> str:
+    """The second method of a certificate that did not close: a search for a crossing, and what became of it."""
+    if not mc.get("n"):
+        return "no runs"
+    text = (f"search for a crossing: {mc['n']} run(s) over {_g(mc.get('horizon_s'))} s, "
+            f"{mc['fixed_step_crossings']} reach the barrier in fixed-step RK4")
+    if mc["rechecked"]:
+        text += (f"; DOP853 re-checks: {mc['confirmed']} of {mc['rechecked']} confirm "
+                 f"({'; '.join(mc['recheck_status'])})")
+    return text
+
+
 def certified_section(summaries: list[dict], intro: str = "") -> list[str]:
     """## Certified guarantees: one block per certificate (set, verdict, level, bounds, torque, Monte Carlo)."""
     L = ["## Certified guarantees", ""]
@@ -123,13 +145,18 @@ def certified_section(summaries: list[dict], intro: str = "") -> list[str]:
         L += [intro, ""]
     if not summaries:
         return L + ["No certificate was computed for this report.", ""]
+    skipped = [s for s in summaries if s["verdict"] == "not applicable"]
+    summaries = [s for s in summaries if s["verdict"] != "not applicable"]
+    for s in skipped:
+        L += [f"**{s['title']}**: not certified, outside what `sblf certify` covers: {s['reason']}", ""]
+    if not summaries:
+        return L
     L += ["| certificate | verdict | level V_bar | max \\|z1_i\\|/Nb_i | max \\|eta_i\\| | certified \\|tau_i\\| | "
           "Monte Carlo: inside / n, max V/V_bar, peak \\|tau\\|/bound |", "|---|---|---|---|---|---|---|"]
     for s in summaries:
         axes, mc = s["axes"], s["montecarlo"]
         mc_text = (f"{mc['inside_level']} / {mc['n']}, {_g(mc['max_V_over_level'])}, {_g(mc['max_tau_over_bound'])}"
-                   if s["verdict"] == "proved" and mc.get("n") else
-                   f"{mc.get('kept', 'n/a')} of {mc.get('n', 'n/a')} runs kept (search for a crossing)")
+                   if s["verdict"] == "proved" and mc.get("n") else _search_text(mc))
         L.append(f"| [{s['title']}]({s['file']}) | **{s['verdict']}** | {_g(s['level'])} | "
                  f"{_axes(s['z1_bound_over_Nb'], axes)} | {_axes(s['eta_bound'], axes)} | {_axes(s['tau_bound'], axes)} | "
                  f"{mc_text} |")

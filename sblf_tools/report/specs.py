@@ -101,13 +101,14 @@ def spec_config(spec: RunSpec) -> dict:
 # `sblf certify` in the paper's report (section "Certified guarantees"): (name, scenario, law, variant, [certify] table).
 # The box set is the one of benchmarks/certify.json; the adaptive vessel runs search for a crossing only (their
 # certificates do not close), over 2 s with 8 runs: each 1542-state run costs ~4 ms per step compiled.
-_BOX = {"z1_frac": 0.5, "z2_max": 0.1}
+# Every condition ends by its box count, never by the clock (budget_seconds far above it): the same bytes everywhere.
+_BOX = {"z1_frac": 0.5, "z2_max": 0.1, "budget_seconds": 36000.0}
 _BOX_D = {**_BOX, "d_max": [1.0, 1.0, 0.1]}  # N, N, N m: Table I's disturbance scale (issue 20's measured set)
-_NN_SEARCH = {"montecarlo_runs": 8, "montecarlo_horizon": 2.0}
+_NN_SEARCH = {"montecarlo_runs": 8, "montecarlo_horizon": 2.0, "budget_seconds": 36000.0}
 PAPER_CERTIFICATES = (
     ("sblf-ideal_corrected_box", "paper", "sblf-ideal", "corrected", _BOX_D,
      "model-based (18), corrected: box set, d_c bound (1, 1, 0.1)"),
-    ("sblf-ideal_printed_box", "paper", "sblf-ideal", "printed", _BOX_D,
+    ("sblf-ideal_printed_box", "paper", "sblf-ideal", "printed", {**_BOX_D, "budget_boxes": 300_000},
      "model-based (18) as printed: box set, d_c bound (1, 1, 0.1)"),
     ("sblf-nn_corrected_paper-ic", "paper", "sblf-nn", "corrected", _NN_SEARCH,
      "adaptive (20)-(21), corrected, printed parameters: the paper's initial state"),

@@ -53,42 +53,41 @@ def _with(e: tuple, j: int, k: int) -> tuple:
     return tuple(sorted(rest))
 
 
-def _even_in(terms: dict, j: int) -> bool:
-    return all(_exp(e, j) % 2 == 0 for e in terms)
+def _even_in(ks: list) -> bool:
+    return all(k % 2 == 0 for k in ks)
 
 
 def _accumulate(out: dict, e: tuple, c) -> None:
     out[e] = out.get(e, 0) + c
 
 
-def _w_substitution(terms: dict, j: int, h2) -> dict:
-    """x_j^2 = h2 w/(1 + w), times (1 + w)^E (E the largest power of x_j^2): exponents of slot j become w's."""
-    E = max(_exp(e, j) // 2 for e in terms)
+def _w_substitution(terms: dict, j: int, h2, ks: list) -> dict:
+    """x_j^2 = h2 w/(1 + w), times (1 + w)^E (E the largest power of x_j^2): exponents of slot j become w's.
+    ``ks``: the exponent of x_j in each term (in the order of ``terms``), computed once per variable."""
+    E = max(ks) // 2
     out: dict = {}
-    for e, c in terms.items():
-        k = _exp(e, j) // 2
+    for (e, c), kj in zip(terms.items(), ks):
+        k = kj // 2
         base = c * h2**k
         for m in range(E - k + 1):
             _accumulate(out, _with(e, j, k + m), base * comb(E - k, m))
     return {e: c for e, c in out.items() if c != 0}
 
 
-def _shift(terms: dict, j: int, lo) -> dict:
+def _shift(terms: dict, j: int, lo, ks: list) -> dict:
     """x_j = lo + p."""
     out: dict = {}
-    for e, c in terms.items():
-        n = _exp(e, j)
+    for (e, c), n in zip(terms.items(), ks):
         for m in range(n + 1):
             _accumulate(out, _with(e, j, m), c * comb(n, m) * lo ** (n - m))
     return {e: c for e, c in out.items() if c != 0}
 
 
-def _moebius(terms: dict, j: int, lo, hi) -> dict:
+def _moebius(terms: dict, j: int, lo, hi, ks: list) -> dict:
     """x_j = (lo + hi p)/(1 + p), times (1 + p)^n (n the degree in x_j)."""
-    n = max(_exp(e, j) for e in terms)
+    n = max(ks)
     out: dict = {}
-    for e, c in terms.items():
-        k = _exp(e, j)
+    for (e, c), k in zip(terms.items(), ks):
         for a in range(k + 1):  # (lo + hi p)^k (1 + p)^(n - k)
             ca_ = comb(k, a) * lo ** (k - a) * hi**a
             for b in range(n - k + 1):
@@ -100,24 +99,25 @@ def _signs_ok(terms: dict, free: set) -> bool:
     return all(c > 0 for c in terms.values()) and all(k % 2 == 0 for e in terms for j, k in e if j in free)
 
 
-def _plan(terms: dict, bounds: dict, j: int, option: int):
-    """The substitution for variable j: (name, new terms, the set covered) or None if ``option`` does not apply."""
+def _plan(terms: dict, bounds: dict, j: int, option: int, ks: list):
+    """The substitution for variable j: (name, new terms, the set covered) or None if ``option`` does not apply.
+    ``ks``: the exponent of x_j in each term."""
     b = bounds.get(j)
     if b is None:
         return None
-    if option == 0 and _even_in(terms, j) and b.lo is not None and b.hi is not None:
-        if len(terms) * (1 + max(_exp(e, j) // 2 for e in terms)) > MAX_TERMS:
+    if option == 0 and _even_in(ks) and b.lo is not None and b.hi is not None:
+        if len(terms) * (1 + max(ks) // 2) > MAX_TERMS:
             return None
         h = max(abs(b.lo), abs(b.hi))
-        return ("even: x^2 = h^2 w/(1+w)", _w_substitution(terms, j, h * h), f"|x| < {h}")
+        return ("even: x^2 = h^2 w/(1+w)", _w_substitution(terms, j, h * h, ks), f"|x| < {h}")
     if option == 1 and b.lo is not None and b.lo >= 0:
         return ("x >= 0", terms, "x >= 0")
     if option == 2 and b.lo is not None and b.lo > 0:
-        return ("x = lo + p", _shift(terms, j, b.lo), f"x >= {b.lo}")
+        return ("x = lo + p", _shift(terms, j, b.lo, ks), f"x >= {b.lo}")
     if option == 3 and b.lo is not None and b.hi is not None:
-        if len(terms) * (1 + max(_exp(e, j) for e in terms)) ** 2 > MAX_TERMS:
+        if len(terms) * (1 + max(ks)) ** 2 > MAX_TERMS:
             return None
-        return ("x = (lo + hi p)/(1 + p)", _moebius(terms, j, b.lo, b.hi), f"{b.lo} <= x < {b.hi}")
+        return ("x = (lo + hi p)/(1 + p)", _moebius(terms, j, b.lo, b.hi, ks), f"{b.lo} <= x < {b.hi}")
     return None
 
 
@@ -129,8 +129,9 @@ def _one_pass(terms: dict, bounds: dict, names: list, order: tuple):
     used = sorted({j for e in terms for j, _ in e})
     subs, free = {}, set()
     for j in used:
+        ks = [_exp(e, j) for e in terms]
         for option in order:
-            plan = _plan(terms, bounds, j, option)
+            plan = _plan(terms, bounds, j, option, ks)
             if plan is not None:
                 terms = plan[1]
                 subs[names[j]] = {"map": plan[0], "covers": plan[2]}
