@@ -196,6 +196,6 @@ def test_committed_certificates_carry_the_certified_section(committed):
     mb = certs["sblf-ideal_corrected_box"]
     assert mb["verdict"] == "proved" and mb["eta_kept"] is True and mb["disturbance_margin"]
     for name in ("sblf-nn_corrected_paper-ic", "sblf-nn_corrected_box", "paper-high-gain_sblf-nn_paper-ic",
-                 "paper-high-gain_sblf-nn_box"):
+                 "paper-high-gain_sblf-nn-corrected_box"):
         th = certs[name]["theorem_3_2"]
         assert th is not None and (th["closes_at"] is not None or th["shell_refutes"]["levels"] or th["levels"])

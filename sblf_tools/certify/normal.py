@@ -105,7 +105,8 @@ def normal_form(fn: ca.Function, names: list[str], constants, extra: ca.Function
     if extra is not None:
         e = extra(y)
         f = f + e
-        grads = [g + ca.jacobian(e, y[j]) for j, g in enumerate(grads)]
+        de = ca.jacobian(e, y)  # one reverse sweep over the term (per-coordinate sweeps gave far wider enclosures)
+        grads = [g + de[0, j] for j, g in enumerate(grads)]
         text += " + (the plant box's term, as built)"
     value = ca.Function("cert_normal_form", [y], [ca.densify(f)])
     grad = ca.Function("cert_normal_form_grad", [y], [ca.densify(ca.vertcat(f, *grads))])

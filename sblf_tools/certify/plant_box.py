@@ -107,11 +107,11 @@ def _check_positive_definite(box: PlantBox) -> None:
                          "m11, m22, m33 > 0 and m22 m33 > m23^2 everywhere (smaller REL)")
 
 
-def mismatch_term(design: Design, box: PlantBox, force: ca.SX) -> ca.SX:
+def mismatch_term(design: Design, box: PlantBox, force: ca.SX, z2: ca.SX | None = None) -> ca.SX:
     """z2^T (M v_dot_p - (force - n)) with force = the applied tau + d_c (module docstring), in t, eta, v, d_c and
     the box's symbols, written as z2^T ((M - M_p) M_p^-1 (force + d - n_p) - (n_p - n)): the large force enters
     only through M - M_p, which is exactly 0 unless M is boxed (interval arithmetic would not cancel
-    M M_p^-1 force - force)."""
+    M M_p^-1 force - force). ``z2``: the factor z2^T as given (default the design's v - alpha1)."""
     v, t = design.v, design.t
     M_p, C_p, D_p, d_p = plant_matrices(box.q(), v, t)
     # C and D are linear in the coefficients: n_p - n = C(c_p - c) v + D(c_p - c) v, built from the differences so
@@ -119,5 +119,5 @@ def mismatch_term(design: Design, box: PlantBox, force: ca.SX) -> ca.SX:
     _, C_delta, D_delta, _ = plant_matrices(box.q() - box.nominal_q(), v, t)
     M = ca.DM(np.asarray(design.plant.M, dtype=float))
     n_p = C_p @ v + D_p @ v - d_p
-    return ca.dot(design.z2, (M - M_p) @ m_inverse_times(M_p, force + design.vessel.d - n_p)
+    return ca.dot(design.z2 if z2 is None else z2, (M - M_p) @ m_inverse_times(M_p, force + design.vessel.d - n_p)
                   - (C_delta @ v + D_delta @ v))

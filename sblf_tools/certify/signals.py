@@ -169,13 +169,15 @@ def shell_problem(design: Design, t_range, Vdot_true: ca.SX, dc: ca.SX, fallback
     Vdot_s = (ca.jacobian(sd.V1, sd.eta) @ (plant.eta_dot() - r1)
               + ca.dot(sd.z2, -ca.DM(sd.K2) @ sd.z2 - coupling + dc))
     q, mismatch = ca.SX(0, 1), ca.SX(1, 1)
+    z2_factor = ca.SX.sym("z2_factor", n)  # the box term's z2^T factor, kept a symbol: substituted by the coordinate
     if box is not None:  # the perturbed plant's added term: it holds tau, so alpha1_dot in signal coordinates
         # the signal design's alpha1_dot misses the reference's own motion (r0, r1 are symbols): the law (18) holds
         # M alpha1_dot linearly, so add M (d alpha1/d r0 r1 + d alpha1/d r1 r2); the exact test below checks it
         tau_s = sd.tau + sd.plant.M_expr @ (ca.jacobian(sd.alpha1, r0) @ r1 + ca.jacobian(sd.alpha1, r1) @ r2)
-        mismatch = mismatch_term(sd, box, tau_s + dc)
+        mismatch = mismatch_term(sd, box, tau_s + dc, z2=z2_factor)
         q = box.symbols
-    nominal_s, Vdot_s = Vdot_s, Vdot_s + mismatch
+    nominal_s = Vdot_s
+    Vdot_s = Vdot_s + ca.substitute(mismatch, z2_factor, sd.z2)
     ref = design.reference
     back = ca.substitute(Vdot_s, ca.vertcat(r0, r1, r2), ca.vertcat(ref.eta_d, ref.eta_d_dot, ref.eta_d_ddot))
     sym_all = ca.vertcat(design.t, design.eta, design.v, dc, q)
@@ -196,7 +198,10 @@ def shell_problem(design: Design, t_range, Vdot_true: ca.SX, dc: ca.SX, fallback
     Vdot_fn = ca.Function("cert_shell_Vdot", [y], [ca.densify(Vdot_y)], {"cse": True})
     in_sd = ca.vertcat(sd.eta, sd.v)
     nominal_fn = ca.Function("cert_shell_Vdot_nominal", [y], [ca.densify(ca.substitute(nominal_s, in_sd, ca.vertcat(eta, v)))])
-    mismatch_fn = ca.Function("cert_shell_box_term", [y], [ca.densify(ca.substitute(mismatch, in_sd, ca.vertcat(eta, v)))])
+    # the z2^T factor is the coordinate z2 itself (substituted, sd.z2 = (alpha1 + z2) - alpha1 would not cancel
+    # in interval arithmetic)
+    mismatch_fn = ca.Function("cert_shell_box_term", [y], [ca.densify(ca.substitute(
+        mismatch, ca.vertcat(in_sd, z2_factor), ca.vertcat(eta, v, z2)))])
     nf = normal_form(nominal_fn, list(names), design_constants([design]), extra=None if box is None else mismatch_fn)
     return ShellProblem(
         n=n, names=names, extra=extra,

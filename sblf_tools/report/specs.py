@@ -114,8 +114,8 @@ PAPER_CERTIFICATES = (
      "adaptive (20)-(21), corrected, printed parameters: the paper's initial state"),
     ("sblf-nn_corrected_box", "paper", "sblf-nn", "corrected", {**_BOX, **_NN_SEARCH},
      "adaptive (20)-(21), corrected, printed parameters: box set"),
+    ("paper-high-gain_sblf-nn-corrected_box", "paper-high-gain", "sblf-nn", "corrected", {**_BOX, **_NN_SEARCH},
+     "adaptive (20)-(21), corrected, paper-high-gain (Gamma = 10 I, K2 x 3): box set"),
     ("paper-high-gain_sblf-nn_paper-ic", "paper-high-gain", "sblf-nn", None, _NN_SEARCH,
-     "adaptive (20)-(21), paper-high-gain: the paper's initial state"),
-    ("paper-high-gain_sblf-nn_box", "paper-high-gain", "sblf-nn", None, {**_BOX, **_NN_SEARCH},
-     "adaptive (20)-(21), paper-high-gain: box set"),
+     "adaptive (20)-(21) as printed, paper-high-gain (Gamma = 10 I, K2 x 3): the paper's initial state"),
 )
