@@ -181,10 +181,14 @@ def _largest_disturbance(S, F, design, level, t_range, d_max, worst_d, lo, hi, a
         else:
             hi = mid
     how = {"failed": "fails (a point with dV/dt >= 0)", "budget": f"is undecided within {DISTURBANCE_BOXES} boxes"}
-    return {"level": level, "scale_closes": lo, "scale_fails_or_undecided": hi, "status_above": status_at.get(hi),
-            "d_max_closes": [float(v) for v in lo * d_max],
-            "text": (f"at V_bar = {level:.6g} the shell condition closes for |d_c| <= {lo:.4g} d_max and "
-                     f"{how.get(status_at.get(hi), 'is not shown')} for {hi:.4g} d_max")}
+    # lo > 0: a scale shown to close (the caller's lo = 1 is the certified d_max itself); lo = 0 was never tested
+    text = (f"at V_bar = {level:.6g} the shell condition closes for |d_c| <= {lo:.4g} d_max and "
+            f"{how.get(status_at.get(hi), 'is not shown')} for {hi:.4g} d_max" if lo > 0 else
+            f"at V_bar = {level:.6g} the shell condition does not close for any disturbance scale tried, down to "
+            f"{hi:.4g} d_max ({how.get(status_at.get(hi), 'not shown')} there)")
+    return {"level": level, "scale_closes": lo if lo > 0 else None, "scale_fails_or_undecided": hi,
+            "status_above": status_at.get(hi), "d_max_closes": [float(v) for v in lo * d_max] if lo > 0 else None,
+            "text": text}
 
 
 def _ultimate_level(S, F, design, level, shell, t_range, d_max, budget, worst_d, account, note):

@@ -237,7 +237,6 @@ def _load_results(out_path: Path, outdir) -> _Results:
     res.learning = loaded.get("learning.json", {}).get("runs", [])
     res.checks = loaded.get("cross_check.json", {})
     res.certificates = load_certificates(out_path, [_cert_spec(c) for c in PAPER_CERTIFICATES])
-    outdir.record(*(f for f in outdir.previous if f.startswith("certificates/")))  # kept as they are
     return res
 
 
@@ -275,8 +274,8 @@ def _certificates(out_path: Path, outdir, quiet: bool) -> tuple[list[dict], dict
         prep = prepare(scenario_overlay(scenario), law, variant or SCENARIOS[scenario]["_variant"])
         jobs.append((_cert_spec(entry), prep))
     log = None if quiet else (lambda s: print(f"sblf reproduce: {s}", file=sys.stderr, flush=True))
-    summaries, written, walls = run_certificates(out_path, jobs, progress=log)
-    outdir.record(*written)
+    # each certificates/<name>/ is claimed by its own certify (its manifest makes it sblf's, like verification/)
+    summaries, _, walls = run_certificates(out_path, jobs, progress=log)
     return summaries, walls
 
 
