@@ -44,8 +44,8 @@ from ..util.errors import UsageError
 from ..verify.constants import design_constants
 from ..verify.exact import certify_zero
 from ..verify.tape import tape_of
-from .certificate import (LEVEL_FACTORS, ULTIMATE_STEPS, _axes, _finite, _hypotheses, _margin, _shell_box,
-                          _worst_d_setter, level_box, time_range, z1_bound_of_level)
+from .certificate import (LEVEL_FACTORS, ULTIMATE_STEPS, axes_record, finite_or_none, hypotheses, level_box,
+                          margin_record, shell_box, time_range, worst_d_setter, z1_bound_of_level)
 from .intervals import evaluate
 from .problem import certificate_functions
 from .search import Band, Budget, certified_max, prove_negative
@@ -200,16 +200,16 @@ def _invariant_level(S, F, design, weights, V0, t_range, d_max, budget, worst_d,
     tried, margin = [], None
     for L in _levels(design, V0):
         H = _Shifted(S, weights.rho, L)
-        lo, hi = _shell_box(S, F, design, L, t_range, d_max)
+        lo, hi = shell_box(S, F, design, L, t_range, d_max)
         res = _negative(S, H.value, H.grad, Band(lo, hi, -np.inf, L, S.split), budget, worst_d)
         account(f"H < 0 on {{V2 <= {L:.6g}}} (dV/dt < 0 on {{V = {L:.6g}}})", res)
-        tried.append({"level": L, "status": res.status, "boxes": res.boxes, "worst_upper": _finite(res.worst_upper),
+        tried.append({"level": L, "status": res.status, "boxes": res.boxes, "worst_upper": finite_or_none(res.worst_upper),
                       "shell_dVdt_at_least": None if res.witness is None else float(res.witness["f_lower"])})
         note(f"level {L:.6g}: {res.status} ({res.boxes} boxes, {res.seconds:.1f} s)")
         if res.status == "proved":
             return L, res, tried, None
         if margin is None or res.status == "failed":
-            margin = _margin(res, L, S.names)
+            margin = margin_record(res, L, S.names)
             margin["condition"] = (f"dV/dt < 0 on the shell V = {L:.6g}, i.e. G + rho (V2 - {L:.6g}) < 0 on "
                                    f"{{V2 <= {L:.6g}}} (rho = {weights.rho:.6g})")
     return None, None, tried, margin
@@ -221,7 +221,7 @@ def _ultimate_level(S, F, design, weights, level, t_range, d_max, budget, worst_
     tp = S.tapes
     ultimate, rate, tries = level, None, []
     small = Budget(max(1, budget.boxes // 4), budget.seconds / 4)
-    lo_L, hi_L = _shell_box(S, F, design, level, t_range, d_max)
+    lo_L, hi_L = shell_box(S, F, design, level, t_range, d_max)
     for k in range(1, ULTIMATE_STEPS + 1):
         Vu = level / 4.0**k
         outer = _negative(S, tp["Vdot"], tp["Vdot_grad"], Band(lo_L, hi_L, Vu, level, S.split), small, worst_d)
@@ -229,7 +229,7 @@ def _ultimate_level(S, F, design, weights, level, t_range, d_max, budget, worst_
         inner = None
         if outer.status == "proved":
             H = _Shifted(S, weights.rho, Vu)
-            lo, hi = _shell_box(S, F, design, Vu, t_range, d_max)
+            lo, hi = shell_box(S, F, design, Vu, t_range, d_max)
             inner = _negative(S, H.value, H.grad, Band(lo, hi, -np.inf, Vu, S.split), small, worst_d)
             account(f"H < 0 on {{V2 <= {Vu:.6g}}}", inner)
         status = "proved" if inner is not None and inner.status == "proved" else (inner or outer).status
@@ -280,7 +280,7 @@ def certify_adaptive(design: Design, cset: CertifySet, t_final: float, Nc1: np.n
     eps_tapes = _bound_tapes(F, frozen.f_model, "cert_f_model")
     V0, v0 = _initial_level(F, cset, budget, acc)
     note(f"initial level V_0 <= {V0:.6g} ({v0.boxes} boxes); rho = 2 min sigma_i gamma_i = {weights.rho:.6g}")
-    worst_d = _worst_d_setter(S, d_max)
+    worst_d = worst_d_setter(S, d_max)
     level, shell, tried, margin = _invariant_level(S, F, frozen, weights, V0, t_range, d_max, budget, worst_d, acc,
                                                    note)
     chain = chain_form(frozen)
@@ -298,7 +298,7 @@ def certify_adaptive(design: Design, cset: CertifySet, t_final: float, Nc1: np.n
         "arithmetic": "interval arithmetic on IEEE doubles, outward rounded; sin, cos, exp, log by argument "
                       "reduction and series with remainder and rounding bounds (certify.elementary); mean-value form "
                       "with AD gradients",
-        "hypotheses": _hypotheses(F),
+        "hypotheses": hypotheses(F),
         "weights": weights.record(),
         "initial_level": V0, "levels_tried": tried,
         "initial_argmax": None if v0.argmax is None else [float(v) for v in v0.argmax[:2 * lay.n]],
@@ -330,12 +330,12 @@ def certify_adaptive(design: Design, cset: CertifySet, t_final: float, Nc1: np.n
         "ultimate_decay_rate": ultimate_rate,
         "ultimate_time_bound": (level - ultimate) / ultimate_rate if ultimate < level and ultimate_rate > 0 else 0.0,
         "ultimate_levels_tried": ultimate_tries,
-        "z1_ultimate_bound": _axes(axes, z1_bound_of_level(Nb, ultimate)),
+        "z1_ultimate_bound": axes_record(axes, z1_bound_of_level(Nb, ultimate)),
         "margin": None,
         "decay_rate_on_shell": float(-shell.certified_upper),
     })
     if Nc1 is not None:
-        record["eta_constraint"] = _axes(axes, Nc1)
+        record["eta_constraint"] = axes_record(axes, Nc1)
         record["eta_kept"] = bool(all(record["eta_bound"][a] < c for a, c in zip(axes, Nc1)))
     acc.work["seconds"] = round(time.perf_counter() - t_start, 3)
     record["work"] = acc.work
@@ -362,18 +362,18 @@ def _bounds(F, design: Design, frozen: Design, weights: WeightTerms, level: floa
     tau_bound = np.array([r.upper for r in tau0]) + W_bound * S_bound
     z1_bound = z1_bound_of_level(Nb, level)
     return {
-        "z1_bound": _axes(axes, z1_bound),
-        "z1_bound_over_Nb": _axes(axes, z1_bound / Nb),
-        "z2_bound": _axes(axes, hi[lay.z2]),
-        "eta_bound": _axes(axes, [r.upper for r in eta]),
-        "eta_attained": _axes(axes, [r.lower for r in eta]),
-        "W_hat_bound": _axes(axes, W_bound),
-        "S_norm_bound": _axes(axes, S_bound),
-        "tau_bound": _axes(axes, tau_bound),
-        "tau_bound_parts": {"frozen_law": _axes(axes, [r.upper for r in tau0]),
-                            "network": _axes(axes, W_bound * S_bound),
+        "z1_bound": axes_record(axes, z1_bound),
+        "z1_bound_over_Nb": axes_record(axes, z1_bound / Nb),
+        "z2_bound": axes_record(axes, hi[lay.z2]),
+        "eta_bound": axes_record(axes, [r.upper for r in eta]),
+        "eta_attained": axes_record(axes, [r.lower for r in eta]),
+        "W_hat_bound": axes_record(axes, W_bound),
+        "S_norm_bound": axes_record(axes, S_bound),
+        "tau_bound": axes_record(axes, tau_bound),
+        "tau_bound_parts": {"frozen_law": axes_record(axes, [r.upper for r in tau0]),
+                            "network": axes_record(axes, W_bound * S_bound),
                             "text": "sup |tau_i(W_hat = 0)| + sqrt(2 gamma_i V_bar) sup |S_i(Z)|"},
-        "tau_attained": _axes(axes, [r.lower for r in tau0]),
+        "tau_attained": axes_record(axes, [r.lower for r in tau0]),
         "tau_converged": all(r.converged for r in tau0),
         "tau_coordinates": "time coordinate",
     }

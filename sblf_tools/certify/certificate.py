@@ -38,7 +38,8 @@ from .problem import CertificateFunctions, certificate_functions
 from .search import Band, Budget, certified_max, prove_negative
 from .sets import CertifySet
 
-__all__ = ["certify_model_based", "level_box", "z1_bound_of_level", "time_range", "LEVEL_FACTORS", "ULTIMATE_STEPS"]
+__all__ = ["certify_model_based", "level_box", "z1_bound_of_level", "time_range", "shell_box", "worst_d_setter",
+           "margin_record", "hypotheses", "axes_record", "finite_or_none", "LEVEL_FACTORS", "ULTIMATE_STEPS"]
 
 LEVEL_FACTORS = tuple(2.0**k for k in range(0, 11))  # V_bar / V_0 tried, in order
 ULTIMATE_STEPS = 8  # V_u = V_bar / 4^k, k = 1..8
@@ -116,7 +117,7 @@ def _shell_or_band(S, band, budget, worst_d):
     return prove_negative(tp["Vdot"], tp["Vdot_grad"], tp["V"], tp["V_grad"], band, budget, S.d, worst_d)
 
 
-def _worst_d_setter(S, d_max: np.ndarray):
+def worst_d_setter(S, d_max: np.ndarray):
     """Midpoints of failing boxes get the worst admissible disturbance, d_i = d_max_i sign(d(dV/dt)/dd_i)."""
     grad_tape = S.tapes["Vdot_grad"]
 
@@ -130,7 +131,7 @@ def _worst_d_setter(S, d_max: np.ndarray):
     return setter
 
 
-def _shell_box(S, F, design, level, t_range, d_max):
+def shell_box(S, F, design, level, t_range, d_max):
     lo_t, hi_t = level_box(F, design, level, t_range, d_max)
     lay = F.layout
     return S.box(hi_t[lay.z1], hi_t[lay.z2], np.asarray(d_max, dtype=float))
@@ -145,15 +146,15 @@ def _invariant_level(S, F, design, V0, t_range, d_max, budget, worst_d, account,
         L = V0 * factor
         if np.any(z1_bound_of_level(Nb, L) >= Nb * (1 - 1e-12)):
             break
-        lo, hi = _shell_box(S, F, design, L, t_range, d_max)
+        lo, hi = shell_box(S, F, design, L, t_range, d_max)
         res = _shell_or_band(S, Band(lo, hi, L, L, S.split), budget, worst_d)
         account(f"dV/dt < 0 on {{V = {L:.6g}}}", res)
-        tried.append({"level": L, "status": res.status, "boxes": res.boxes, "worst_upper": _finite(res.worst_upper)})
+        tried.append({"level": L, "status": res.status, "boxes": res.boxes, "worst_upper": finite_or_none(res.worst_upper)})
         note(f"shell V = {L:.6g}: {res.status} ({res.boxes} boxes, {res.seconds:.1f} s)")
         if res.status == "proved":
             return L, res, tried, None
         if margin is None or res.status == "failed":
-            margin = _margin(res, L, S.names)
+            margin = margin_record(res, L, S.names)
     return None, None, tried, margin
 
 
@@ -164,7 +165,7 @@ def _largest_disturbance(S, F, design, level, t_range, d_max, worst_d, lo, hi, a
     status_at: dict = {}
 
     def closes(scale: float) -> bool:
-        box_lo, box_hi = _shell_box(S, F, design, level, t_range, scale * d_max)
+        box_lo, box_hi = shell_box(S, F, design, level, t_range, scale * d_max)
         res = _shell_or_band(S, Band(box_lo, box_hi, level, level, S.split), budget, worst_d)
         account(f"dV/dt < 0 on {{V = {level:.6g}}} with d_max x {scale:.6g}", res)
         status_at[scale] = res.status
@@ -195,7 +196,7 @@ def _ultimate_level(S, F, design, level, shell, t_range, d_max, budget, worst_d,
     """The smallest V_bar / 4^k (k <= ULTIMATE_STEPS) whose band up to V_bar has dV/dt < 0, its decay rate, the
     tries."""
     ultimate, rate, tries = level, float(-shell.certified_upper), []
-    lo, hi = _shell_box(S, F, design, level, t_range, d_max)
+    lo, hi = shell_box(S, F, design, level, t_range, d_max)
     small = Budget(max(1, budget.boxes // 4), budget.seconds / 4)
     for k in range(1, ULTIMATE_STEPS + 1):
         Vu = level / 4.0**k
@@ -246,7 +247,7 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
     note(f"initial level V_0 <= {V0:.6g} ({v0.boxes} boxes)")
     if not V0 > 0:
         V0 = 1e-12
-    worst_d = _worst_d_setter(S, d_max)
+    worst_d = worst_d_setter(S, d_max)
     # 2. the invariant level
     level, shell, tried, margin = _invariant_level(S, F, design, V0, t_range, d_max, budget, worst_d, account, note)
     record = {
@@ -257,7 +258,7 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
         "arithmetic": "interval arithmetic on IEEE doubles, outward rounded; sin, cos, exp, log by argument "
                       "reduction and series with remainder and rounding bounds (certify.elementary); mean-value form "
                       "with AD (or exact) gradients",
-        "hypotheses": _hypotheses(F),
+        "hypotheses": hypotheses(F),
         "plant_box": None if box is None else box.record(),
         "initial_level": V0, "levels_tried": tried,
         "initial_argmax": None if v0.argmax is None else [float(v) for v in v0.argmax[:2 * lay.n]],
@@ -292,14 +293,14 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
         "ultimate_decay_rate": ultimate_rate,
         "ultimate_time_bound": (level - ultimate) / ultimate_rate if ultimate < level and ultimate_rate > 0 else 0.0,
         "ultimate_levels_tried": ultimate_tries,
-        "z1_bound": _axes(axes, z1_bound),
-        "z1_bound_over_Nb": _axes(axes, z1_bound / Nb),
-        "z1_ultimate_bound": _axes(axes, z1_bound_of_level(Nb, ultimate)),
-        "z2_bound": _axes(axes, hi[lay.z2]),
-        "eta_bound": _axes(axes, [r.upper for r in eta]),
-        "eta_attained": _axes(axes, [r.lower for r in eta]),
-        "tau_bound": _axes(axes, [r.upper for r in tau]),
-        "tau_attained": _axes(axes, [r.lower for r in tau]),
+        "z1_bound": axes_record(axes, z1_bound),
+        "z1_bound_over_Nb": axes_record(axes, z1_bound / Nb),
+        "z1_ultimate_bound": axes_record(axes, z1_bound_of_level(Nb, ultimate)),
+        "z2_bound": axes_record(axes, hi[lay.z2]),
+        "eta_bound": axes_record(axes, [r.upper for r in eta]),
+        "eta_attained": axes_record(axes, [r.lower for r in eta]),
+        "tau_bound": axes_record(axes, [r.upper for r in tau]),
+        "tau_attained": axes_record(axes, [r.lower for r in tau]),
         "tau_converged": all(r.converged for r in tau),
         "tau_coordinates": "time coordinate",
         "margin": None,
@@ -309,24 +310,24 @@ def certify_model_based(design: Design, cset: CertifySet, t_final: float, Nc1: n
         record["disturbance_margin"] = _largest_disturbance(S, F, design, level, t_range, d_max, worst_d, 1.0, None,
                                                             account)
     if Nc1 is not None:
-        record["eta_constraint"] = _axes(axes, Nc1)
+        record["eta_constraint"] = axes_record(axes, Nc1)
         record["eta_kept"] = bool(all(r.upper < c for r, c in zip(eta, Nc1)))
     work["seconds"] = round(time.perf_counter() - t_start, 3)
     record["work"] = work
     return record
 
 
-def _axes(axes, values) -> dict:
+def axes_record(axes, values) -> dict:
     return {a: float(v) for a, v in zip(axes, values)}
 
 
-def _finite(x):
+def finite_or_none(x):
     return float(x) if x is not None and math.isfinite(x) else None
 
 
-def _margin(res, level, names) -> dict:
+def margin_record(res, level, names) -> dict:
     out = {"condition": f"dV/dt < 0 on the shell V = {level:.6g}", "status": res.status,
-           "worst_enclosure_upper": _finite(res.worst_upper)}
+           "worst_enclosure_upper": finite_or_none(res.worst_upper)}
     if res.witness is not None:
         y = res.witness["y"]
         out["at"] = {k: v for k, v in zip(names, y)}
@@ -340,7 +341,7 @@ def _margin(res, level, names) -> dict:
     return out
 
 
-def _hypotheses(F: CertificateFunctions) -> dict:
+def hypotheses(F: CertificateFunctions) -> dict:
     ops = set(F.tapes["tau"].ops) | set(F.shell.tapes["Vdot"].ops)
     rough = sorted(ops & _NON_SMOOTH)
     return {
