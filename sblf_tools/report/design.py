@@ -218,7 +218,10 @@ def write_design_report(design_file, out_dir, backend: str = "c", quiet: bool = 
 CERTIFIED_INTRO = ("`sblf certify` on each variant, on the set the declaration's `CERTIFY` table states (else its "
                    "declared initial state with d_c = 0): a sublevel set {V <= V_bar} certified invariant by interval "
                    "branch and bound, for every disturbance in the bound and every t of the reference's period, then "
-                   "checked by Monte Carlo runs from the set. Each certificate: `certificates/<variant>/`.")
+                   "checked by Monte Carlo runs from the set (run length in the table). An adaptive variant's V is "
+                   "Theorem 3.2's with W* = 0, V2 + sum_i |W_hat_i|^2/(2 gamma_i); its '(34) redone' line is the "
+                   "design's analogue of the paper's (34) in the corrected chain. Each certificate: "
+                   "`certificates/<variant>/`.")
 
 
 def _certify(out_path: Path, design_file: Path, preps: dict[str, Prepared]) -> tuple[list[dict], list[str]]:

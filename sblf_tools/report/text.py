@@ -29,14 +29,18 @@ from .tables import (
 __all__ = ["report_markdown"]
 
 PAPER_CERTIFIED_INTRO = (
-    "`sblf certify` (issue 20) on stated sets, each saved as `certificates/<name>/certificate.json`: a level "
-    "V_bar with dV/dt < 0 on the shell {V = V_bar} for every t of the reference's period (20 pi s) and every "
-    "disturbance |d_c,i| <= d_max,i, decided by outward-rounded interval branch and bound on the derivative of V "
-    "along the closed loop as built; then |z1_i| < Nb_i, the eta and torque bounds hold for every start in the set, "
-    "for all t >= 0. Second method: Monte Carlo runs from the set (a quarter with the worst-case disturbance). "
-    "For the adaptive laws V is Theorem 3.2's, V2 + sum_i |W_hat_i|^2/(2 gamma_i) (W* = 0), whose derivative is "
-    "G - sum_i sigma_i |W_hat_i|^2 exactly; the decision is whether Theorem 3.2's argument closes, and where not, "
-    "the state on the shell where dV/dt >= 0.")
+    "`sblf certify` on stated sets, each saved as `certificates/<name>/certificate.json`. A certificate is `proved` "
+    "when a level V_bar has dV/dt < 0 on the shell {V = V_bar} for every t of the reference's period (20 pi s) and "
+    "every disturbance |d_c,i| <= d_max,i: outward-rounded interval branch and bound on the derivative of V along the "
+    "closed loop as built (in exact normal form where it has one, equal to the AD derivative by a randomized exact "
+    "test over GF(p), error probability below 1e-140). Then |z1_i| < Nb_i and the eta and torque bounds hold for "
+    "every start in the set and all t >= 0. Second method: Monte Carlo runs from the set, a quarter of them with "
+    "d_c = d_max sign(dV/dd) (the disturbance that raises dV/dt most at each instant). For the adaptive laws "
+    "V = V1 + 1/2 z2^T M z2 + sum_i |W_hat_i|^2/(2 gamma_i), Theorem 3.2's function (23) with W* = 0; its derivative "
+    "is exactly G - sum_i sigma_i |W_hat_i|^2, G being dV2/dt of the law with W_hat = 0, so the shell condition is "
+    "decided over the error coordinates only. The verdict rests on that direct shell check; separately each adaptive "
+    "certificate records Theorem 3.2's own route, (34) in the corrected chain with its constants alpha, beta "
+    "instantiated, and whether V_0 + beta/alpha < V_bar closes it.")
 
 
 def report_markdown(specs, out: Path, figs, sweep_rows, verification, backend,
