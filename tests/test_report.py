@@ -194,7 +194,7 @@ def test_committed_certificates_carry_the_certified_section(committed):
         else:
             assert rec["margin"] and (rec["margin"].get("text") or rec["margin"].get("condition"))
     mb = certs["sblf-ideal_corrected_box"]
-    assert mb["verdict"] == "proved" and mb["eta_kept"] is True and mb["disturbance_margin"]
+    assert mb["verdict"] == "proved" and mb["eta_kept"] is True and mb["disturbance"]["scale_closes"] >= 1
     for name in ("sblf-nn_corrected_paper-ic", "sblf-nn_corrected_box", "paper-high-gain_sblf-nn_paper-ic",
                  "paper-high-gain_sblf-nn-corrected_box"):
         th = certs[name]["theorem_3_2"]
